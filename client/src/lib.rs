@@ -1,1 +1,28 @@
+//! Cairn's robot-side client library: connecting to the planner, and
+//! reading the files a robot team has at hand (numpy height maps, mesh
+//! files).
+//!
+//! Without the `sim` feature this crate holds no physics and no SQL: only
+//! gRPC and file formats.
 
+#![warn(missing_docs)]
+
+pub mod files;
+
+use cairn_proto::v1::planner_client::PlannerClient;
+use tonic::transport::{Channel, Endpoint};
+
+/// The default server address.
+pub const DEFAULT_SERVER: &str = "http://127.0.0.1:50051";
+
+/// Largest message the client accepts, bytes (the server's default).
+pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
+
+/// Connects to a Cairn server, e.g. `http://127.0.0.1:50051`.
+pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Channel>> {
+    let endpoint = Endpoint::from_shared(addr.to_string())
+        .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
+        .connect_timeout(std::time::Duration::from_secs(5));
+    let channel = endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {e}"))?;
+    Ok(PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES))
+}

@@ -1,10 +1,133 @@
 //! Cairn's server library: the planner core, the SQLite store and the gRPC
 //! service around them.
 //!
-//! The planner core (`geom`, `model`) holds plain types and functions with
-//! no tokio and no SQL.
+//! - Planner core (plain types and functions, no tokio, no SQL): [`geom`],
+//!   [`model`].
+//! - Service layer: [`service`] (tonic handlers, validation, conversions),
+//!   [`error`], [`limits`], [`config`].
+//! - State: [`store`] (sqlx on SQLite).
+//!
+//! [`run`] serves the API on a listener that is already bound, so tests can
+//! bind port 0.
 
 #![warn(missing_docs)]
 
+pub mod config;
+pub mod error;
 pub mod geom;
+pub mod limits;
 pub mod model;
+pub mod service;
+pub mod store;
+
+pub use config::Config;
+
+use cairn_proto::v1::planner_server::PlannerServer;
+use std::future::Future;
+use std::sync::Arc;
+use tokio::net::TcpListener;
+use tokio_stream::wrappers::TcpListenerStream;
+
+/// Opens the store, then serves `cairn.v1.Planner`, gRPC health and
+/// reflection on `listener` until `shutdown` resolves; in-flight requests
+/// finish, then the store is closed.
+pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Output = ()> + Send) -> anyhow::Result<()> {
+    let store = Arc::new(
+        store::Store::open(&config.database)
+            .await
+            .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
+    );
+    let service = service::PlannerService::new(store.clone());
+    let planner = PlannerServer::new(service)
+        .max_decoding_message_size(config.max_message_bytes)
+        .max_encoding_message_size(config.max_message_bytes.saturating_mul(2));
+
+    let (health_reporter, health) = tonic_health::server::health_reporter();
+    health_reporter.set_serving::<PlannerServer<service::PlannerService>>().await;
+
+    let reflection = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(cairn_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1()?;
+    let reflection_alpha = tonic_reflection::server::Builder::configure()
+        .register_encoded_file_descriptor_set(cairn_proto::FILE_DESCRIPTOR_SET)
+        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+        .build_v1alpha()?;
+
+    let addr = listener.local_addr()?;
+    tracing::info!(%addr, database = %config.database.display(), "cairn-server listening");
+    // After the shutdown signal, in-flight requests get `shutdown_grace`
+    // to finish; connections still open after that are dropped.
+    let (signalled_tx, signalled_rx) = tokio::sync::oneshot::channel::<()>();
+    let shutdown = async move {
+        shutdown.await;
+        let _ = signalled_tx.send(());
+    };
+    let serve = tonic::transport::Server::builder()
+        .layer(tower::util::MapResponseLayer::new(size_limit_is_resource_exhausted))
+        .add_service(health)
+        .add_service(reflection)
+        .add_service(reflection_alpha)
+        .add_service(planner)
+        .serve_with_incoming_shutdown(TcpListenerStream::new(listener), shutdown);
+    let grace = config.shutdown_grace;
+    tokio::select! {
+        r = serve => r?,
+        _ = async move {
+            if signalled_rx.await.is_ok() {
+                tokio::time::sleep(grace).await;
+            } else {
+                std::future::pending::<()>().await;
+            }
+        } => tracing::warn!(grace_s = grace.as_secs_f64(), "shutdown grace period over; dropping open connections"),
+    }
+    store.close().await;
+    tracing::info!("cairn-server stopped");
+    Ok(())
+}
+
+/// tonic answers a request over the decoding limit with OUT_OF_RANGE; gRPC
+/// means RESOURCE_EXHAUSTED for that ("some resource has been exhausted ...
+/// the request is too large"), so rewrite exactly that status.
+fn size_limit_is_resource_exhausted(mut resp: http::Response<tonic::body::Body>) -> http::Response<tonic::body::Body> {
+    let h = resp.headers_mut();
+    let out_of_range = h.get("grpc-status").is_some_and(|v| v.as_bytes() == b"11");
+    let too_large = h
+        .get("grpc-message")
+        .and_then(|m| m.to_str().ok())
+        .is_some_and(|m| m.replace("%20", " ").contains("message length too large"));
+    if out_of_range && too_large {
+        h.insert("grpc-status", http::HeaderValue::from_static("8"));
+    }
+    resp
+}
+
+/// Installs the tracing subscriber: human-readable, or JSON lines.
+pub fn init_tracing(filter: &str, json: bool) {
+    let filter = tracing_subscriber::EnvFilter::try_new(filter).unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let builder = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr);
+    let _ = if json { builder.json().try_init() } else { builder.try_init() };
+}
+
+/// Resolves on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        _ = ctrl_c => {},
+        _ = term => {},
+    }
+    tracing::info!("shutdown signal received; finishing in-flight requests");
+}

@@ -1,1 +1,172 @@
+//! Support for the end-to-end tests: start the real `cairn-server` binary
+//! on a free port with a temporary database, talk to it with the real
+//! client library, stop and restart it.
+//!
+//! The binaries are found next to the test executable (`target/<profile>/`);
+//! the README's test command builds them first (`cargo build --bins`).
 
+#![warn(missing_docs)]
+
+use cairn_proto::v1 as pb;
+use cairn_proto::v1::planner_client::PlannerClient;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use tonic::transport::Channel;
+
+/// Path of a workspace binary built beside the tests.
+pub fn binary(name: &str) -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test> -> target/<profile>/<name>
+    let dir = exe.parent().and_then(Path::parent).expect("target directory");
+    let p = dir.join(name);
+    assert!(p.exists(), "{} is missing: build the binaries first (cargo build --workspace --bins)", p.display());
+    p
+}
+
+/// A running `cairn-server` process with its own database.
+#[derive(Debug)]
+pub struct TestServer {
+    child: Child,
+    /// `http://127.0.0.1:PORT`.
+    pub url: String,
+    /// The database file.
+    pub database: PathBuf,
+    _dir: Option<tempfile::TempDir>,
+}
+
+impl TestServer {
+    /// Starts a server on a free port with a fresh temporary database.
+    pub fn start() -> Self {
+        let dir = tempfile::tempdir().expect("temp dir");
+        let db = dir.path().join("cairn.db");
+        let mut s = Self::start_on(&db);
+        s._dir = Some(dir);
+        s
+    }
+
+    /// Starts a server on a free port over the database file `db`.
+    pub fn start_on(db: &Path) -> Self {
+        Self::start_with_args(db, &[])
+    }
+
+    /// Starts a server with extra flags.
+    pub fn start_with_args(db: &Path, extra: &[&str]) -> Self {
+        let mut child = Command::new(binary("cairn-server"))
+            .args(["--listen", "127.0.0.1:0", "--log-json", "--log", "info", "--database"])
+            .arg(db)
+            .args(extra)
+            .env_remove("CAIRN_LISTEN")
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn cairn-server");
+        let stderr = child.stderr.take().expect("stderr");
+        let (tx, rx) = std::sync::mpsc::channel();
+        // Read the log until the server says where it listens; keep
+        // draining afterwards so the pipe never fills.
+        std::thread::spawn(move || {
+            let mut tx = Some(tx);
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                if let Some(t) = &tx {
+                    if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) {
+                        if v["fields"]["message"] == "cairn-server listening" {
+                            let addr = v["fields"]["addr"].as_str().unwrap_or_default().to_string();
+                            let _ = t.send(addr);
+                            tx = None;
+                        }
+                    }
+                }
+                if std::env::var_os("CAIRN_TEST_SERVER_LOG").is_some() {
+                    eprintln!("[server] {line}");
+                }
+            }
+        });
+        let addr = rx.recv_timeout(Duration::from_secs(30)).expect("cairn-server did not start listening within 30 s");
+        Self { child, url: format!("http://{addr}"), database: db.to_path_buf(), _dir: None }
+    }
+
+    /// A connected client.
+    pub async fn client(&self) -> PlannerClient<Channel> {
+        cairn_client::connect(&self.url).await.expect("connect")
+    }
+
+    /// A raw channel, for health and reflection clients.
+    pub async fn channel(&self) -> Channel {
+        Channel::from_shared(self.url.clone()).expect("url").connect().await.expect("connect")
+    }
+
+    /// Sends SIGTERM and waits for a clean exit; returns the exit status.
+    /// Async, so the test's runtime keeps serving its client connections
+    /// (which must answer the server's GOAWAY) meanwhile.
+    pub async fn stop(mut self) -> std::process::ExitStatus {
+        let _ = Command::new("kill").args(["-TERM", &self.child.id().to_string()]).status();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "cairn-server did not exit within 20 s of SIGTERM");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    }
+
+    /// Keeps the temporary directory alive past a stop, for a restart on
+    /// the same database.
+    pub fn take_dir(&mut self) -> Option<tempfile::TempDir> {
+        self._dir.take()
+    }
+}
+
+impl Drop for TestServer {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+/// A small sloped site: `n x n` cells of 1 cm, start at the low corner,
+/// target a 3 x 3 cell patch at the high corner.
+pub fn small_site_request(name: &str, n: u32) -> pb::CreateSiteRequest {
+    let cell = 0.01;
+    let heights = (0..n * n).map(|i| ((i % n) as f64) * cell * 0.1).collect();
+    let hi = (n - 2) as f64 * cell;
+    pb::CreateSiteRequest {
+        name: name.into(),
+        height_map: Some(pb::HeightMap { nx: n, ny: n, cell, origin_x: 0.0, origin_y: 0.0, heights }),
+        robot: None,
+        start: Some(pb::Pose2D { x: cell, y: cell, yaw: 0.0 }),
+        target: Some(pb::TargetArea {
+            area: Some(pb::target_area::Area::Polygon(pb::Polygon {
+                vertices: vec![
+                    pb::Vec2 { x: hi - 0.015, y: hi - 0.015 },
+                    pb::Vec2 { x: hi + 0.005, y: hi - 0.015 },
+                    pb::Vec2 { x: hi + 0.005, y: hi + 0.005 },
+                    pb::Vec2 { x: hi - 0.015, y: hi + 0.005 },
+                ],
+            })),
+        }),
+        parameters: None,
+    }
+}
+
+/// A closed box mesh of half extents (m), outward winding, as a message.
+pub fn box_mesh(hx: f64, hy: f64, hz: f64) -> pb::Mesh {
+    let mut vertices = Vec::new();
+    for i in 0..8 {
+        vertices.extend([
+            if i & 1 == 0 { -hx } else { hx },
+            if i & 2 == 0 { -hy } else { hy },
+            if i & 4 == 0 { -hz } else { hz },
+        ]);
+    }
+    let triangles = vec![0, 2, 1, 1, 2, 3, 4, 5, 6, 5, 7, 6, 0, 1, 4, 1, 5, 4, 2, 6, 3, 3, 6, 7, 0, 4, 2, 2, 4, 6, 1, 3, 5, 3, 7, 5];
+    pb::Mesh { vertices, triangles }
+}
+
+/// The workspace's shipped data folder.
+pub fn data_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../data")
+}

@@ -3,7 +3,7 @@
 
 use super::TriMesh;
 use nalgebra::Point3;
-use ply_rs::ply::{Property, PropertyAccess};
+use ply_rs::ply::Property;
 
 /// A file that could not be read as a mesh or a point cloud.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -1,0 +1,69 @@
+//! Files: numpy `.npy` height maps, OBJ/PLY meshes (sent to the server as
+//! they are), PLY point clouds.
+
+use anyhow::{bail, Context};
+use cairn_proto::v1 as pb;
+use npyz::WriterBuilder;
+use std::path::Path;
+
+/// Reads a 2-D float32 or float64 `.npy` array of shape `(ny, nx)` (row
+/// `iy`, column `ix`, C order) as a height map with the given cell size
+/// and origin.
+pub fn read_npy_height_map(path: &Path, cell: f64, origin: (f64, f64)) -> anyhow::Result<pb::HeightMap> {
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let npy = npyz::NpyFile::new(&bytes[..]).with_context(|| format!("{} is not a .npy file", path.display()))?;
+    let shape = npy.shape().to_vec();
+    if shape.len() != 2 {
+        bail!("{}: expected a 2-D array (ny, nx), got shape {:?}", path.display(), shape);
+    }
+    if npy.order() != npyz::Order::C {
+        bail!("{}: expected C (row-major) order; save with np.ascontiguousarray", path.display());
+    }
+    let (ny, nx) = (shape[0] as u32, shape[1] as u32);
+    let heights: Vec<f64> = match npy.dtype() {
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 8 => {
+            npy.into_vec::<f64>().context("reading float64 data")?
+        }
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && t.size_field() == 4 => {
+            npy.into_vec::<f32>().context("reading float32 data")?.into_iter().map(f64::from).collect()
+        }
+        other => bail!("{}: expected float32 or float64 data, got {:?}", path.display(), other),
+    };
+    Ok(pb::HeightMap { nx, ny, cell, origin_x: origin.0, origin_y: origin.1, heights })
+}
+
+/// Writes a height map as a float64 `.npy` array of shape `(ny, nx)`.
+pub fn write_npy_height_map(path: &Path, m: &pb::HeightMap) -> anyhow::Result<()> {
+    let file = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("creating {}", path.display()))?);
+    let mut w = npyz::WriteOptions::new().default_dtype().shape(&[m.ny as u64, m.nx as u64]).writer(file).begin_nd()?;
+    w.extend(m.heights.iter().copied())?;
+    w.finish()?;
+    Ok(())
+}
+
+/// A mesh file as a message, its format from the extension (`.obj`,
+/// `.ply`).
+pub fn read_mesh_file(path: &Path, scale: Option<f64>) -> anyhow::Result<pb::MeshFile> {
+    let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+    let format = match ext.as_str() {
+        "obj" => pb::mesh_file::Format::Obj,
+        "ply" => pb::mesh_file::Format::Ply,
+        _ => bail!("{}: mesh files must end in .obj or .ply", path.display()),
+    };
+    let data = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    Ok(pb::MeshFile { format: format as i32, data, scale })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn npy_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("h.npy");
+        let m = pb::HeightMap { nx: 3, ny: 2, cell: 0.1, origin_x: 1.0, origin_y: 2.0, heights: vec![0.0, 0.1, 0.2, 0.3, 0.4, 0.5] };
+        write_npy_height_map(&p, &m).unwrap();
+        assert_eq!(read_npy_height_map(&p, 0.1, (1.0, 2.0)).unwrap(), m);
+    }
+}

@@ -1,0 +1,373 @@
+//! The `cairn.v1.Planner` gRPC service. Handlers are thin: validate,
+//! convert, call the planner core or the store, convert back.
+
+pub mod convert;
+pub mod validate;
+
+use crate::error::ServiceError;
+use crate::geom::{mesh_io, TriMesh};
+use crate::model::{Params, DEFAULT_DENSITY};
+use crate::store::Store;
+use cairn_proto::v1 as pb;
+use cairn_proto::v1::planner_server::Planner;
+use std::sync::Arc;
+use tonic::{Request, Response, Status};
+
+type Reply<T> = Result<Response<T>, Status>;
+
+/// The planner service: shared state behind every RPC.
+#[derive(Debug, Clone)]
+pub struct PlannerService {
+    store: Arc<Store>,
+}
+
+impl PlannerService {
+    /// A service over an open store.
+    pub fn new(store: Arc<Store>) -> Self {
+        Self { store }
+    }
+
+    async fn site_and_map(&self, site_id: &str) -> Result<pb::Site, ServiceError> {
+        validate::id("site_id", site_id)?;
+        Ok(self.store.get_site(site_id).await?)
+    }
+}
+
+fn ok<T>(r: Result<T, ServiceError>) -> Reply<T> {
+    r.map(Response::new).map_err(Status::from)
+}
+
+fn unimplemented<T>(what: &str) -> Reply<T> {
+    Err(Status::unimplemented(what.to_string()))
+}
+
+/// The mesh a RegisterStone request carries, parsed and validated.
+fn request_mesh(shape: &pb::register_stone_request::Shape) -> Result<TriMesh, ServiceError> {
+    use pb::register_stone_request::Shape;
+    match shape {
+        Shape::Mesh(m) => validate::mesh("mesh", m),
+        Shape::MeshFile(f) => {
+            let scale = match f.scale {
+                Some(s) => validate::positive("mesh_file.scale", s, 1.0e6)?,
+                None => 1.0,
+            };
+            if f.data.is_empty() {
+                return Err(ServiceError::invalid("mesh_file.data", "is empty"));
+            }
+            let parsed = match pb::mesh_file::Format::try_from(f.format) {
+                Ok(pb::mesh_file::Format::Obj) => mesh_io::read_obj(&f.data),
+                Ok(pb::mesh_file::Format::Ply) => mesh_io::read_ply_mesh(&f.data),
+                _ => return Err(ServiceError::invalid("mesh_file.format", format!("must be FORMAT_OBJ or FORMAT_PLY, got {}", f.format))),
+            }
+            .map_err(|e| ServiceError::invalid("mesh_file.data", e.to_string()))?;
+            if let Some(i) = parsed.vertices.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
+                return Err(ServiceError::invalid("mesh_file.data", format!("vertex {i} has a NaN or infinite coordinate")));
+            }
+            validate::solid("mesh_file.data", parsed.scaled(scale))
+        }
+        Shape::Scan(_) => Err(ServiceError::Unimplemented(
+            "RegisterStone from a partial scan (scan) is not built yet: it lands with the stone-reconstruction issue; send a full mesh".into(),
+        )),
+    }
+}
+
+/// A stone message from a validated full mesh: meshes in the body frame
+/// (origin at the centre of mass).
+fn stone_from_mesh(site_id: &str, name: &str, density: f64, mesh: &TriMesh) -> pb::Stone {
+    let props = mesh.mass_properties(density);
+    let body = mesh.translated(-props.center_of_mass.coords);
+    let ext = body.extents();
+    let body_pb = pb::Mesh { vertices: body.flat_vertices(), triangles: body.flat_triangles() };
+    pb::Stone {
+        id: String::new(),
+        site_id: site_id.to_string(),
+        name: name.to_string(),
+        source: pb::StoneSource::Mesh as i32,
+        density,
+        volume: props.volume,
+        mass: props.mass,
+        center_of_mass: Some(pb::Vec3 { x: props.center_of_mass.x, y: props.center_of_mass.y, z: props.center_of_mass.z }),
+        extents: Some(pb::Vec3 { x: ext.x, y: ext.y, z: ext.z }),
+        inertia: props.inertia.transpose().iter().copied().collect(),
+        mesh: Some(body_pb.clone()),
+        samples: vec![body_pb],
+        morphology: None,
+        collision: pb::CollisionKind::ConvexHull as i32,
+        hull_fallback: false,
+        notes: Vec::new(),
+        created_at_unix_ms: 0,
+        placed: false,
+    }
+}
+
+fn strip_meshes(mut s: pb::Stone) -> pb::Stone {
+    s.mesh = None;
+    s.samples.clear();
+    s
+}
+
+#[tonic::async_trait]
+impl Planner for PlannerService {
+    #[tracing::instrument(skip_all, fields(name = %request.get_ref().name))]
+    async fn create_site(&self, request: Request<pb::CreateSiteRequest>) -> Reply<pb::Site> {
+        let pb::CreateSiteRequest { name, height_map, robot, start, target, parameters } = request.into_inner();
+        ok(async {
+            validate::name("name", &name, true)?;
+            let hm_pb = validate::required("height_map", height_map.as_ref())?;
+            let map = validate::height_map("height_map", hm_pb)?;
+            let (robot_pb, _robot) = validate::robot("robot", robot.as_ref())?;
+            let start = validate::pose2d_on_map("start", validate::required("start", start.as_ref())?, &map)?;
+            validate::target_cells("target", target.as_ref(), &map)?;
+            let over = parameters.unwrap_or_default();
+            validate::parameters("parameters", &over)?;
+            let params = convert::params_to_pb(&convert::apply_overrides(&Params::default(), &over));
+            let site = pb::Site {
+                id: String::new(),
+                name,
+                robot: Some(robot_pb),
+                start: Some(convert::pose2d_to_pb(&start)),
+                target,
+                parameters: Some(params),
+                structure_version: 1,
+                created_at_unix_ms: 0,
+                nx: hm_pb.nx,
+                ny: hm_pb.ny,
+                cell: hm_pb.cell,
+                origin_x: hm_pb.origin_x,
+                origin_y: hm_pb.origin_y,
+            };
+            let site = self.store.create_site(site, hm_pb).await?;
+            tracing::info!(site_id = %site.id, nx = site.nx, ny = site.ny, "site created");
+            Ok(site)
+        }
+        .await)
+    }
+
+    async fn get_site(&self, request: Request<pb::GetSiteRequest>) -> Reply<pb::Site> {
+        let pb::GetSiteRequest { site_id } = request.into_inner();
+        ok(self.site_and_map(&site_id).await)
+    }
+
+    async fn list_sites(&self, request: Request<pb::ListSitesRequest>) -> Reply<pb::ListSitesResponse> {
+        let pb::ListSitesRequest { page_size, page_token } = request.into_inner();
+        ok(async {
+            let n = validate::page_size("page_size", page_size)?;
+            if page_token.len() > crate::limits::MAX_ID_BYTES {
+                return Err(ServiceError::invalid("page_token", "is not a token this server issued"));
+            }
+            let mut sites = self.store.list_sites(&page_token, n + 1).await?;
+            let next_page_token = if sites.len() > n as usize {
+                sites.truncate(n as usize);
+                sites.last().map(|s| s.id.clone()).unwrap_or_default()
+            } else {
+                String::new()
+            };
+            Ok(pb::ListSitesResponse { sites, next_page_token })
+        }
+        .await)
+    }
+
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn delete_site(&self, request: Request<pb::DeleteSiteRequest>) -> Reply<pb::DeleteSiteResponse> {
+        let pb::DeleteSiteRequest { site_id } = request.into_inner();
+        ok(async {
+            validate::id("site_id", &site_id)?;
+            self.store.delete_site(&site_id).await?;
+            tracing::info!("site deleted");
+            Ok(pb::DeleteSiteResponse {})
+        }
+        .await)
+    }
+
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn update_structure(&self, request: Request<pb::UpdateStructureRequest>) -> Reply<pb::Structure> {
+        let pb::UpdateStructureRequest { site_id, height_map, cause, expected_version } = request.into_inner();
+        ok(async {
+            let site = self.site_and_map(&site_id).await?;
+            let cause = match pb::StructureCause::try_from(cause) {
+                Ok(c @ (pb::StructureCause::InitialScan | pb::StructureCause::Rescan)) => c,
+                Ok(pb::StructureCause::Unspecified) => pb::StructureCause::Rescan,
+                Ok(pb::StructureCause::Placement) => {
+                    return Err(ServiceError::invalid("cause", "PLACEMENT versions come from ReportPlacement; use RESCAN or INITIAL_SCAN"));
+                }
+                Err(_) => return Err(ServiceError::invalid("cause", format!("unknown cause {cause}"))),
+            };
+            let hm_pb = validate::required("height_map", height_map.as_ref())?;
+            let map = validate::height_map("height_map", hm_pb)?;
+            validate::same_grid("height_map", &map, &site)?;
+            let s = self.store.add_structure(&site_id, hm_pb, cause, expected_version).await?;
+            tracing::info!(version = s.version, "structure updated");
+            Ok(s)
+        }
+        .await)
+    }
+
+    async fn get_structure(&self, request: Request<pb::GetStructureRequest>) -> Reply<pb::Structure> {
+        let pb::GetStructureRequest { site_id, version } = request.into_inner();
+        ok(async {
+            validate::id("site_id", &site_id)?;
+            if version == Some(0) {
+                return Err(ServiceError::invalid("version", "versions start at 1"));
+            }
+            Ok(self.store.get_structure(&site_id, version).await?)
+        }
+        .await)
+    }
+
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn register_stone(&self, request: Request<pb::RegisterStoneRequest>) -> Reply<pb::Stone> {
+        let pb::RegisterStoneRequest { site_id, name, shape, density, seed: _, mesh_samples } = request.into_inner();
+        ok(async {
+            self.site_and_map(&site_id).await?;
+            validate::name("name", &name, false)?;
+            let density = match density {
+                Some(d) => validate::in_range("density", d, crate::limits::MIN_DENSITY, crate::limits::MAX_DENSITY)?,
+                None => DEFAULT_DENSITY,
+            };
+            if let Some(n) = mesh_samples {
+                validate::count("mesh_samples", n, 1, crate::limits::MAX_MESH_SAMPLES)?;
+            }
+            let shape = shape.ok_or_else(|| ServiceError::invalid("shape", "needs a mesh, a mesh_file or a scan"))?;
+            let mesh = request_mesh(&shape)?;
+            let stone = stone_from_mesh(&site_id, &name, density, &mesh);
+            let stone = self.store.insert_stone(stone).await?;
+            tracing::info!(stone_id = %stone.id, mass = stone.mass, "stone registered");
+            Ok(stone)
+        }
+        .await)
+    }
+
+    async fn get_stone(&self, request: Request<pb::GetStoneRequest>) -> Reply<pb::Stone> {
+        let pb::GetStoneRequest { stone_id, summary_only } = request.into_inner();
+        ok(async {
+            validate::id("stone_id", &stone_id)?;
+            let s = self.store.get_stone(&stone_id).await?;
+            Ok(if summary_only { strip_meshes(s) } else { s })
+        }
+        .await)
+    }
+
+    async fn list_stones(&self, request: Request<pb::ListStonesRequest>) -> Reply<pb::ListStonesResponse> {
+        let pb::ListStonesRequest { site_id, page_size, page_token, unplaced_only, include_meshes } = request.into_inner();
+        ok(async {
+            validate::id("site_id", &site_id)?;
+            let n = validate::page_size("page_size", page_size)?;
+            if page_token.len() > crate::limits::MAX_ID_BYTES {
+                return Err(ServiceError::invalid("page_token", "is not a token this server issued"));
+            }
+            let mut stones = self.store.list_stones(&site_id, &page_token, n + 1, unplaced_only).await?;
+            let next_page_token = if stones.len() > n as usize {
+                stones.truncate(n as usize);
+                stones.last().map(|s| s.id.clone()).unwrap_or_default()
+            } else {
+                String::new()
+            };
+            if !include_meshes {
+                stones = stones.into_iter().map(strip_meshes).collect();
+            }
+            Ok(pb::ListStonesResponse { stones, next_page_token })
+        }
+        .await)
+    }
+
+    async fn get_mars_gap(&self, _request: Request<pb::GetMarsGapRequest>) -> Reply<pb::MarsGap> {
+        unimplemented("GetMarsGap is not built yet: MARS, restricted MARS and target selection land with the MARS issue")
+    }
+
+    async fn check_navigability(&self, _request: Request<pb::CheckNavigabilityRequest>) -> Reply<pb::Navigability> {
+        unimplemented("CheckNavigability is not built yet: the navigability lattice and A* land with the MARS issue")
+    }
+
+    async fn plan_deposition(&self, _request: Request<pb::PlanDepositionRequest>) -> Reply<pb::DepositionPlan> {
+        unimplemented("PlanDeposition is not built yet: Valid Pose Search and hierarchical filtering land with the planner issue")
+    }
+
+    async fn get_plan(&self, _request: Request<pb::GetPlanRequest>) -> Reply<pb::DepositionPlan> {
+        unimplemented("GetPlan is not built yet: stored plans land with PlanDeposition")
+    }
+
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn report_placement(&self, request: Request<pb::ReportPlacementRequest>) -> Reply<pb::PlacementReport> {
+        let pb::ReportPlacementRequest {
+            site_id,
+            stone_id,
+            plan_id,
+            outcome,
+            intended,
+            observed,
+            structure,
+            expected_structure_version,
+            request_id,
+        } = request.into_inner();
+        ok(async {
+            let site = self.site_and_map(&site_id).await?;
+            validate::id("stone_id", &stone_id)?;
+            if !plan_id.is_empty() {
+                validate::id("plan_id", &plan_id)?;
+            }
+            if request_id.len() > crate::limits::MAX_ID_BYTES {
+                return Err(ServiceError::invalid("request_id", format!("is {} bytes; at most {}", request_id.len(), crate::limits::MAX_ID_BYTES)));
+            }
+            let outcome = match pb::PlacementOutcome::try_from(outcome) {
+                Ok(pb::PlacementOutcome::Unspecified) | Err(_) => {
+                    return Err(ServiceError::invalid("outcome", "must be PLACED, FAILED_PICKUP or FAILED_DEPOSITION"));
+                }
+                Ok(o) => o,
+            };
+            let intended_pb = validate::required("intended", intended.as_ref())?;
+            let (ip, iq) = validate::pose("intended", intended_pb)?;
+            let (position_deviation, rotation_deviation) = match &observed {
+                Some(o) => {
+                    let (op, oq) = validate::pose("observed", o)?;
+                    (Some((op - ip).norm()), Some(iq.angle_to(&oq)))
+                }
+                None => (None, None),
+            };
+            if let Some(hm) = &structure {
+                let map = validate::height_map("structure", hm)?;
+                validate::same_grid("structure", &map, &site)?;
+            }
+            let report = pb::PlacementReport {
+                id: String::new(),
+                site_id: site_id.clone(),
+                stone_id,
+                plan_id,
+                outcome: outcome as i32,
+                intended,
+                observed,
+                structure_version: 0,
+                position_deviation,
+                rotation_deviation,
+                request_id,
+                created_at_unix_ms: 0,
+                sequence: 0,
+            };
+            let r = self.store.report_placement(report, structure.as_ref(), expected_structure_version).await?;
+            tracing::info!(placement_id = %r.id, sequence = r.sequence, version = r.structure_version, "placement reported");
+            Ok(r)
+        }
+        .await)
+    }
+
+    async fn list_placements(&self, request: Request<pb::ListPlacementsRequest>) -> Reply<pb::ListPlacementsResponse> {
+        let pb::ListPlacementsRequest { site_id, page_size, page_token } = request.into_inner();
+        ok(async {
+            validate::id("site_id", &site_id)?;
+            let n = validate::page_size("page_size", page_size)?;
+            let after = if page_token.is_empty() {
+                0
+            } else {
+                page_token.parse::<u64>().map_err(|_| ServiceError::invalid("page_token", "is not a token this server issued"))?
+            };
+            let mut placements = self.store.list_placements(&site_id, after, n + 1).await?;
+            let next_page_token = if placements.len() > n as usize {
+                placements.truncate(n as usize);
+                placements.last().map(|p| p.sequence.to_string()).unwrap_or_default()
+            } else {
+                String::new()
+            };
+            Ok(pb::ListPlacementsResponse { placements, next_page_token })
+        }
+        .await)
+    }
+}
