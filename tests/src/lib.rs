@@ -70,14 +70,13 @@ impl TestServer {
         std::thread::spawn(move || {
             let mut tx = Some(tx);
             for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                if let Some(t) = &tx {
-                    if let Ok(v) = serde_json::from_str::<serde_json::Value>(&line) {
-                        if v["fields"]["message"] == "cairn-server listening" {
-                            let addr = v["fields"]["addr"].as_str().unwrap_or_default().to_string();
-                            let _ = t.send(addr);
-                            tx = None;
-                        }
-                    }
+                if let Some(t) = &tx
+                    && let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
+                    && v["fields"]["message"] == "cairn-server listening"
+                {
+                    let addr = v["fields"]["addr"].as_str().unwrap_or_default().to_string();
+                    let _ = t.send(addr);
+                    tx = None;
                 }
                 if std::env::var_os("CAIRN_TEST_SERVER_LOG").is_some() {
                     eprintln!("[server] {line}");

@@ -460,10 +460,10 @@ pub fn parameters(field: &str, p: &pb::Parameters) -> Result<()> {
 
 /// A mesh message within the size limits, as a closed solid.
 pub fn mesh(field: &str, m: &pb::Mesh) -> Result<TriMesh> {
-    if m.vertices.len() % 3 != 0 {
+    if !m.vertices.len().is_multiple_of(3) {
         return Err(bad(&format!("{field}.vertices"), format!("has {} values, not a multiple of 3", m.vertices.len())));
     }
-    if m.triangles.len() % 3 != 0 {
+    if !m.triangles.len().is_multiple_of(3) {
         return Err(bad(&format!("{field}.triangles"), format!("has {} indices, not a multiple of 3", m.triangles.len())));
     }
     if let Some(i) = m.vertices.iter().position(|v| !v.is_finite()) {

@@ -1,0 +1,69 @@
+//! The `cairn` client binary drives every foundation RPC against the real
+//! server.
+
+use cairn_proto::v1 as pb;
+use cairn_tests::{binary, TestServer};
+use std::process::Command;
+
+fn cairn(server: &TestServer, args: &[&str]) -> serde_json::Value {
+    let out = Command::new(binary("cairn")).args(["--server", &server.url, "--json"]).args(args).output().expect("run cairn");
+    assert!(out.status.success(), "cairn {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("cairn {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
+fn cairn_fails(server: &TestServer, args: &[&str]) -> String {
+    let out = Command::new(binary("cairn")).args(["--server", &server.url]).args(args).output().expect("run cairn");
+    assert!(!out.status.success(), "cairn {args:?} should fail");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+const CUBE_OBJ: &str = "v 0 0 0\nv 0.02 0 0\nv 0 0.02 0\nv 0.02 0.02 0\nv 0 0 0.02\nv 0.02 0 0.02\nv 0 0.02 0.02\nv 0.02 0.02 0.02\n\
+f 1 3 4 2\nf 5 6 8 7\nf 1 2 6 5\nf 3 7 8 4\nf 1 5 7 3\nf 2 4 8 6\n";
+
+#[tokio::test]
+async fn client_binary_round_trip() {
+    let server = TestServer::start();
+    let dir = tempfile::tempdir().unwrap();
+    let npy = dir.path().join("h.npy");
+    let (nx, ny) = (20u32, 12u32);
+    let hm = pb::HeightMap { nx, ny, cell: 0.01, origin_x: 0.0, origin_y: 0.0, heights: (0..nx * ny).map(|i| (i % nx) as f64 * 0.002).collect() };
+    cairn_client::files::write_npy_height_map(&npy, &hm).unwrap();
+    let npy_s = npy.to_str().unwrap();
+
+    let site = cairn(&server, &["site", "create", "--name", "cli", "--heights", npy_s, "--cell", "0.01", "--start", "0.02,0.05", "--target", "0.15,0.03,0.19,0.09"]);
+    let id = site["id"].as_str().unwrap().to_string();
+    assert_eq!(site["nx"], 20);
+    assert_eq!(site["ny"], 12);
+    assert_eq!(site["structure_version"], 1);
+
+    let list = cairn(&server, &["site", "list"]);
+    assert_eq!(list.as_array().unwrap().len(), 1);
+    assert_eq!(cairn(&server, &["site", "show", &id])["name"], "cli");
+
+    let mut raised = hm.clone();
+    raised.heights[25] += 0.03;
+    cairn_client::files::write_npy_height_map(&npy, &raised).unwrap();
+    let st = cairn(&server, &["structure", "update", &id, "--heights", npy_s, "--expected-version", "1"]);
+    assert_eq!(st["version"], 2);
+    let out = dir.path().join("v2.npy");
+    cairn(&server, &["structure", "show", &id, "--out", out.to_str().unwrap()]);
+    let back = cairn_client::files::read_npy_height_map(&out, 0.01, (0.0, 0.0)).unwrap();
+    assert_eq!(back, raised);
+    let err = cairn_fails(&server, &["structure", "update", &id, "--heights", npy_s, "--expected-version", "1"]);
+    assert!(err.contains("FailedPrecondition"), "{err}");
+
+    let obj = dir.path().join("cube.obj");
+    std::fs::write(&obj, CUBE_OBJ).unwrap();
+    let stone = cairn(&server, &["stone", "add", &id, "--mesh", obj.to_str().unwrap()]);
+    assert_eq!(stone["name"], "cube");
+    assert!((stone["mass"].as_f64().unwrap() - 2300.0 * 8e-6).abs() < 1e-9);
+    let stones = cairn(&server, &["stone", "list", &id]);
+    assert_eq!(stones.as_array().unwrap().len(), 1);
+
+    let err = cairn_fails(&server, &["stone", "add", &id, "--mesh", obj.to_str().unwrap(), "--scale", "100"]);
+    assert!(err.contains("InvalidArgument") && err.contains("limit"), "{err}");
+
+    cairn(&server, &["site", "delete", &id]);
+    let err = cairn_fails(&server, &["site", "show", &id]);
+    assert!(err.contains("NotFound"), "{err}");
+}
