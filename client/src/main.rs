@@ -170,7 +170,7 @@ fn show_site(s: &pb::Site) {
 }
 
 fn show_stone(s: &pb::Stone) {
-    let e = s.extents.clone().unwrap_or_default();
+    let e = s.extents.unwrap_or_default();
     println!(
         "stone {}  '{}'  {:.1} g  {:.2} cm^3  extents {:.1} x {:.1} x {:.1} mm{}",
         s.id,
