@@ -8,6 +8,7 @@
 #![warn(missing_docs)]
 
 pub mod files;
+pub mod render;
 
 use cairn_proto::v1::planner_client::PlannerClient;
 use tonic::transport::{Channel, Endpoint};
