@@ -54,6 +54,29 @@ pub fn read_mesh_file(path: &Path, scale: Option<f64>) -> anyhow::Result<pb::Mes
     Ok(pb::MeshFile { format: format as i32, data, scale })
 }
 
+/// Reads the vertices of a PLY file (ASCII or binary; faces ignored) as a
+/// point cloud in metres.
+pub fn read_ply_points(path: &Path) -> anyhow::Result<pb::PointCloud> {
+    use ply_rs::ply::Property;
+    let data = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let ply = ply_rs::parser::Parser::<ply_rs::ply::DefaultElement>::new()
+        .read_ply(&mut &data[..])
+        .map_err(|e| anyhow::anyhow!("{} is not a PLY file: {e}", path.display()))?;
+    let verts = ply.payload.get("vertex").with_context(|| format!("{} has no vertex element", path.display()))?;
+    let mut xyz = Vec::with_capacity(verts.len() * 3);
+    for (i, v) in verts.iter().enumerate() {
+        for k in ["x", "y", "z"] {
+            let c = match v.get(k) {
+                Some(Property::Float(f)) => *f as f64,
+                Some(Property::Double(d)) => *d,
+                _ => bail!("{}: vertex {i} has no float '{k}'", path.display()),
+            };
+            xyz.push(c);
+        }
+    }
+    Ok(pb::PointCloud { xyz })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

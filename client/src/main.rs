@@ -1,7 +1,9 @@
 //! `cairn`: the command-line client of the Cairn planner.
 
 use anyhow::Context;
-use cairn_client::files;
+use cairn_client::{files, render};
+use cairn_proto::v1::planner_client::PlannerClient;
+use tonic::transport::Channel;
 use cairn_proto::v1 as pb;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -30,6 +32,46 @@ enum Command {
     /// Stones of a site.
     #[command(subcommand)]
     Stone(StoneCmd),
+    /// The MARS gap of a site's structure: t*, the corridor, the gap volume
+    /// and the lower bound on stones.
+    Mars {
+        /// Site id.
+        site: String,
+        /// Structure version (default the latest).
+        #[arg(long)]
+        version: Option<u64>,
+        /// Draw the height map, gap, corridor and t* to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
+    /// Can the robot drive from its start to the target area now?
+    Path {
+        /// Site id.
+        site: String,
+        /// Structure version (default the latest).
+        #[arg(long)]
+        version: Option<u64>,
+        /// Draw the height map, the gap, t* and the path to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
+    /// Plan a deposition: ranked poses for the first stone that has one.
+    Plan {
+        /// Site id.
+        site: String,
+        /// Stone ids to try, in order (repeat the flag).
+        #[arg(long = "stone", required = true)]
+        stones: Vec<String>,
+        /// Seed of the Monte Carlo search.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Most poses to return.
+        #[arg(long, default_value_t = 10)]
+        max_results: u32,
+        /// Draw the ranked poses on the gap map to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
+    },
 }
 
 #[derive(Subcommand)]
@@ -104,13 +146,25 @@ enum StructureCmd {
 
 #[derive(Subcommand)]
 enum StoneCmd {
-    /// Register a stone from a full mesh (OBJ or PLY).
+    /// Register a stone from a full mesh (OBJ or PLY) or a partial scan.
     Add {
         /// Site id.
         site: String,
         /// Mesh file, .obj or .ply.
+        #[arg(long, required_unless_present = "scan", conflicts_with = "scan")]
+        mesh: Option<PathBuf>,
+        /// A partial scan: a PLY point cloud in metres.
         #[arg(long)]
-        mesh: PathBuf,
+        scan: Option<PathBuf>,
+        /// Ground plane of the scan, nx,ny,nz,offset (n . p = offset).
+        #[arg(long, default_value = "0,0,1,0", value_parser = parse_plane)]
+        ground: pb::Plane,
+        /// Sensor position of the scan, x,y,z.
+        #[arg(long, value_parser = parse_vec3)]
+        sensor: Option<pb::Vec3>,
+        /// Seed of the mesh samples.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
         /// Multiply coordinates by this (for files not in metres).
         #[arg(long)]
         scale: Option<f64>,
@@ -120,6 +174,14 @@ enum StoneCmd {
         /// Stone name.
         #[arg(long, default_value = "")]
         name: String,
+    },
+    /// Morphology distribution over a site's stones (paper Fig. 5).
+    Stats {
+        /// Site id.
+        site: String,
+        /// Draw histograms to this PNG.
+        #[arg(long)]
+        png: Option<PathBuf>,
     },
     /// List a site's stones.
     List {
@@ -148,6 +210,16 @@ fn parse_xy(s: &str) -> Result<(f64, f64), String> {
 fn parse_pose2d(s: &str) -> Result<pb::Pose2D, String> {
     let v = parse_floats(s, &[2, 3])?;
     Ok(pb::Pose2D { x: v[0], y: v[1], yaw: v.get(2).copied().unwrap_or(0.0) })
+}
+
+fn parse_plane(s: &str) -> Result<pb::Plane, String> {
+    let v = parse_floats(s, &[4])?;
+    Ok(pb::Plane { normal: Some(pb::Vec3 { x: v[0], y: v[1], z: v[2] }), offset: v[3] })
+}
+
+fn parse_vec3(s: &str) -> Result<pb::Vec3, String> {
+    let v = parse_floats(s, &[3])?;
+    Ok(pb::Vec3 { x: v[0], y: v[1], z: v[2] })
 }
 
 fn parse_rect(s: &str) -> Result<[f64; 4], String> {
@@ -182,6 +254,65 @@ fn show_stone(s: &pb::Stone) {
         e.z * 1e3,
         if s.placed { "  (placed)" } else { "" }
     );
+}
+
+async fn list_all_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced: bool) -> anyhow::Result<Vec<pb::Stone>> {
+    let mut token = String::new();
+    let mut all = Vec::new();
+    loop {
+        let req = pb::ListStonesRequest { site_id: site.to_string(), page_size: 500, page_token: token, unplaced_only: unplaced, include_meshes: false };
+        let r = c.list_stones(req).await.map_err(status_error)?.into_inner();
+        all.extend(r.stones);
+        if r.next_page_token.is_empty() {
+            return Ok(all);
+        }
+        token = r.next_page_token;
+    }
+}
+
+/// min, p10, median, p90, max.
+fn stats(v: &[f64]) -> [f64; 5] {
+    if v.is_empty() {
+        return [f64::NAN; 5];
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let q = |p: f64| s[((s.len() - 1) as f64 * p).round() as usize];
+    [s[0], q(0.1), q(0.5), q(0.9), s[s.len() - 1]]
+}
+
+fn show_plan(p: &pb::DepositionPlan) {
+    let sc = p.search.unwrap_or_default();
+    let fc = p.filter.unwrap_or_default();
+    let t = p.timings.unwrap_or_default();
+    if p.stone_id.is_empty() {
+        println!("plan {}: no valid pose for any of the {} stone(s) tried", p.id, p.attempts.len());
+    } else {
+        println!("plan {} for stone {} on structure v{} (seed {})", p.id, p.stone_id, p.structure_version, p.seed);
+    }
+    println!(
+        "  search   {} points, {} candidates, {} settled, {} valid  (above u {}, outside corridor {}, off map {}, unsettled {}, fell through {}, no contact {})",
+        sc.sample_points, sc.candidates, sc.settled, sc.valid, sc.rejected_above_mars, sc.rejected_outside_corridor, sc.rejected_off_map, sc.rejected_unsettled, sc.rejected_fell_through, sc.rejected_no_contact
+    );
+    println!(
+        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {}",
+        fc.input, fc.after_kinematics, fc.after_distance, fc.after_functionality, fc.after_mars, fc.after_dynamics
+    );
+    println!("  time     {:.0} ms total (search {:.0} ms, dynamics {:.0} ms) on {} thread(s)", t.total_ms, t.search_ms, t.dynamics_ms, p.threads);
+    for r in &p.poses {
+        let pos = r.pose.as_ref().and_then(|q| q.position).unwrap_or_default();
+        println!(
+            "  #{:<2} ({:.3}, {:.3}, {:.3})  score {:.2} mm  success {:.0}%  clearance {:.1} mm  to t* {:.3} m",
+            r.rank,
+            pos.x,
+            pos.y,
+            pos.z,
+            r.score * 1e3,
+            r.success_probability * 100.0,
+            r.mars_clearance * 1e3,
+            r.distance_to_target
+        );
+    }
 }
 
 fn status_error(e: tonic::Status) -> anyhow::Error {
@@ -257,32 +388,130 @@ async fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Stone(StoneCmd::Add { site, mesh, scale, density, name }) => {
-            let file = files::read_mesh_file(&mesh, scale)?;
-            let name = if name.is_empty() { mesh.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string() } else { name };
-            let req = pb::RegisterStoneRequest {
-                site_id: site,
-                name,
-                shape: Some(pb::register_stone_request::Shape::MeshFile(file)),
-                density,
-                seed: 0,
-                mesh_samples: None,
+        Command::Stone(StoneCmd::Add { site, mesh, scan, ground, sensor, seed, scale, density, name }) => {
+            let (shape, stem) = match (mesh, scan) {
+                (Some(mesh), _) => (pb::register_stone_request::Shape::MeshFile(files::read_mesh_file(&mesh, scale)?), mesh),
+                (None, Some(scan)) => {
+                    let points = files::read_ply_points(&scan)?;
+                    let s = pb::StoneScan { points: Some(points), ground: Some(ground), sensor_origin: sensor, noise_sigma: None };
+                    (pb::register_stone_request::Shape::Scan(s), scan)
+                }
+                (None, None) => unreachable!("clap requires --mesh or --scan"),
             };
+            let name = if name.is_empty() { stem.file_stem().and_then(|s| s.to_str()).unwrap_or_default().to_string() } else { name };
+            let req = pb::RegisterStoneRequest { site_id: site, name, shape: Some(shape), density, seed, mesh_samples: None };
             let s = c.register_stone(req).await.map_err(status_error)?.into_inner();
             if cli.json { print_json(&s)? } else { show_stone(&s) }
         }
-        Command::Stone(StoneCmd::List { site, unplaced }) => {
-            let mut token = String::new();
-            let mut all = Vec::new();
-            loop {
-                let req = pb::ListStonesRequest { site_id: site.clone(), page_size: 500, page_token: token, unplaced_only: unplaced, include_meshes: false };
-                let r = c.list_stones(req).await.map_err(status_error)?.into_inner();
-                all.extend(r.stones);
-                if r.next_page_token.is_empty() {
-                    break;
+        Command::Stone(StoneCmd::Stats { site, png }) => {
+            let all = list_all_stones(&mut c, &site, false).await?;
+            let morph: Vec<pb::Morphology> = all.iter().filter_map(|s| s.morphology).collect();
+            let series: Vec<(&str, Vec<f64>)> = vec![
+                ("elongation W/L", morph.iter().map(|m| m.elongation).collect()),
+                ("Riley sphericity", morph.iter().map(|m| m.riley_sphericity).collect()),
+                ("Wadell roundness", morph.iter().map(|m| m.wadell_roundness).collect()),
+                ("true sphericity", morph.iter().map(|m| m.true_sphericity).collect()),
+                ("mass (g)", all.iter().map(|s| s.mass * 1e3).collect()),
+            ];
+            if cli.json {
+                let obj: serde_json::Map<String, serde_json::Value> = series.iter().map(|(k, v)| (k.to_string(), serde_json::json!(stats(v)))).collect();
+                print_json(&obj)?;
+            } else {
+                println!("{} stone(s), {} with morphology", all.len(), morph.len());
+                println!("{:<18} {:>8} {:>8} {:>8} {:>8} {:>8}", "", "min", "p10", "median", "p90", "max");
+                for (k, v) in &series {
+                    let st = stats(v);
+                    println!("{k:<18} {:>8.3} {:>8.3} {:>8.3} {:>8.3} {:>8.3}", st[0], st[1], st[2], st[3], st[4]);
                 }
-                token = r.next_page_token;
             }
+            if let Some(p) = png {
+                let hist: Vec<(&str, Vec<f64>)> = series.into_iter().take(3).collect();
+                render::histograms(&p, &hist, 12)?;
+                if !cli.json {
+                    println!("wrote {}", p.display());
+                }
+            }
+        }
+        Command::Mars { site, version, png } => {
+            let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.clone(), structure_version: version, overrides: None }).await.map_err(status_error)?.into_inner();
+            if cli.json {
+                print_json(&gap)?
+            } else {
+                let t = gap.target.unwrap_or_default();
+                println!("site {} structure v{}: t* = ({:.3}, {:.3}) (cell {})", gap.site_id, gap.structure_version, t.x, t.y, gap.target_cell);
+                println!("  gap volume   {:.1} cm^3{}", gap.gap_volume * 1e6, if gap.empty { " (empty: nothing to build)" } else { "" });
+                println!("  stones       >= {:.1}  (mean stone {:.2} cm^3, packing {:.2})", gap.stone_lower_bound, gap.mean_stone_volume * 1e6, gap.packing_density);
+                println!("  corridor     {} cells, half-width {:.3} m; slope {:.3}", gap.corridor.as_ref().map_or(0, |c| c.cells.len()), gap.corridor.as_ref().map_or(0.0, |c| c.half_width), gap.slope);
+                println!("  targets      {} evaluated, {} pruned, {:.1} ms", gap.targets_evaluated, gap.targets_pruned, gap.elapsed_ms);
+            }
+            if let Some(p) = png {
+                let st = c.get_structure(pb::GetStructureRequest { site_id: site.clone(), version: Some(gap.structure_version) }).await.map_err(status_error)?.into_inner();
+                let s = c.get_site(pb::GetSiteRequest { site_id: site }).await.map_err(status_error)?.into_inner();
+                let hm = st.height_map.context("structure without height map")?;
+                render::site_picture(&p, &hm, &render::Overlays { gap: Some(&gap), start: s.start.as_ref(), ..Default::default() })?;
+                if !cli.json {
+                    println!("wrote {}", p.display());
+                }
+            }
+        }
+        Command::Path { site, version, png } => {
+            let nav = c
+                .check_navigability(pb::CheckNavigabilityRequest { site_id: site.clone(), structure_version: version, from: None })
+                .await
+                .map_err(status_error)?
+                .into_inner();
+            if cli.json {
+                print_json(&nav)?
+            } else {
+                let p = nav.path.clone().unwrap_or_default();
+                if nav.reachable {
+                    println!("reachable: a {:.3} m path of {} poses", p.length, p.poses.len());
+                } else {
+                    println!("not reachable: {}", nav.reason);
+                    let b = nav.blocked_at.unwrap_or_default();
+                    println!("  highest step {:.1} mm at ({:.3}, {:.3}); best partial path {:.3} m", nav.highest_step * 1e3, b.x, b.y, p.length);
+                }
+                println!("  {} of {} lattice poses navigable ({} headings), {:.1} ms", nav.navigable_poses, nav.lattice_poses, nav.headings, nav.elapsed_ms);
+            }
+            if let Some(png) = png {
+                let st = c.get_structure(pb::GetStructureRequest { site_id: site.clone(), version: Some(nav.structure_version) }).await.map_err(status_error)?.into_inner();
+                let s = c.get_site(pb::GetSiteRequest { site_id: site.clone() }).await.map_err(status_error)?.into_inner();
+                let gap = c
+                    .get_mars_gap(pb::GetMarsGapRequest { site_id: site, structure_version: Some(nav.structure_version), overrides: None })
+                    .await
+                    .map_err(status_error)?
+                    .into_inner();
+                let hm = st.height_map.context("structure without height map")?;
+                render::site_picture(&png, &hm, &render::Overlays { gap: Some(&gap), nav: Some(&nav), start: s.start.as_ref(), poses: &[] })?;
+                if !cli.json {
+                    println!("wrote {}", png.display());
+                }
+            }
+        }
+        Command::Plan { site, stones, seed, max_results, png } => {
+            let req = pb::PlanDepositionRequest { site_id: site.clone(), stone_ids: stones, overrides: None, seed, max_results, expected_structure_version: None };
+            let plan = c.plan_deposition(req).await.map_err(status_error)?.into_inner();
+            if cli.json {
+                print_json(&plan)?
+            } else {
+                show_plan(&plan);
+            }
+            if let Some(png) = png {
+                let gap = c
+                    .get_mars_gap(pb::GetMarsGapRequest { site_id: site.clone(), structure_version: Some(plan.structure_version), overrides: None })
+                    .await
+                    .map_err(status_error)?
+                    .into_inner();
+                let st = c.get_structure(pb::GetStructureRequest { site_id: site, version: Some(plan.structure_version) }).await.map_err(status_error)?.into_inner();
+                let hm = st.height_map.context("structure without height map")?;
+                render::site_picture(&png, &hm, &render::Overlays { gap: Some(&gap), poses: &plan.poses, ..Default::default() })?;
+                if !cli.json {
+                    println!("wrote {}", png.display());
+                }
+            }
+        }
+        Command::Stone(StoneCmd::List { site, unplaced }) => {
+            let all = list_all_stones(&mut c, &site, unplaced).await?;
             if cli.json {
                 print_json(&all)?
             } else {
