@@ -7,4 +7,5 @@
 #![warn(missing_docs)]
 
 pub mod geom;
+pub mod mars;
 pub mod model;

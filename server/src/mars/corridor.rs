@@ -1,0 +1,139 @@
+//! The corridor C(start, t) that restricted MARS works on.
+//!
+//! A corridor is the set of cells whose centres lie within `half_width` of a
+//! polyline, the centre line. The paper's corridor, and Cairn's default, is
+//! the straight segment from the robot's start to a target point t (the
+//! two-point polyline). A bent corridor plugs in through the same type: a
+//! path planner (for example the navigation A* of `crate::nav`, run on the
+//! terrain with the ramp's slope limit) returns a polyline, and
+//! [`Corridor::from_polyline`] turns it into the region; restricted MARS,
+//! the gap and the target search take any `Corridor` and do not care how it
+//! was bent. A bent corridor is not convex, so MARS on it uses geodesic
+//! distances inside it, which the stencil pass handles as is.
+
+use crate::geom::HeightMap;
+
+/// Cells within `half_width` of a centre line, on a height map's grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Corridor {
+    /// The centre line, world (x, y) in metres; a straight corridor has two
+    /// points.
+    pub centerline: Vec<(f64, f64)>,
+    /// Metres: the robot's half-width plus a margin.
+    pub half_width: f64,
+    /// Grid-shaped membership, `h.len()` flags.
+    pub mask: Vec<bool>,
+    /// The member cells' flat indices, ascending.
+    pub cells: Vec<u32>,
+}
+
+/// Distance from `p` to the segment `a`-`b`, metres.
+pub fn point_segment_distance(p: (f64, f64), a: (f64, f64), b: (f64, f64)) -> f64 {
+    let (dx, dy) = (b.0 - a.0, b.1 - a.1);
+    let len2 = dx * dx + dy * dy;
+    let t = if len2 > 0.0 { (((p.0 - a.0) * dx + (p.1 - a.1) * dy) / len2).clamp(0.0, 1.0) } else { 0.0 };
+    (p.0 - a.0 - t * dx).hypot(p.1 - a.1 - t * dy)
+}
+
+impl Corridor {
+    /// The straight corridor from `start` to `end`.
+    pub fn straight(h: &HeightMap, start: (f64, f64), end: (f64, f64), half_width: f64) -> Self {
+        Self::from_polyline(h, &[start, end], half_width)
+    }
+
+    /// The cells whose centres lie within `half_width` (inclusive, to 1e-12
+    /// m) of the polyline. One point gives a disc; no points an empty
+    /// corridor.
+    pub fn from_polyline(h: &HeightMap, polyline: &[(f64, f64)], half_width: f64) -> Self {
+        let mut mask = vec![false; h.len()];
+        let segments: Vec<((f64, f64), (f64, f64))> = match polyline {
+            [] => Vec::new(),
+            [p] => vec![(*p, *p)],
+            _ => polyline.windows(2).map(|w| (w[0], w[1])).collect(),
+        };
+        let (mut lo_x, mut lo_y, mut hi_x, mut hi_y) = (usize::MAX, usize::MAX, 0usize, 0usize);
+        let tol = half_width + 1e-12;
+        for &(a, b) in &segments {
+            let Some((x0, y0, x1, y1)) = cell_range(h, a.0.min(b.0) - tol, a.1.min(b.1) - tol, a.0.max(b.0) + tol, a.1.max(b.1) + tol) else {
+                continue;
+            };
+            for iy in y0..=y1 {
+                for ix in x0..=x1 {
+                    if point_segment_distance(h.cell_center(ix, iy), a, b) <= tol {
+                        mask[h.index(ix, iy)] = true;
+                    }
+                }
+            }
+            (lo_x, lo_y, hi_x, hi_y) = (lo_x.min(x0), lo_y.min(y0), hi_x.max(x1), hi_y.max(y1));
+        }
+        let mut cells = Vec::new();
+        if lo_x <= hi_x {
+            for iy in lo_y..=hi_y {
+                cells.extend((lo_x..=hi_x).map(|ix| h.index(ix, iy) as u32).filter(|&i| mask[i as usize]));
+            }
+        }
+        Self { centerline: polyline.to_vec(), half_width, mask, cells }
+    }
+
+    /// Distance from a world point to the centre line, metres (infinity for
+    /// an empty centre line). Filtering uses it to tell the corridor's sides
+    /// from its middle.
+    pub fn distance_to_centerline(&self, x: f64, y: f64) -> f64 {
+        match self.centerline.as_slice() {
+            [] => f64::INFINITY,
+            [p] => (x - p.0).hypot(y - p.1),
+            line => line.windows(2).map(|w| point_segment_distance((x, y), w[0], w[1])).fold(f64::INFINITY, f64::min),
+        }
+    }
+
+    /// True when the world point lies within the half-width of the centre
+    /// line (the continuous corridor, not its cells).
+    pub fn contains_point(&self, x: f64, y: f64) -> bool {
+        self.distance_to_centerline(x, y) <= self.half_width + 1e-12
+    }
+}
+
+/// The cell index box covering the world box, clipped to the map; `None`
+/// when they do not overlap.
+fn cell_range(h: &HeightMap, min_x: f64, min_y: f64, max_x: f64, max_y: f64) -> Option<(usize, usize, usize, usize)> {
+    let fx0 = ((min_x - h.origin_x) / h.cell).ceil().max(0.0);
+    let fy0 = ((min_y - h.origin_y) / h.cell).ceil().max(0.0);
+    let fx1 = ((max_x - h.origin_x) / h.cell).floor().min(h.nx as f64 - 1.0);
+    let fy1 = ((max_y - h.origin_y) / h.cell).floor().min(h.ny as f64 - 1.0);
+    if !(fx0 <= fx1 && fy0 <= fy1) {
+        return None;
+    }
+    Some((fx0 as usize, fy0 as usize, fx1 as usize, fy1 as usize))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_match_a_brute_force_distance_test() {
+        let mut h = HeightMap::flat(30, 20, 0.01, 0.0);
+        h.origin_x = -0.05;
+        for line in [vec![(0.0, 0.02), (0.2, 0.15)], vec![(0.0, 0.0), (0.1, 0.1), (0.2, 0.0)], vec![(0.1, 0.1)], vec![(-1.0, -1.0), (-0.5, -1.0)]] {
+            let c = Corridor::from_polyline(&h, &line, 0.035);
+            let expect: Vec<u32> = (0..h.len() as u32)
+                .filter(|&i| {
+                    let (ix, iy) = h.coords(i as usize);
+                    let (x, y) = h.cell_center(ix, iy);
+                    c.distance_to_centerline(x, y) <= 0.035 + 1e-12
+                })
+                .collect();
+            assert_eq!(c.cells, expect, "polyline {line:?}");
+            assert_eq!(c.mask.iter().filter(|&&m| m).count(), expect.len());
+        }
+    }
+
+    #[test]
+    fn straight_corridor_width_in_cells() {
+        let h = HeightMap::flat(40, 21, 0.01, 0.0);
+        let c = Corridor::straight(&h, (0.0, 0.1), (0.39, 0.1), 0.03);
+        // Rows 7..=13 (centre row 10 +- 3 cells), all 40 columns.
+        assert_eq!(c.cells.len(), 7 * 40);
+        assert!(c.contains_point(0.2, 0.129) && !c.contains_point(0.2, 0.131));
+    }
+}
