@@ -9,3 +9,4 @@
 pub mod geom;
 pub mod mars;
 pub mod model;
+pub mod nav;

@@ -1,0 +1,447 @@
+//! The navigation lattice and the A* search from the start pose to any pose
+//! over the target area.
+//!
+//! Lattice: the cell centres at every `stride`-th cell in x and y, times
+//! 4, 8 or 16 headings. The headings are the directions of the grid
+//! stencil's offsets (`mars::stencil::OFFSETS`): for 16, the axes, the
+//! diagonals and the knight directions (0, 26.6, 45, 63.4, 90 deg, ...),
+//! which are not evenly spaced but let every forward move end exactly on a
+//! lattice node. Moves: forward or backward by the heading's offset (1,
+//! sqrt 2 or sqrt 5 lattice steps), and rotation in place to the
+//! neighbouring heading on either side.
+//!
+//! A move is allowed when both poses pass [`super::pose_check`] and no wheel
+//! faces a step over the robot's `max_step_height` along it: each wheel's
+//! track, sampled every quarter cell, crosses from cell to cell, and the
+//! height difference between two consecutive cells is the step it faces (up
+//! or down: dropping into a hole is as bad as climbing out). This is what
+//! stops the robot at a 13 cm step even where both poses, taken alone, are
+//! fine; on a smooth ramp the steps are the ramp's rise per cell (0.36 cm
+//! per 1 cm cell at 20 deg), so cells should be small next to the step
+//! limit.
+//!
+//! Cost: metres driven plus `turn_cost` metres per radian turned. The
+//! heuristic, the Euclidean distance from a node's cell to the nearest
+//! target cell on the lattice, never over-estimates, so paths are shortest.
+//! Pose checks are cached per lattice node and only done for nodes the
+//! search touches.
+
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use super::pose::{PoseCheck, PoseChecker, PoseFailure};
+use crate::geom::HeightMap;
+use crate::mars::stencil::OFFSETS;
+use crate::model::{Pose2D, RobotModel};
+
+/// Options of the lattice search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavOptions {
+    /// Headings: 4, 8 or 16 (others round up to the next of these, at most
+    /// 16). Default 16: the 16-neighbour stencil's directions.
+    pub headings: usize,
+    /// Lattice spacing in cells, at least 1. Default 1: every cell centre.
+    pub stride: usize,
+    /// Cost of turning in place, metres per radian. Default 0.02 m/rad: a
+    /// quarter turn costs about 3 cm, enough to prefer straight paths
+    /// without detours to avoid turning.
+    pub turn_cost: f64,
+    /// Stop after this many expansions; `None` for no limit (the lattice
+    /// bounds the search anyway).
+    pub max_expansions: Option<usize>,
+}
+
+impl Default for NavOptions {
+    fn default() -> Self {
+        Self { headings: 16, stride: 1, turn_cost: 0.02, max_expansions: None }
+    }
+}
+
+/// The outcome of [`find_path`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavResult {
+    /// True when a pose over the target area was reached.
+    pub reachable: bool,
+    /// Lattice poses from the (snapped) start to the target; when not
+    /// reachable, to the reachable pose closest to the target.
+    pub path: Vec<Pose2D>,
+    /// Metres driven along `path` (turns in place add nothing).
+    pub length: f64,
+    /// Why not, in words; empty when reachable.
+    pub reason: String,
+    /// Reachable: the highest step a wheel climbs on the path. Not
+    /// reachable: the highest step a wheel faces on the straight way from
+    /// the closest reachable pose to the nearest target cell. Metres.
+    pub highest_step: f64,
+    /// Where that step is, or where the robot is blocked; world metres.
+    pub blocked_at: (f64, f64),
+    /// Navigable poses among those checked.
+    pub navigable_poses: usize,
+    /// Poses checked (the search checks only those it touches).
+    pub checked_poses: usize,
+    /// All poses of the lattice.
+    pub lattice_poses: usize,
+    /// Headings of the lattice.
+    pub headings: usize,
+    /// Nodes the search expanded.
+    pub expanded: usize,
+}
+
+/// The highest step any wheel of `robot` faces while the robot moves from
+/// pose `a` to pose `b` (position and yaw interpolated linearly, yaw the
+/// short way round), and where it is: world metres, the midpoint between
+/// the two cells. Infinity when a wheel leaves the map. See the module docs
+/// for what a step is.
+pub fn wheel_step(h: &HeightMap, robot: &RobotModel, a: &Pose2D, b: &Pose2D) -> (f64, (f64, f64)) {
+    let dyaw = angle_diff(b.yaw, a.yaw);
+    let reach = robot.wheel_contacts.iter().map(|p| p.norm()).fold(0.0, f64::max);
+    let travel = (b.x - a.x).hypot(b.y - a.y) + reach * dyaw.abs();
+    let n = (travel / (h.cell * 0.25)).ceil().max(1.0) as usize;
+    let mut best = (0.0, (a.x, a.y));
+    for w in &robot.wheel_contacts {
+        let mut prev: Option<(usize, usize)> = None;
+        for t in 0..=n {
+            let f = t as f64 / n as f64;
+            let pose = Pose2D { x: a.x + f * (b.x - a.x), y: a.y + f * (b.y - a.y), yaw: a.yaw + f * dyaw };
+            let (x, y) = PoseChecker::to_world(&pose, w.x, w.y);
+            let Some(c) = h.cell_of(x, y) else {
+                return (f64::INFINITY, (x, y));
+            };
+            if let Some(p) = prev.filter(|&p| p != c) {
+                let step = (h.at(c.0, c.1) - h.at(p.0, p.1)).abs();
+                if step > best.0 {
+                    let (c0, c1) = (h.cell_center(p.0, p.1), h.cell_center(c.0, c.1));
+                    best = (step, ((c0.0 + c1.0) * 0.5, (c0.1 + c1.1) * 0.5));
+                }
+            }
+            prev = Some(c);
+        }
+    }
+    best
+}
+
+/// `a - b` wrapped to (-pi, pi].
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI { d - std::f64::consts::TAU } else { d }
+}
+
+const UNKNOWN: u8 = 0;
+const GOOD: u8 = 1;
+const BAD: u8 = 2;
+
+/// The (x, y, yaw) lattice with its pose cache.
+struct Lattice<'a> {
+    h: &'a HeightMap,
+    checker: PoseChecker,
+    stride: usize,
+    k: usize,
+    lx: usize,
+    ly: usize,
+    dirs: Vec<(i32, i32)>,
+    yaws: Vec<f64>,
+    cache: Vec<u8>,
+    checked: usize,
+    navigable: usize,
+}
+
+impl<'a> Lattice<'a> {
+    fn new(h: &'a HeightMap, robot: &RobotModel, opts: &NavOptions) -> Self {
+        let k = match opts.headings {
+            0..=4 => 4,
+            5..=8 => 8,
+            _ => 16,
+        };
+        let stride = opts.stride.max(1);
+        let dirs: Vec<(i32, i32)> = (0..k).map(|i| OFFSETS[i * (16 / k)]).collect();
+        let yaws = dirs.iter().map(|&(dx, dy)| (dy as f64).atan2(dx as f64)).collect();
+        let (lx, ly) = ((h.nx.max(1) - 1) / stride + 1, (h.ny.max(1) - 1) / stride + 1);
+        Self { h, checker: PoseChecker::new(robot, h.cell), stride, k, lx, ly, dirs, yaws, cache: vec![UNKNOWN; lx * ly * k], checked: 0, navigable: 0 }
+    }
+
+    fn len(&self) -> usize {
+        self.cache.len()
+    }
+
+    fn node(&self, i: usize, j: usize, k: usize) -> usize {
+        (j * self.lx + i) * self.k + k
+    }
+
+    fn decode(&self, id: usize) -> (usize, usize, usize) {
+        let (cell, k) = (id / self.k, id % self.k);
+        (cell % self.lx, cell / self.lx, k)
+    }
+
+    fn xy(&self, i: usize, j: usize) -> (f64, f64) {
+        self.h.cell_center(i * self.stride, j * self.stride)
+    }
+
+    fn pose(&self, id: usize) -> Pose2D {
+        let (i, j, k) = self.decode(id);
+        let (x, y) = self.xy(i, j);
+        Pose2D { x, y, yaw: self.yaws[k] }
+    }
+
+    fn check(&self, id: usize) -> PoseCheck {
+        self.checker.check(self.h, &self.pose(id))
+    }
+
+    fn navigable(&mut self, id: usize) -> bool {
+        if self.cache[id] == UNKNOWN {
+            let ok = self.check(id).navigable;
+            self.cache[id] = if ok { GOOD } else { BAD };
+            self.checked += 1;
+            self.navigable += usize::from(ok);
+        }
+        self.cache[id] == GOOD
+    }
+
+    /// The node one move forward (`sign = 1`) or backward (`-1`).
+    fn translate(&self, id: usize, sign: i32) -> Option<usize> {
+        let (i, j, k) = self.decode(id);
+        let (dx, dy) = self.dirs[k];
+        let (ni, nj) = (i as i64 + (sign * dx) as i64, j as i64 + (sign * dy) as i64);
+        (ni >= 0 && nj >= 0 && (ni as usize) < self.lx && (nj as usize) < self.ly).then(|| self.node(ni as usize, nj as usize, k))
+    }
+
+    fn rotate(&self, id: usize, d: usize) -> usize {
+        let (i, j, k) = self.decode(id);
+        self.node(i, j, (k + d) % self.k)
+    }
+
+    /// The heading nearest `yaw`.
+    fn heading_of(&self, yaw: f64) -> usize {
+        (0..self.k).min_by(|&a, &b| angle_diff(self.yaws[a], yaw).abs().total_cmp(&angle_diff(self.yaws[b], yaw).abs())).unwrap_or(0)
+    }
+}
+
+/// Searches a path for `robot` on `h` from `start` (snapped to the nearest
+/// lattice node and heading) to any navigable pose whose cell is one of
+/// `goal_cells` (flat indices; with a stride over 1 only cells on the
+/// lattice count). See the module docs.
+pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &[usize], opts: &NavOptions) -> NavResult {
+    let mut lat = Lattice::new(h, robot, opts);
+    let mut res = NavResult {
+        reachable: false,
+        path: Vec::new(),
+        length: 0.0,
+        reason: String::new(),
+        highest_step: 0.0,
+        blocked_at: (start.x, start.y),
+        navigable_poses: 0,
+        checked_poses: 0,
+        lattice_poses: lat.len(),
+        headings: lat.k,
+        expanded: 0,
+    };
+    let mut goal = vec![false; lat.lx * lat.ly];
+    let mut goal_pts = Vec::new();
+    for &c in goal_cells.iter().filter(|&&c| c < h.len()) {
+        let (ix, iy) = h.coords(c);
+        if ix % lat.stride == 0 && iy % lat.stride == 0 {
+            let (i, j) = (ix / lat.stride, iy / lat.stride);
+            if !goal[j * lat.lx + i] {
+                goal[j * lat.lx + i] = true;
+                goal_pts.push(lat.xy(i, j));
+            }
+        }
+    }
+    let Some((sx, sy)) = h.cell_of(start.x, start.y) else {
+        res.reason = format!("the start ({:.3}, {:.3}) is off the map", start.x, start.y);
+        return res;
+    };
+    if goal_pts.is_empty() {
+        res.reason = "no target cell lies on the navigation lattice".into();
+        return res;
+    }
+    let round = |v: usize, n: usize| (((v as f64) / lat.stride as f64).round() as usize).min(n - 1);
+    let start_id = lat.node(round(sx, lat.lx), round(sy, lat.ly), lat.heading_of(start.yaw));
+    let nearest = |p: (f64, f64)| goal_pts.iter().map(|g| (g.0 - p.0).hypot(g.1 - p.1)).fold(f64::INFINITY, f64::min);
+    let mut heur = vec![f64::NAN; lat.lx * lat.ly];
+
+    if !lat.navigable(start_id) {
+        let p = lat.pose(start_id);
+        let why = lat.check(start_id).reason.map(|r| r.to_string()).unwrap_or_default();
+        res.reason = format!("the start pose ({:.3}, {:.3}, yaw {:.0} deg) is not navigable: {why}", p.x, p.y, p.yaw.to_degrees());
+        res.blocked_at = (p.x, p.y);
+        res.path = vec![p];
+        res.navigable_poses = lat.navigable;
+        res.checked_poses = lat.checked;
+        return res;
+    }
+
+    let n = lat.len();
+    let mut g = vec![f64::INFINITY; n];
+    let mut parent = vec![u32::MAX; n];
+    let mut closed = vec![false; n];
+    let mut heap = BinaryHeap::new();
+    g[start_id] = 0.0;
+    heap.push(Reverse((0u64, start_id)));
+    let mut found = None;
+    let mut stopped = false;
+    let cell = h.cell * lat.stride as f64;
+    let yaws = lat.yaws.clone();
+    let turn = |a: usize, b: usize| opts.turn_cost * angle_diff(yaws[b], yaws[a]).abs();
+    while let Some(Reverse((_, id))) = heap.pop() {
+        if closed[id] {
+            continue;
+        }
+        closed[id] = true;
+        res.expanded += 1;
+        if goal[id / lat.k] {
+            found = Some(id);
+            break;
+        }
+        if opts.max_expansions.is_some_and(|m| res.expanded >= m) {
+            stopped = true;
+            break;
+        }
+        let k = id % lat.k;
+        let (dx, dy) = lat.dirs[k];
+        let step_len = cell * ((dx * dx + dy * dy) as f64).sqrt();
+        let moves = [
+            (lat.translate(id, 1), step_len),
+            (lat.translate(id, -1), step_len),
+            (Some(lat.rotate(id, 1)), turn(k, (k + 1) % lat.k)),
+            (Some(lat.rotate(id, lat.k - 1)), turn(k, (k + lat.k - 1) % lat.k)),
+        ];
+        for (nb, cost) in moves {
+            let Some(nb) = nb else { continue };
+            let tentative = g[id] + cost;
+            if closed[nb] || tentative >= g[nb] || !lat.navigable(nb) {
+                continue;
+            }
+            if wheel_step(h, robot, &lat.pose(id), &lat.pose(nb)).0 > robot.max_step_height + 1e-12 {
+                continue;
+            }
+            g[nb] = tentative;
+            parent[nb] = id as u32;
+            let hc = nb / lat.k;
+            if heur[hc].is_nan() {
+                heur[hc] = nearest(lat.pose(nb).xy());
+            }
+            heap.push(Reverse(((tentative + heur[hc]).to_bits(), nb)));
+        }
+    }
+    res.navigable_poses = lat.navigable;
+    res.checked_poses = lat.checked;
+
+    let trace = |end: usize| {
+        let mut ids = vec![end];
+        while parent[*ids.last().unwrap()] != u32::MAX {
+            ids.push(parent[*ids.last().unwrap()] as usize);
+        }
+        ids.reverse();
+        ids
+    };
+    if let Some(end) = found {
+        let ids = trace(end);
+        res.reachable = true;
+        res.path = ids.iter().map(|&i| lat.pose(i)).collect();
+        res.blocked_at = (res.path[0].x, res.path[0].y);
+        for w in res.path.windows(2) {
+            res.length += (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+            let (s, at) = wheel_step(h, robot, &w[0], &w[1]);
+            if s > res.highest_step {
+                (res.highest_step, res.blocked_at) = (s, at);
+            }
+        }
+        return res;
+    }
+
+    // Not reachable: the closest pose the search reached, and why it can
+    // get no closer.
+    let best = (0..n)
+        .filter(|&i| closed[i])
+        .map(|i| (nearest(lat.pose(i).xy()), g[i], i))
+        .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)))
+        .map(|t| t.2)
+        .unwrap_or(start_id);
+    let ids = trace(best);
+    res.path = ids.iter().map(|&i| lat.pose(i)).collect();
+    res.length = res.path.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum();
+    let bp = lat.pose(best);
+    let target = goal_pts.iter().copied().min_by(|a, b| (a.0 - bp.x).hypot(a.1 - bp.y).total_cmp(&(b.0 - bp.x).hypot(b.1 - bp.y))).unwrap_or((bp.x, bp.y));
+    let dir = (target.1 - bp.y).atan2(target.0 - bp.x);
+    let (sweep, sweep_at) = wheel_step(h, robot, &Pose2D { yaw: dir, ..bp }, &Pose2D { x: target.0, y: target.1, yaw: dir });
+    res.highest_step = sweep;
+    res.blocked_at = sweep_at;
+
+    let primary = if let Some(why) = goal_failures(&mut lat, &goal) {
+        why
+    } else if sweep > robot.max_step_height + 1e-12 {
+        format!("highest step {:.3} m at ({:.3}, {:.3}) exceeds max step {:.3} m", sweep, sweep_at.0, sweep_at.1, robot.max_step_height)
+    } else {
+        let (why, at) = next_move_failure(&mut lat, best, dir, robot);
+        res.blocked_at = at;
+        why
+    };
+    let stop = if stopped { format!("the search stopped after {} expansions; ", res.expanded) } else { String::new() };
+    res.reason = format!(
+        "{stop}{primary}; the closest reachable pose ({:.3}, {:.3}, yaw {:.0} deg) is {:.3} m from the target",
+        bp.x,
+        bp.y,
+        bp.yaw.to_degrees(),
+        (target.0 - bp.x).hypot(target.1 - bp.y)
+    );
+    res.navigable_poses = lat.navigable;
+    res.checked_poses = lat.checked;
+    res
+}
+
+/// `Some(reason)` when no pose over the target is navigable, with counts
+/// of what fails.
+fn goal_failures(lat: &mut Lattice<'_>, goal: &[bool]) -> Option<String> {
+    let ids: Vec<usize> = (0..lat.len()).filter(|&i| goal[i / lat.k]).collect();
+    if ids.iter().any(|&i| lat.navigable(i)) {
+        return None;
+    }
+    let mut counts = [0usize; 5];
+    for &i in &ids {
+        counts[match lat.check(i).reason {
+            Some(PoseFailure::Pitch { .. }) => 0,
+            Some(PoseFailure::Roll { .. }) => 1,
+            Some(PoseFailure::Clearance { .. }) => 2,
+            Some(PoseFailure::OffMap) => 3,
+            _ => 4,
+        }] += 1;
+    }
+    let names = ["exceed max pitch", "exceed max roll", "touch the terrain", "leave the map", "have degenerate wheels"];
+    let parts: Vec<String> = counts.iter().zip(names).filter(|(c, _)| **c > 0).map(|(c, n)| format!("{c} {n}")).collect();
+    Some(format!("no pose over the target is navigable ({} poses: {})", ids.len(), parts.join(", ")))
+}
+
+/// What stops the robot at node `best` from moving one lattice step along
+/// the heading nearest `dir`, and where.
+fn next_move_failure(lat: &mut Lattice<'_>, best: usize, dir: f64, robot: &RobotModel) -> (String, (f64, f64)) {
+    let (i, j, _) = lat.decode(best);
+    let turned = lat.node(i, j, lat.heading_of(dir));
+    let tp = lat.pose(turned);
+    if !lat.navigable(turned) {
+        let why = lat.check(turned).reason.map(|r| r.to_string()).unwrap_or_default();
+        return (format!("turning towards the target at ({:.3}, {:.3}) fails: {why}", tp.x, tp.y), (tp.x, tp.y));
+    }
+    let Some(next) = lat.translate(turned, 1) else {
+        return ("the lattice ends towards the target".into(), (tp.x, tp.y));
+    };
+    let np = lat.pose(next);
+    if !lat.navigable(next) {
+        let why = lat.check(next).reason.map(|r| r.to_string()).unwrap_or_default();
+        return (format!("the next pose towards the target ({:.3}, {:.3}, yaw {:.0} deg) fails: {why}", np.x, np.y, np.yaw.to_degrees()), (np.x, np.y));
+    }
+    let (step, at) = wheel_step(lat.h, robot, &tp, &np);
+    if step > robot.max_step_height + 1e-12 {
+        return (format!("highest step {:.3} m at ({:.3}, {:.3}) exceeds max step {:.3} m", step, at.0, at.1, robot.max_step_height), at);
+    }
+    (format!("turning in place towards the target at ({:.3}, {:.3}) is blocked", tp.x, tp.y), (tp.x, tp.y))
+}
+
+trait Xy {
+    fn xy(&self) -> (f64, f64);
+}
+
+impl Xy for Pose2D {
+    fn xy(&self) -> (f64, f64) {
+        (self.x, self.y)
+    }
+}

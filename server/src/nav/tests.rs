@@ -1,0 +1,210 @@
+//! Analytic navigability cases.
+//!
+//! What "correctly" means for gaps narrower than the footprint: wheels are
+//! point contacts (the robot model has no wheel radius), and the body's
+//! underside only fails where terrain rises into it, so a trench never
+//! touches the body. A trench running between the left and right wheel
+//! tracks is straddled: reachable. A trench across the path, however
+//! narrow next to the footprint or the wheel base, is entered by every
+//! wheel in turn: it is passable exactly when its depth is within the step
+//! limit (and the tilt it causes within pitch and roll).
+
+use super::*;
+use crate::geom::HeightMap;
+use crate::model::{Pose2D, RobotModel};
+
+const CELL: f64 = 0.01;
+
+/// A 1 cm map `nx` by 40 cells (0.4 m wide) with heights `f(x, y)`; the
+/// target is every cell with x >= `target_x`.
+fn site(nx: usize, target_x: f64, f: impl FnMut(f64, f64) -> f64) -> (HeightMap, Vec<usize>) {
+    let h = HeightMap::from_fn(nx, 40, CELL, f);
+    let targets = (0..h.len()).filter(|&i| h.cell_center(h.coords(i).0, 0).0 >= target_x - 1e-9).collect();
+    (h, targets)
+}
+
+fn start() -> Pose2D {
+    Pose2D { x: 0.15, y: 0.2, yaw: 0.0 }
+}
+
+fn run(h: &HeightMap, targets: &[usize]) -> NavResult {
+    find_path(h, &RobotModel::default(), start(), targets, &NavOptions::default())
+}
+
+/// Every pose of a path is navigable and every move within the step limit.
+fn assert_valid_path(h: &HeightMap, r: &NavResult) {
+    let robot = RobotModel::default();
+    for p in &r.path {
+        let c = pose_check(h, &robot, *p);
+        assert!(c.navigable, "path pose {p:?}: {:?}", c.reason);
+    }
+    for w in r.path.windows(2) {
+        assert!(wheel_step(h, &robot, &w[0], &w[1]).0 <= robot.max_step_height + 1e-12);
+    }
+}
+
+#[test]
+fn pose_check_on_flat_and_tilted_planes() {
+    let robot = RobotModel::default();
+    let flat = HeightMap::flat(60, 60, CELL, 0.05);
+    let c = pose_check(&flat, &robot, Pose2D { x: 0.3, y: 0.3, yaw: 0.7 });
+    assert!(c.navigable && c.reason.is_none());
+    assert!((c.z - 0.05).abs() < 1e-12 && c.pitch.abs() < 1e-12 && c.roll.abs() < 1e-12);
+    assert!((c.min_clearance - robot.ground_clearance).abs() < 1e-12);
+
+    let t = 10f64.to_radians().tan();
+    let tilted = HeightMap::from_fn(60, 60, CELL, |x, _| 0.1 + t * x);
+    let ahead = pose_check(&tilted, &robot, Pose2D { x: 0.3, y: 0.3, yaw: 0.0 });
+    assert!((ahead.pitch.to_degrees() - 10.0).abs() < 1e-9 && ahead.roll.abs() < 1e-12 && ahead.navigable);
+    let side = pose_check(&tilted, &robot, Pose2D { x: 0.3, y: 0.3, yaw: std::f64::consts::FRAC_PI_2 });
+    assert!(side.pitch.abs() < 1e-9 && (side.roll.to_degrees() + 10.0).abs() < 1e-9 && side.navigable);
+
+    let steep = HeightMap::from_fn(60, 60, CELL, |x, _| 25f64.to_radians().tan() * x);
+    assert!(matches!(pose_check(&steep, &robot, Pose2D { x: 0.3, y: 0.3, yaw: 0.0 }).reason, Some(PoseFailure::Pitch { .. })));
+    assert!(matches!(pose_check(&steep, &robot, Pose2D { x: 0.3, y: 0.3, yaw: std::f64::consts::FRAC_PI_2 }).reason, Some(PoseFailure::Roll { .. })));
+    assert_eq!(pose_check(&flat, &robot, Pose2D { x: 0.05, y: 0.3, yaw: 0.0 }).reason, Some(PoseFailure::OffMap));
+
+    // A 3 cm bump under the belly, between the wheels: 0.5 cm into the body.
+    let bump = HeightMap::from_fn(60, 60, CELL, |x, y| if (x - 0.3).abs() < 0.025 && (y - 0.3).abs() < 0.025 { 0.03 } else { 0.0 });
+    let b = pose_check(&bump, &robot, Pose2D { x: 0.3, y: 0.3, yaw: 0.0 });
+    match b.reason {
+        Some(PoseFailure::Clearance { clearance, at }) => {
+            assert!((clearance + 0.005).abs() < 1e-12 && (at.0 - 0.3).abs() < 0.03 && (at.1 - 0.3).abs() < 0.03);
+        }
+        other => panic!("{other:?}"),
+    }
+
+    let two = RobotModel { wheel_contacts: robot.wheel_contacts[..2].to_vec(), ..robot.clone() };
+    assert_eq!(pose_check(&flat, &two, Pose2D { x: 0.3, y: 0.3, yaw: 0.0 }).reason, Some(PoseFailure::DegenerateWheels));
+}
+
+#[test]
+fn wheel_step_sees_a_one_cell_step() {
+    let robot = RobotModel::default();
+    let h = HeightMap::from_fn(80, 40, CELL, |x, _| if x > 0.405 { 0.13 } else { 0.0 });
+    let a = Pose2D { x: 0.30, y: 0.2, yaw: 0.0 };
+    let b = Pose2D { x: 0.32, y: 0.2, yaw: 0.0 };
+    let (s, at) = wheel_step(&h, &robot, &a, &b);
+    assert!((s - 0.13).abs() < 1e-12 && (at.0 - 0.405).abs() < 1e-9, "{s} at {at:?}");
+    let c = Pose2D { x: 0.28, y: 0.2, yaw: 0.0 };
+    assert_eq!(wheel_step(&h, &robot, &c, &a).0, 0.0);
+}
+
+#[test]
+fn flat_ground_is_reachable_along_the_straight_line() {
+    let (h, targets) = site(100, 0.85, |_, _| 0.02);
+    let r = run(&h, &targets);
+    assert!(r.reachable, "{}", r.reason);
+    assert!(r.reason.is_empty() && r.highest_step == 0.0);
+    assert!((r.length - 0.70).abs() < 1e-9, "length {}", r.length);
+    assert_eq!(r.path.first().map(|p| (p.x, p.y)), Some((0.15, 0.2)));
+    assert_eq!(r.headings, 16);
+    assert_eq!(r.lattice_poses, 100 * 40 * 16);
+    assert!(r.navigable_poses <= r.checked_poses && r.checked_poses < r.lattice_poses);
+    assert_valid_path(&h, &r);
+}
+
+#[test]
+fn a_13_cm_step_is_not_reachable() {
+    let (h, targets) = site(100, 0.85, |x, _| if x > 0.505 { 0.13 } else { 0.0 });
+    let robot = RobotModel::default();
+    // Both sides alone are fine: the step is what blocks.
+    assert!(pose_check(&h, &robot, Pose2D { x: 0.3, y: 0.2, yaw: 0.0 }).navigable);
+    assert!(pose_check(&h, &robot, Pose2D { x: 0.8, y: 0.2, yaw: 0.0 }).navigable);
+    let r = run(&h, &targets);
+    assert!(!r.reachable);
+    assert!(r.reason.contains("highest step 0.130 m") && r.reason.contains("exceeds max step 0.020 m"), "{}", r.reason);
+    assert!((r.highest_step - 0.13).abs() < 1e-12 && (r.blocked_at.0 - 0.505).abs() < 1e-9);
+    let last = r.path.last().unwrap();
+    assert!(last.x < 0.505 - 0.09, "the best partial pose stays below the step: {last:?}");
+    assert_valid_path(&h, &r);
+}
+
+#[test]
+fn a_step_under_the_limit_is_reachable() {
+    let (h, targets) = site(100, 0.85, |x, _| if x > 0.505 { 0.015 } else { 0.0 });
+    let r = run(&h, &targets);
+    assert!(r.reachable, "{}", r.reason);
+    assert!((r.highest_step - 0.015).abs() < 1e-12);
+    assert_valid_path(&h, &r);
+}
+
+/// Flat to x = 0.35, then a ramp at `deg` up to 13 cm, then a plateau.
+fn ramp(deg: f64) -> (HeightMap, Vec<usize>) {
+    let t = deg.to_radians().tan();
+    site(120, 1.0, move |x, _| (t * (x - 0.35)).clamp(0.0, 0.13))
+}
+
+#[test]
+fn a_ramp_under_the_slope_limit_is_reachable() {
+    let (h, targets) = ramp(15.0);
+    let r = run(&h, &targets);
+    assert!(r.reachable, "{}", r.reason);
+    let robot = RobotModel::default();
+    let pitch = r.path.iter().map(|p| pose_check(&h, &robot, *p).pitch.abs()).fold(0.0, f64::max);
+    assert!(pitch.to_degrees() > 14.0 && pitch.to_degrees() < 15.0 + 1e-6, "max pitch {}", pitch.to_degrees());
+    assert_valid_path(&h, &r);
+}
+
+#[test]
+fn a_ramp_over_the_slope_limit_is_not_reachable() {
+    let (h, targets) = ramp(25.0);
+    let r = run(&h, &targets);
+    assert!(!r.reachable);
+    assert!(r.reason.contains("max pitch") || r.reason.contains("max roll"), "{}", r.reason);
+    assert!(r.highest_step < 0.02, "no step blocks, the tilt does: {}", r.highest_step);
+    assert_valid_path(&h, &r);
+}
+
+#[test]
+fn a_trench_between_the_wheel_tracks_is_straddled() {
+    // 6 cm wide, 10 cm deep, along the path; wheels run at y = 0.2 +- 0.07.
+    let (h, targets) = site(100, 0.85, |_, y| if (y - 0.2).abs() < 0.03 { -0.10 } else { 0.0 });
+    let r = run(&h, &targets);
+    assert!(r.reachable, "{}", r.reason);
+    assert!(r.path.iter().all(|p| (p.y - 0.2).abs() < 1e-9 && p.yaw == 0.0), "drives straight over it");
+    assert_valid_path(&h, &r);
+}
+
+#[test]
+fn a_trench_across_the_path_is_entered_by_every_wheel() {
+    // 6 cm wide, narrower than the 18 cm wheel base and the 24 cm body.
+    let deep = site(100, 0.85, |x, _| if (x - 0.5).abs() < 0.03 { -0.10 } else { 0.0 });
+    let r = run(&deep.0, &deep.1);
+    assert!(!r.reachable);
+    assert!(r.reason.contains("highest step 0.100 m"), "{}", r.reason);
+    let shallow = site(100, 0.85, |x, _| if (x - 0.5).abs() < 0.03 { -0.015 } else { 0.0 });
+    let r = run(&shallow.0, &shallow.1);
+    assert!(r.reachable, "{}", r.reason);
+    assert_valid_path(&shallow.0, &r);
+}
+
+#[test]
+fn target_poses_that_all_fail_are_named() {
+    // The target sits on a 30 deg slope: no pose there is within the limits.
+    let t = 30f64.to_radians().tan();
+    let (h, targets) = site(100, 0.75, move |x, y| if x >= 0.6 { t * (y - 0.2) } else { 0.0 });
+    let r = run(&h, &targets);
+    assert!(!r.reachable);
+    assert!(r.reason.starts_with("no pose over the target is navigable"), "{}", r.reason);
+}
+
+#[test]
+fn start_off_the_map_or_unnavigable() {
+    let (h, targets) = site(100, 0.85, |_, _| 0.0);
+    let r = find_path(&h, &RobotModel::default(), Pose2D { x: -1.0, y: 0.2, yaw: 0.0 }, &targets, &NavOptions::default());
+    assert!(!r.reachable && r.reason.contains("off the map"));
+    let r = find_path(&h, &RobotModel::default(), Pose2D { x: 0.02, y: 0.2, yaw: 0.0 }, &targets, &NavOptions::default());
+    assert!(!r.reachable && r.reason.contains("not navigable"), "{}", r.reason);
+}
+
+#[test]
+fn diagonal_path_on_a_larger_map_with_eight_headings() {
+    let h = HeightMap::flat(128, 128, CELL, 0.0);
+    let goal: Vec<usize> = vec![h.index(100, 100)];
+    let s = Pose2D { x: 0.2, y: 0.2, yaw: std::f64::consts::FRAC_PI_4 };
+    let r = find_path(&h, &RobotModel::default(), s, &goal, &NavOptions { headings: 8, ..NavOptions::default() });
+    assert!(r.reachable && r.headings == 8);
+    assert!((r.length - 0.8 * 2f64.sqrt()).abs() < 1e-9, "{}", r.length);
+    assert_valid_path(&h, &r);
+}
