@@ -11,6 +11,7 @@
 //! was bent. A bent corridor is not convex, so MARS on it uses geodesic
 //! distances inside it, which the stencil pass handles as is.
 
+use super::dijkstra::Window;
 use crate::geom::HeightMap;
 
 /// Cells within `half_width` of a centre line, on a height map's grid.
@@ -45,34 +46,12 @@ impl Corridor {
     /// m) of the polyline. One point gives a disc; no points an empty
     /// corridor.
     pub fn from_polyline(h: &HeightMap, polyline: &[(f64, f64)], half_width: f64) -> Self {
+        let win = Window::from_polyline(h, polyline, half_width);
         let mut mask = vec![false; h.len()];
-        let segments: Vec<((f64, f64), (f64, f64))> = match polyline {
-            [] => Vec::new(),
-            [p] => vec![(*p, *p)],
-            _ => polyline.windows(2).map(|w| (w[0], w[1])).collect(),
-        };
-        let (mut lo_x, mut lo_y, mut hi_x, mut hi_y) = (usize::MAX, usize::MAX, 0usize, 0usize);
-        let tol = half_width + 1e-12;
-        for &(a, b) in &segments {
-            let Some((x0, y0, x1, y1)) = cell_range(h, a.0.min(b.0) - tol, a.1.min(b.1) - tol, a.0.max(b.0) + tol, a.1.max(b.1) + tol) else {
-                continue;
-            };
-            for iy in y0..=y1 {
-                for ix in x0..=x1 {
-                    if point_segment_distance(h.cell_center(ix, iy), a, b) <= tol {
-                        mask[h.index(ix, iy)] = true;
-                    }
-                }
-            }
-            (lo_x, lo_y, hi_x, hi_y) = (lo_x.min(x0), lo_y.min(y0), hi_x.max(x1), hi_y.max(y1));
+        for &g in &win.global {
+            mask[g as usize] = true;
         }
-        let mut cells = Vec::new();
-        if lo_x <= hi_x {
-            for iy in lo_y..=hi_y {
-                cells.extend((lo_x..=hi_x).map(|ix| h.index(ix, iy) as u32).filter(|&i| mask[i as usize]));
-            }
-        }
-        Self { centerline: polyline.to_vec(), half_width, mask, cells }
+        Self { centerline: polyline.to_vec(), half_width, mask, cells: win.global }
     }
 
     /// Distance from a world point to the centre line, metres (infinity for
@@ -91,19 +70,6 @@ impl Corridor {
     pub fn contains_point(&self, x: f64, y: f64) -> bool {
         self.distance_to_centerline(x, y) <= self.half_width + 1e-12
     }
-}
-
-/// The cell index box covering the world box, clipped to the map; `None`
-/// when they do not overlap.
-fn cell_range(h: &HeightMap, min_x: f64, min_y: f64, max_x: f64, max_y: f64) -> Option<(usize, usize, usize, usize)> {
-    let fx0 = ((min_x - h.origin_x) / h.cell).ceil().max(0.0);
-    let fy0 = ((min_y - h.origin_y) / h.cell).ceil().max(0.0);
-    let fx1 = ((max_x - h.origin_x) / h.cell).floor().min(h.nx as f64 - 1.0);
-    let fy1 = ((max_y - h.origin_y) / h.cell).floor().min(h.ny as f64 - 1.0);
-    if !(fx0 <= fx1 && fy0 <= fy1) {
-        return None;
-    }
-    Some((fx0 as usize, fy0 as usize, fx1 as usize, fy1 as usize))
 }
 
 #[cfg(test)]

@@ -7,12 +7,277 @@
 //! Dijkstra's shortest paths: the result is
 //! `u(x) = max_y [h(y) - s * d_stencil(x, y)]`, with `d_stencil` the graph
 //! shortest path inside the region. O(N log N) for N region cells.
+//!
+//! The pass runs on a [`Window`]: the region's bounding box padded by two
+//! cells of "outside", so that neighbour lookups are plain index offsets
+//! with no bounds tests, and so that a corridor costs memory in proportion
+//! to its box, not to the whole map.
 
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 
-use super::stencil::{Grid, edge_length};
+use super::corridor::point_segment_distance;
+use super::stencil::{OFFSETS, edge_length, side_cells};
 use crate::geom::HeightMap;
+
+/// Padding around a window's box: the stencil reaches two cells.
+const PAD: usize = 2;
+
+/// Raster sweeps before the Dijkstra pass takes over.
+pub const MAX_SWEEPS: usize = 12;
+
+/// A region cut out of a height map's grid: its bounding box plus padding,
+/// with local row-major indices (which keep the global order).
+#[derive(Debug, Clone)]
+pub(crate) struct Window {
+    /// Global (ix, iy) of local (0, 0); may be negative in the padding.
+    x0: i64,
+    y0: i64,
+    /// Local width (cells along x).
+    w: usize,
+    /// Local membership, padding false.
+    mask: Vec<bool>,
+    /// Member cells, local indices, ascending (so global ascending too).
+    cells: Vec<u32>,
+    /// Their global indices, same order.
+    pub(crate) global: Vec<u32>,
+}
+
+impl Window {
+    fn with_box(ix0: usize, iy0: usize, ix1: usize, iy1: usize) -> Self {
+        let w = ix1 - ix0 + 1 + 2 * PAD;
+        let ht = iy1 - iy0 + 1 + 2 * PAD;
+        Self { x0: ix0 as i64 - PAD as i64, y0: iy0 as i64 - PAD as i64, w, mask: vec![false; w * ht], cells: Vec::new(), global: Vec::new() }
+    }
+
+    fn empty() -> Self {
+        Self { x0: 0, y0: 0, w: 0, mask: Vec::new(), cells: Vec::new(), global: Vec::new() }
+    }
+
+    fn local(&self, ix: usize, iy: usize) -> usize {
+        (iy as i64 - self.y0) as usize * self.w + (ix as i64 - self.x0) as usize
+    }
+
+    /// Lists the member cells after the mask is set.
+    fn collect(&mut self, nx: usize) {
+        for l in 0..self.mask.len() {
+            if self.mask[l] {
+                let gx = (l % self.w) as i64 + self.x0;
+                let gy = (l / self.w) as i64 + self.y0;
+                self.cells.push(l as u32);
+                self.global.push((gy as usize * nx + gx as usize) as u32);
+            }
+        }
+    }
+
+    /// The window of a grid-shaped region.
+    pub(crate) fn from_mask(h: &HeightMap, region: &[bool]) -> Self {
+        let mut bbox: Option<(usize, usize, usize, usize)> = None;
+        for i in (0..h.len()).filter(|&i| region[i]) {
+            let (ix, iy) = h.coords(i);
+            bbox = Some(match bbox {
+                None => (ix, iy, ix, iy),
+                Some((a, b, c, d)) => (a.min(ix), b.min(iy), c.max(ix), d.max(iy)),
+            });
+        }
+        let Some((ix0, iy0, ix1, iy1)) = bbox else { return Self::empty() };
+        let mut win = Self::with_box(ix0, iy0, ix1, iy1);
+        for iy in iy0..=iy1 {
+            for ix in ix0..=ix1 {
+                if region[h.index(ix, iy)] {
+                    let l = win.local(ix, iy);
+                    win.mask[l] = true;
+                }
+            }
+        }
+        win.collect(h.nx);
+        win
+    }
+
+    /// The window of the cells whose centres lie within `half_width`
+    /// (inclusive, to 1e-12 m) of the polyline; see `Corridor`.
+    pub(crate) fn from_polyline(h: &HeightMap, polyline: &[(f64, f64)], half_width: f64) -> Self {
+        let segments: Vec<((f64, f64), (f64, f64))> = match polyline {
+            [] => Vec::new(),
+            [p] => vec![(*p, *p)],
+            _ => polyline.windows(2).map(|w| (w[0], w[1])).collect(),
+        };
+        let tol = half_width + 1e-12;
+        let boxes: Vec<_> = segments
+            .iter()
+            .map(|&(a, b)| (a, b, cell_range(h, a.0.min(b.0) - tol, a.1.min(b.1) - tol, a.0.max(b.0) + tol, a.1.max(b.1) + tol)))
+            .collect();
+        let Some((ix0, iy0, ix1, iy1)) = boxes.iter().filter_map(|b| b.2).reduce(|p, q| (p.0.min(q.0), p.1.min(q.1), p.2.max(q.2), p.3.max(q.3))) else {
+            return Self::empty();
+        };
+        let mut win = Self::with_box(ix0, iy0, ix1, iy1);
+        for &(a, b, range) in &boxes {
+            let Some((x0, y0, x1, y1)) = range else { continue };
+            for iy in y0..=y1 {
+                for ix in x0..=x1 {
+                    if point_segment_distance(h.cell_center(ix, iy), a, b) <= tol {
+                        let l = win.local(ix, iy);
+                        win.mask[l] = true;
+                    }
+                }
+            }
+        }
+        win.collect(h.nx);
+        win
+    }
+
+    /// Bit k set when stencil edge k from member `q` lies in the region.
+    fn edge_bits(&self, delta: &[isize; 16]) -> Vec<u16> {
+        let w = self.w as isize;
+        let sides: [[isize; 2]; 16] = std::array::from_fn(|k| side_cells(k).map(|(dx, dy)| dy as isize * w + dx as isize));
+        let m = |i: isize| self.mask[i as usize];
+        self.cells
+            .iter()
+            .map(|&c| {
+                let i = c as isize;
+                // Members sit at least PAD cells inside the window, so every
+                // offset stays in it.
+                (0..16).filter(|&k| m(i + delta[k]) && (OFFSETS[k].0 == 0 || OFFSETS[k].1 == 0 || (m(i + sides[k][0]) && m(i + sides[k][1])))).fold(0u16, |b, k| b | 1 << k)
+            })
+            .collect()
+    }
+
+    /// The max-plus MARS on this window; see the module docs. Returns u for
+    /// the member cells, in the order of `global`.
+    ///
+    /// It first sweeps the cells in raster order and back, each cell pulling
+    /// `u(n) - s L` from the neighbours already visited in that direction,
+    /// until a sweep changes nothing: on a rectangle an optimal path's moves
+    /// can be reordered into one backward run and one forward run, so three
+    /// sweeps and a quiet fourth suffice, and corridors take a few more.
+    /// The sweeps only raise u towards the MARS from below, so their fixed
+    /// point is the MARS. After [`MAX_SWEEPS`] sweeps (odd, non-convex
+    /// regions) a Dijkstra pass seeded with the current values finishes the
+    /// job, bounding the worst case at O(N log N) more.
+    ///
+    /// With `abort_above = Some(v)`: u only grows, so the volume
+    /// `sum (u - h) * cell^2` (m^3) after any sweep, and that of the
+    /// Dijkstra pass's finalised cells, are lower bounds on the final gap
+    /// volume; the pass returns `None` as soon as one exceeds `v`.
+    pub(crate) fn mars(&self, h: &HeightMap, slope: f64, abort_above: Option<f64>) -> Option<Vec<f64>> {
+        let w = self.w as isize;
+        let delta: [isize; 16] = std::array::from_fn(|k| OFFSETS[k].1 as isize * w + OFFSETS[k].0 as isize);
+        let weights: [f64; 16] = std::array::from_fn(|k| slope * edge_length(k) * h.cell);
+        let bits = self.edge_bits(&delta);
+        let area = h.cell * h.cell;
+        let base: Vec<f64> = self.global.iter().map(|&g| h.heights[g as usize]).collect();
+        let mut u = vec![0.0; self.mask.len()];
+        for (&l, &z) in self.cells.iter().zip(&base) {
+            u[l as usize] = z;
+        }
+        let over = |u: &[f64]| abort_above.is_some_and(|v| self.cells.iter().zip(&base).map(|(&l, &z)| u[l as usize] - z).sum::<f64>() * area > v);
+        // Offsets 8..16 point to earlier cells in raster order, 0..8 later.
+        let sweep = |u: &mut [f64], forward: bool| {
+            let mut changed = false;
+            let ks = if forward { 8..16 } else { 0..8 };
+            let mut pull = |q: usize| {
+                let i = self.cells[q] as isize;
+                let mut best = u[i as usize];
+                for k in ks.clone() {
+                    if bits[q] & (1 << k) != 0 {
+                        best = best.max(u[(i + delta[k]) as usize] - weights[k]);
+                    }
+                }
+                if best > u[i as usize] {
+                    u[i as usize] = best;
+                    changed = true;
+                }
+            };
+            if forward {
+                (0..self.cells.len()).for_each(&mut pull);
+            } else {
+                (0..self.cells.len()).rev().for_each(&mut pull);
+            }
+            changed
+        };
+        let mut quiet = 0;
+        let mut sweeps = 0;
+        while quiet < 2 && sweeps < MAX_SWEEPS {
+            let changed = sweep(&mut u, sweeps % 2 == 0);
+            sweeps += 1;
+            quiet = if changed { 0 } else { quiet + 1 };
+            if changed && over(&u) {
+                return None;
+            }
+        }
+        if quiet < 2 && !self.dijkstra(&mut u, &bits, &delta, &weights, &base, area, abort_above) {
+            return None;
+        }
+        Some(self.cells.iter().map(|&l| u[l as usize]).collect())
+    }
+
+    /// The max-plus Dijkstra pass from the current `u` (each member at or
+    /// above its height). False when aborted.
+    #[allow(clippy::too_many_arguments)]
+    fn dijkstra(&self, u: &mut [f64], bits: &[u16], delta: &[isize; 16], weights: &[f64; 16], base: &[f64], area: f64, abort_above: Option<f64>) -> bool {
+        // Member position of each local cell, for the edge bits.
+        let mut pos = vec![u32::MAX; self.mask.len()];
+        for (q, &l) in self.cells.iter().enumerate() {
+            pos[l as usize] = q as u32;
+        }
+        let mut done = vec![false; self.mask.len()];
+        let mut heap: BinaryHeap<Entry> = self.cells.iter().map(|&c| Entry { value: u[c as usize], cell: c }).collect();
+        let mut volume = 0.0;
+        while let Some(Entry { value, cell }) = heap.pop() {
+            let i = cell as usize;
+            if done[i] || value != u[i] {
+                continue;
+            }
+            done[i] = true;
+            let q = pos[i] as usize;
+            if let Some(limit) = abort_above {
+                volume += (value - base[q]) * area;
+                if volume > limit {
+                    return false;
+                }
+            }
+            for k in 0..16 {
+                if bits[q] & (1 << k) == 0 {
+                    continue;
+                }
+                let j = (i as isize + delta[k]) as usize;
+                let cand = value - weights[k];
+                if !done[j] && cand > u[j] {
+                    u[j] = cand;
+                    heap.push(Entry { value: cand, cell: j as u32 });
+                }
+            }
+        }
+        true
+    }
+
+    /// Sum over the members, in ascending cell order, of `(u - h) * cell^2`.
+    pub(crate) fn volume(&self, h: &HeightMap, u: &[f64]) -> f64 {
+        self.global.iter().zip(u).map(|(&g, &v)| v - h.heights[g as usize]).sum::<f64>() * h.cell * h.cell
+    }
+
+    /// Scatters member values into a full-grid copy of the heights.
+    pub(crate) fn scatter(&self, h: &HeightMap, u: &[f64]) -> Vec<f64> {
+        let mut full = h.heights.clone();
+        for (&g, &v) in self.global.iter().zip(u) {
+            full[g as usize] = v;
+        }
+        full
+    }
+}
+
+/// The cell index box covering the world box, clipped to the map; `None`
+/// when they do not overlap.
+fn cell_range(h: &HeightMap, min_x: f64, min_y: f64, max_x: f64, max_y: f64) -> Option<(usize, usize, usize, usize)> {
+    let fx0 = ((min_x - h.origin_x) / h.cell).ceil().max(0.0);
+    let fy0 = ((min_y - h.origin_y) / h.cell).ceil().max(0.0);
+    let fx1 = ((max_x - h.origin_x) / h.cell).floor().min(h.nx as f64 - 1.0);
+    let fy1 = ((max_y - h.origin_y) / h.cell).floor().min(h.ny as f64 - 1.0);
+    if !(fx0 <= fx1 && fy0 <= fy1) {
+        return None;
+    }
+    Some((fx0 as usize, fy0 as usize, fx1 as usize, fy1 as usize))
+}
 
 /// A heap entry: the highest value first, then the lowest cell index, so
 /// that the pass is deterministic.
@@ -46,45 +311,7 @@ impl PartialOrd for Entry {
 /// When `region.len() != h.len()`.
 pub fn mars(h: &HeightMap, region: &[bool], slope: f64) -> Vec<f64> {
     assert_eq!(region.len(), h.len(), "region must have one flag per cell");
-    let cells: Vec<u32> = (0..h.len() as u32).filter(|&i| region[i as usize]).collect();
-    mars_on_cells(h, region, &cells, slope, None).expect("no abort bound given")
-}
-
-/// The pass behind [`mars`], on the region `mask` whose cells are listed in
-/// `cells`, with an optional early abort.
-///
-/// With `abort_above = Some(v)`, the running volume of finalised cells,
-/// sum of `(u - h) * cell^2` in m^3, is a lower bound on the region's final
-/// gap volume; the pass returns `None` as soon as it exceeds `v`.
-pub fn mars_on_cells(h: &HeightMap, mask: &[bool], cells: &[u32], slope: f64, abort_above: Option<f64>) -> Option<Vec<f64>> {
-    let grid = Grid { nx: h.nx, ny: h.ny, mask };
-    let weights: [f64; 16] = std::array::from_fn(|k| slope * edge_length(k) * h.cell);
-    let area = h.cell * h.cell;
-    let mut u = h.heights.clone();
-    let mut done = vec![false; h.len()];
-    let mut heap: BinaryHeap<Entry> = cells.iter().map(|&c| Entry { value: h.heights[c as usize], cell: c }).collect();
-    let mut volume = 0.0;
-    while let Some(Entry { value, cell }) = heap.pop() {
-        let i = cell as usize;
-        if done[i] || value != u[i] {
-            continue;
-        }
-        done[i] = true;
-        if let Some(limit) = abort_above {
-            volume += (value - h.heights[i]) * area;
-            if volume > limit {
-                return None;
-            }
-        }
-        for (k, w) in weights.iter().enumerate() {
-            if let Some(j) = grid.neighbour(i, k) {
-                let cand = value - w;
-                if !done[j] && cand > u[j] {
-                    u[j] = cand;
-                    heap.push(Entry { value: cand, cell: j as u32 });
-                }
-            }
-        }
-    }
-    Some(u)
+    let win = Window::from_mask(h, region);
+    let u = win.mars(h, slope, None).expect("no abort bound given");
+    win.scatter(h, &u)
 }

@@ -27,7 +27,7 @@ pub mod stencil;
 pub mod target;
 
 pub use corridor::Corridor;
-pub use dijkstra::{mars, mars_on_cells};
+pub use dijkstra::mars;
 pub use oracle::{brute_force_euclidean, brute_force_geodesic, stencil_distances};
 pub use stencil::STENCIL_MAX_RELATIVE_ERROR;
 pub use target::{RestrictedMars, TargetSelection, restricted_mars, select_target, select_target_exhaustive, stone_lower_bound};

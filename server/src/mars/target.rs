@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use super::corridor::Corridor;
-use super::dijkstra::mars_on_cells;
+use super::dijkstra::Window;
 use crate::geom::HeightMap;
 
 /// Candidates evaluated against the same incumbent, in parallel.
@@ -59,19 +59,16 @@ pub struct TargetSelection {
     pub pruned: usize,
 }
 
-/// Sum over the corridor, in ascending cell order, of `(u - h) * cell^2`.
-fn corridor_volume(h: &HeightMap, corridor: &Corridor, u: &[f64]) -> f64 {
-    corridor.cells.iter().map(|&c| u[c as usize] - h.heights[c as usize]).sum::<f64>() * h.cell * h.cell
-}
-
 /// MARS of `h` restricted to the corridor, with slope bound `slope`.
 pub fn restricted_mars(h: &HeightMap, corridor: &Corridor, slope: f64) -> RestrictedMars {
-    let u = mars_on_cells(h, &corridor.mask, &corridor.cells, slope, None).expect("no abort bound given");
+    let win = Window::from_mask(h, &corridor.mask);
+    let uc = win.mars(h, slope, None).expect("no abort bound given");
+    let gap_volume = win.volume(h, &uc);
+    let u = win.scatter(h, &uc);
     let mut gap = vec![0.0; h.len()];
-    for &c in &corridor.cells {
+    for &c in &win.global {
         gap[c as usize] = u[c as usize] - h.heights[c as usize];
     }
-    let gap_volume = corridor_volume(h, corridor, &u);
     RestrictedMars { u, gap, gap_volume }
 }
 
@@ -138,8 +135,8 @@ fn search_pruned(h: &HeightMap, start: (f64, f64), targets: &[usize], half_width
         let results: Vec<Option<f64>> = chunk
             .par_iter()
             .map(|&c| {
-                let corridor = Corridor::straight(h, start, cell_point(h, c), half_width);
-                mars_on_cells(h, &corridor.mask, &corridor.cells, slope, bound).map(|u| corridor_volume(h, &corridor, &u))
+                let win = Window::from_polyline(h, &[start, cell_point(h, c)], half_width);
+                win.mars(h, slope, bound).map(|u| win.volume(h, &u))
             })
             .collect();
         for (&c, r) in chunk.iter().zip(results) {

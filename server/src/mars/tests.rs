@@ -258,3 +258,35 @@ fn stone_lower_bound_is_volume_over_packed_stone() {
     assert!((stone_lower_bound(30.0 * v * 0.6, v, 0.6) - 30.0).abs() < 1e-9);
     assert_eq!(stone_lower_bound(1.0, 0.0, 0.6), 0.0);
 }
+
+/// A serpentine of 16 one-cell lanes: each lane reverses the direction the
+/// raster sweeps propagate in, so the sweeps cannot converge within
+/// `MAX_SWEEPS` and the Dijkstra fallback has to finish.
+#[test]
+fn serpentine_region_exercises_the_dijkstra_fallback() {
+    let (nx, lanes) = (20, 16);
+    let ny = 2 * lanes - 1;
+    let mut h = HeightMap::flat(nx, ny, 0.01, 0.0);
+    let mut region = vec![false; h.len()];
+    for lane in 0..lanes {
+        for ix in 0..nx {
+            region[h.index(ix, 2 * lane)] = true;
+        }
+        if lane + 1 < lanes {
+            let ix = if lane % 2 == 0 { nx - 1 } else { 0 };
+            region[h.index(ix, 2 * lane + 1)] = true;
+        }
+    }
+    // The spike sits at the serpentine's far end; a gentle slope lets it
+    // reach all the way back.
+    let spike = h.index(if lanes % 2 == 0 { 0 } else { nx - 1 }, ny - 1);
+    h.heights[spike] = 1.0;
+    assert!(super::dijkstra::MAX_SWEEPS < lanes);
+    let slope = 0.05;
+    let u = mars(&h, &region, slope);
+    let oracle = brute_force_geodesic(&h, &region, slope);
+    for i in 0..h.len() {
+        assert!((u[i] - oracle[i]).abs() < EPS, "cell {i}: {} vs {}", u[i], oracle[i]);
+    }
+    assert!(u[h.index(0, 0)] > 0.0, "the spike's influence reaches the start");
+}

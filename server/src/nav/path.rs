@@ -235,14 +235,14 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
         expanded: 0,
     };
     let mut goal = vec![false; lat.lx * lat.ly];
-    let mut goal_pts = Vec::new();
+    let mut goal_count = 0usize;
     for &c in goal_cells.iter().filter(|&&c| c < h.len()) {
         let (ix, iy) = h.coords(c);
         if ix % lat.stride == 0 && iy % lat.stride == 0 {
             let (i, j) = (ix / lat.stride, iy / lat.stride);
             if !goal[j * lat.lx + i] {
                 goal[j * lat.lx + i] = true;
-                goal_pts.push(lat.xy(i, j));
+                goal_count += 1;
             }
         }
     }
@@ -250,13 +250,31 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
         res.reason = format!("the start ({:.3}, {:.3}) is off the map", start.x, start.y);
         return res;
     };
-    if goal_pts.is_empty() {
+    if goal_count == 0 {
         res.reason = "no target cell lies on the navigation lattice".into();
         return res;
     }
     let round = |v: usize, n: usize| (((v as f64) / lat.stride as f64).round() as usize).min(n - 1);
     let start_id = lat.node(round(sx, lat.lx), round(sy, lat.ly), lat.heading_of(start.yaw));
-    let nearest = |p: (f64, f64)| goal_pts.iter().map(|g| (g.0 - p.0).hypot(g.1 - p.1)).fold(f64::INFINITY, f64::min);
+    // The target cell nearest any point outside the target set lies on the
+    // set's border (a cell with a 4-neighbour outside the set or the
+    // lattice): an inner cell always has a neighbour nearer to the point.
+    let border: Vec<(f64, f64)> = (0..lat.lx * lat.ly)
+        .filter(|&c| goal[c])
+        .filter(|&c| {
+            let (i, j) = (c % lat.lx, c / lat.lx);
+            i == 0 || j == 0 || i + 1 == lat.lx || j + 1 == lat.ly || !goal[c - 1] || !goal[c + 1] || !goal[c - lat.lx] || !goal[c + lat.lx]
+        })
+        .map(|c| lat.xy(c % lat.lx, c / lat.lx))
+        .collect();
+    let (lx, stride) = (lat.lx, lat.stride);
+    let nearest = |c: usize| {
+        if goal[c] {
+            return 0.0;
+        }
+        let p = h.cell_center(c % lx * stride, c / lx * stride);
+        border.iter().map(|g| (g.0 - p.0).hypot(g.1 - p.1)).fold(f64::INFINITY, f64::min)
+    };
     let mut heur = vec![f64::NAN; lat.lx * lat.ly];
 
     if !lat.navigable(start_id) {
@@ -318,7 +336,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
             parent[nb] = id as u32;
             let hc = nb / lat.k;
             if heur[hc].is_nan() {
-                heur[hc] = nearest(lat.pose(nb).xy());
+                heur[hc] = nearest(hc);
             }
             heap.push(Reverse(((tentative + heur[hc]).to_bits(), nb)));
         }
@@ -353,7 +371,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     // get no closer.
     let best = (0..n)
         .filter(|&i| closed[i])
-        .map(|i| (nearest(lat.pose(i).xy()), g[i], i))
+        .map(|i| (if heur[i / lat.k].is_nan() { nearest(i / lat.k) } else { heur[i / lat.k] }, g[i], i))
         .min_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)).then(a.2.cmp(&b.2)))
         .map(|t| t.2)
         .unwrap_or(start_id);
@@ -361,7 +379,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     res.path = ids.iter().map(|&i| lat.pose(i)).collect();
     res.length = res.path.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum();
     let bp = lat.pose(best);
-    let target = goal_pts.iter().copied().min_by(|a, b| (a.0 - bp.x).hypot(a.1 - bp.y).total_cmp(&(b.0 - bp.x).hypot(b.1 - bp.y))).unwrap_or((bp.x, bp.y));
+    let target = border.iter().copied().min_by(|a, b| (a.0 - bp.x).hypot(a.1 - bp.y).total_cmp(&(b.0 - bp.x).hypot(b.1 - bp.y))).unwrap_or((bp.x, bp.y));
     let dir = (target.1 - bp.y).atan2(target.0 - bp.x);
     let (sweep, sweep_at) = wheel_step(h, robot, &Pose2D { yaw: dir, ..bp }, &Pose2D { x: target.0, y: target.1, yaw: dir });
     res.highest_step = sweep;
@@ -434,14 +452,4 @@ fn next_move_failure(lat: &mut Lattice<'_>, best: usize, dir: f64, robot: &Robot
         return (format!("highest step {:.3} m at ({:.3}, {:.3}) exceeds max step {:.3} m", step, at.0, at.1, robot.max_step_height), at);
     }
     (format!("turning in place towards the target at ({:.3}, {:.3}) is blocked", tp.x, tp.y), (tp.x, tp.y))
-}
-
-trait Xy {
-    fn xy(&self) -> (f64, f64);
-}
-
-impl Xy for Pose2D {
-    fn xy(&self) -> (f64, f64) {
-        (self.x, self.y)
-    }
 }
