@@ -17,7 +17,7 @@
 //! - The body's underside is the plane raised by the ground clearance over
 //!   the whole footprint (length x width, centred on the pose); it must stay
 //!   on or above the terrain. It is checked at every cell centre inside the
-//!   footprint and at points every half cell along the footprint's border.
+//!   footprint and at points every cell along the footprint's border.
 //!   Between cell centres the terrain is bilinear, and a bilinear function
 //!   minus a plane is harmonic, so its extremes lie on grid lines or on the
 //!   border: the check is exact but for the border sampling.
@@ -133,7 +133,7 @@ impl PoseChecker {
             None
         };
         let (hl, hw) = (robot.length * 0.5, robot.width * 0.5);
-        let step = (cell * 0.5).max(1e-6);
+        let step = cell.max(1e-6);
         let mut border = Vec::new();
         let nl = (robot.length / step).ceil().max(1.0) as usize;
         let nw = (robot.width / step).ceil().max(1.0) as usize;
@@ -217,24 +217,40 @@ impl PoseChecker {
                 best = (cl, (x, y));
             }
         }
-        // Cell centres inside the footprint: over its bounding box, back to
-        // the robot frame.
-        let reach = hl.hypot(hw);
+        // Cell centres inside the footprint, row by row: the rectangle
+        // |c x + s y| <= hl, |-s x + c y| <= hw (x, y relative to the pose)
+        // cuts each row in one interval of x.
         let (s, co) = pose.yaw.sin_cos();
-        let lo = |v: f64, o: f64| ((v - reach - o) / h.cell).ceil().max(0.0) as usize;
-        let hi = |v: f64, o: f64, n: usize| (((v + reach - o) / h.cell).floor().max(-1.0) as i64).min(n as i64 - 1);
-        let (ix0, iy0) = (lo(pose.x, h.origin_x), lo(pose.y, h.origin_y));
-        let (ix1, iy1) = (hi(pose.x, h.origin_x, h.nx), hi(pose.y, h.origin_y, h.ny));
+        let reach = hl.hypot(hw);
+        let iy0 = ((pose.y - reach - h.origin_y) / h.cell).ceil().max(0.0) as usize;
+        let iy1 = (((pose.y + reach - h.origin_y) / h.cell).floor() as i64).min(h.ny as i64 - 1);
         for iy in iy0 as i64..=iy1 {
             let y = h.origin_y + iy as f64 * h.cell - pose.y;
+            let (mut lo, mut hi) = (-reach, reach);
+            for (a, b, lim) in [(co, s * y, hl), (-s, co * y, hw)] {
+                // |a x + b| <= lim
+                if a.abs() < 1e-12 {
+                    if b.abs() > lim {
+                        hi = lo - 1.0;
+                    }
+                } else {
+                    let (p, q) = ((-lim - b) / a, (lim - b) / a);
+                    lo = lo.max(p.min(q));
+                    hi = hi.min(p.max(q));
+                }
+            }
+            if hi < lo {
+                continue;
+            }
+            let ix0 = ((pose.x + lo - h.origin_x) / h.cell - 1e-9).ceil().max(0.0) as usize;
+            let ix1 = (((pose.x + hi - h.origin_x) / h.cell + 1e-9).floor() as i64).min(h.nx as i64 - 1);
+            let row = iy as usize * h.nx;
             for ix in ix0 as i64..=ix1 {
                 let x = h.origin_x + ix as f64 * h.cell - pose.x;
                 let (px, py) = (co * x + s * y, -s * x + co * y);
-                if px.abs() <= hl && py.abs() <= hw {
-                    let cl = under(px, py) - h.heights[iy as usize * h.nx + ix as usize];
-                    if cl < best.0 {
-                        best = (cl, (x + pose.x, y + pose.y));
-                    }
+                let cl = under(px, py) - h.heights[row + ix as usize];
+                if cl < best.0 {
+                    best = (cl, (x + pose.x, y + pose.y));
                 }
             }
         }

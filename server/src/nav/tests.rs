@@ -208,3 +208,51 @@ fn diagonal_path_on_a_larger_map_with_eight_headings() {
     assert!((r.length - 0.8 * 2f64.sqrt()).abs() < 1e-9, "{}", r.length);
     assert_valid_path(&h, &r);
 }
+
+/// The pose check against a brute-force one on rough terrain: an
+/// independent least-squares plane (nalgebra's SVD solve), every cell centre
+/// of the map tested for lying in the footprint, and the border sampled
+/// eight times finer.
+#[test]
+fn pose_check_matches_a_brute_force_check() {
+    use nalgebra::{DMatrix, DVector};
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let robot = RobotModel::default();
+    let h = HeightMap::from_fn(70, 70, CELL, |_, _| rng.random_range(0.0..0.03));
+    let (hl, hw) = (robot.length / 2.0, robot.width / 2.0);
+    for _ in 0..40 {
+        let pose = Pose2D { x: rng.random_range(0.2..0.5), y: rng.random_range(0.2..0.5), yaw: rng.random_range(-3.2..3.2) };
+        let world = |px: f64, py: f64| PoseChecker::to_world(&pose, px, py);
+        let w = &robot.wheel_contacts;
+        let a = DMatrix::from_fn(w.len(), 3, |r, c| [1.0, w[r].x, w[r].y][c]);
+        let z = DVector::from_fn(w.len(), |r, _| {
+            let (x, y) = world(w[r].x, w[r].y);
+            h.sample(x, y)
+        });
+        let p = a.svd(true, true).solve(&z, 1e-12).unwrap();
+        let under = |px: f64, py: f64| p[0] + p[1] * px + p[2] * py + robot.ground_clearance;
+        let mut cells = f64::INFINITY;
+        for i in 0..h.len() {
+            let (x, y) = h.cell_center(h.coords(i).0, h.coords(i).1);
+            let (dx, dy) = (x - pose.x, y - pose.y);
+            let (px, py) = (pose.yaw.cos() * dx + pose.yaw.sin() * dy, -pose.yaw.sin() * dx + pose.yaw.cos() * dy);
+            if px.abs() <= hl - 1e-9 && py.abs() <= hw - 1e-9 {
+                cells = cells.min(under(px, py) - h.heights[i]);
+            }
+        }
+        let mut dense = cells;
+        let n = 8 * 24;
+        for t in 0..=n {
+            let f = t as f64 / n as f64;
+            for (px, py) in [(-hl + 2.0 * hl * f, -hw), (-hl + 2.0 * hl * f, hw), (-hl, -hw + 2.0 * hw * f), (hl, -hw + 2.0 * hw * f)] {
+                let (x, y) = world(px, py);
+                dense = dense.min(under(px, py) - h.sample(x, y));
+            }
+        }
+        let c = pose_check(&h, &robot, pose);
+        assert!((c.z - p[0]).abs() < 1e-12 && (c.pitch - p[1].atan()).abs() < 1e-12, "{pose:?}");
+        assert!(c.min_clearance <= cells + 1e-12, "{pose:?}: {} > cells {cells}", c.min_clearance);
+        assert!(c.min_clearance >= dense - 1e-12 && c.min_clearance - dense < 0.002, "{pose:?}: {} vs dense {dense}", c.min_clearance);
+    }
+}
