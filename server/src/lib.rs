@@ -2,7 +2,8 @@
 //! service around them.
 //!
 //! - Planner core (plain types and functions, no tokio, no SQL): [`geom`],
-//!   [`model`].
+//!   [`model`], [`mars`] (MARS, corridors, target selection), [`nav`]
+//!   (navigability and paths).
 //! - Service layer: [`service`] (tonic handlers, validation, conversions),
 //!   [`error`], [`limits`], [`config`].
 //! - State: [`store`] (sqlx on SQLite).
@@ -16,7 +17,9 @@ pub mod config;
 pub mod error;
 pub mod geom;
 pub mod limits;
+pub mod mars;
 pub mod model;
+pub mod nav;
 pub mod service;
 pub mod store;
 
