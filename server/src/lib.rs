@@ -40,7 +40,13 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             .await
             .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
     );
-    let service = service::PlannerService::new(store.clone());
+    let pool = Arc::new(
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(config.planner_threads)
+            .thread_name(|i| format!("cairn-planner-{i}"))
+            .build()?,
+    );
+    let service = service::PlannerService::new(store.clone(), pool);
     let planner = PlannerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes.saturating_mul(2));

@@ -1,7 +1,9 @@
 //! The `cairn.v1.Planner` gRPC service. Handlers are thin: validate,
 //! convert, call the planner core or the store, convert back.
 
+pub mod compute;
 pub mod convert;
+pub mod planning;
 pub mod validate;
 
 use crate::error::ServiceError;
@@ -16,15 +18,22 @@ use tonic::{Request, Response, Status};
 type Reply<T> = Result<Response<T>, Status>;
 
 /// The planner service: shared state behind every RPC.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct PlannerService {
     store: Arc<Store>,
+    pool: Arc<rayon::ThreadPool>,
+}
+
+impl std::fmt::Debug for PlannerService {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("PlannerService").field("planner_threads", &self.pool.current_num_threads()).finish()
+    }
 }
 
 impl PlannerService {
-    /// A service over an open store.
-    pub fn new(store: Arc<Store>) -> Self {
-        Self { store }
+    /// A service over an open store, running CPU work on `pool`.
+    pub fn new(store: Arc<Store>, pool: Arc<rayon::ThreadPool>) -> Self {
+        Self { store, pool }
     }
 
     async fn site_and_map(&self, site_id: &str) -> Result<pb::Site, ServiceError> {
@@ -270,12 +279,47 @@ impl Planner for PlannerService {
         .await)
     }
 
-    async fn get_mars_gap(&self, _request: Request<pb::GetMarsGapRequest>) -> Reply<pb::MarsGap> {
-        unimplemented("GetMarsGap is not built yet: MARS, restricted MARS and target selection land with the MARS issue")
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn get_mars_gap(&self, request: Request<pb::GetMarsGapRequest>) -> Reply<pb::MarsGap> {
+        let pb::GetMarsGapRequest { site_id, structure_version, overrides } = request.into_inner();
+        ok(async {
+            let st = planning::SiteState::load(&self.store, &site_id, structure_version, overrides.as_ref()).await?;
+            let g = planning::gap(&self.store, &self.pool, &st).await?;
+            tracing::info!(version = st.version, gap_cm3 = g.selection.gap_volume * 1e6, ms = g.elapsed_ms, "MARS gap");
+            Ok(planning::gap_to_pb(&st, &g))
+        }
+        .await)
     }
 
-    async fn check_navigability(&self, _request: Request<pb::CheckNavigabilityRequest>) -> Reply<pb::Navigability> {
-        unimplemented("CheckNavigability is not built yet: the navigability lattice and A* land with the MARS issue")
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn check_navigability(&self, request: Request<pb::CheckNavigabilityRequest>) -> Reply<pb::Navigability> {
+        let pb::CheckNavigabilityRequest { site_id, structure_version, from } = request.into_inner();
+        ok(async {
+            let st = planning::SiteState::load(&self.store, &site_id, structure_version, None).await?;
+            let start = match &from {
+                Some(p) => validate::pose2d_on_map("from", p, &st.map)?,
+                None => st.start,
+            };
+            let (map, robot, targets) = (st.map.clone(), st.robot.clone(), st.targets.clone());
+            let t0 = std::time::Instant::now();
+            let r = compute::on_pool(&self.pool, move || crate::nav::find_path(&map, &robot, start, &targets, &crate::nav::NavOptions::default())).await?;
+            let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
+            tracing::info!(version = st.version, reachable = r.reachable, ms = elapsed_ms, "navigability");
+            Ok(pb::Navigability {
+                site_id: st.site.id.clone(),
+                structure_version: st.version,
+                reachable: r.reachable,
+                path: Some(pb::Path { poses: r.path.iter().map(convert::pose2d_to_pb).collect(), length: r.length }),
+                reason: r.reason,
+                highest_step: r.highest_step,
+                blocked_at: Some(pb::Vec2 { x: r.blocked_at.0, y: r.blocked_at.1 }),
+                navigable_poses: r.navigable_poses as u32,
+                lattice_poses: r.lattice_poses as u32,
+                elapsed_ms,
+                headings: r.headings as u32,
+            })
+        }
+        .await)
     }
 
     async fn plan_deposition(&self, _request: Request<pb::PlanDepositionRequest>) -> Reply<pb::DepositionPlan> {
