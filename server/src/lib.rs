@@ -8,3 +8,6 @@
 
 pub mod geom;
 pub mod model;
+pub mod physics;
+pub mod search;
+pub mod filter;
