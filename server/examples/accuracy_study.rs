@@ -38,9 +38,10 @@ fn main() {
     // 1500 faces: a convex hull of V points has 2V - 4 faces.
     let settings = [
         Setting { name: "reference (0.004 s, 2000, 1500 faces)", dt: 0.004, iters: 2000, vertices: 752, prediction: None },
-        Setting { name: "fast default (0.09 s, 300, 80 vertices)", dt: 0.09, iters: 300, vertices: 80, prediction: None },
+        Setting { name: "fast default (0.09 s, 300, 80 vertices, 4 mm prediction)", dt: 0.09, iters: 300, vertices: 80, prediction: None },
         Setting { name: "dt 0.03 s, 300 steps", dt: 0.03, iters: 300, vertices: 80, prediction: None },
-        Setting { name: "fast, 4 mm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.004) },
+        Setting { name: "fast, 2 mm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.002) },
+        Setting { name: "fast, 1 cm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.01) },
     ];
     let mut runs: Vec<(Vec<Option<Isometry3<f64>>>, f64, u64)> = Vec::new();
     for st in &settings {

@@ -24,7 +24,7 @@ use super::plan::{SearchCounts, StoneShapes, ValidPose};
 use super::seed::{rng_for, stream};
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::{TerrainPatch, isometry};
-use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, simulate};
+use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, penetration_depth, simulate};
 use crate::model::Params;
 
 /// A resting hull vertex may sit this far below the terrain (bilinear
@@ -34,6 +34,11 @@ pub const FALL_TOLERANCE: f64 = 0.005;
 
 /// A hull vertex may rise this far above u before the pose counts as above
 /// the MARS bound, m (height-map interpolation error at 6 mm cells).
+/// A settled stone may sink this far into the heightfield's surface (by
+/// parry's contact query) before it counts as fallen through, m: a stone
+/// that tipped through the surface within one step and got stuck inside
+/// it must not pass as a resting pose.
+pub const PENETRATION_TOLERANCE: f64 = 0.001;
 pub const MARS_TOLERANCE: f64 = 0.001;
 
 /// The terrain patch around a sample point spans this many stone radii
@@ -86,7 +91,8 @@ impl<'a> SearchContext<'a> {
 
     /// Classify a simulated stone: the rejection reasons in a fixed order
     /// (off map, fell through, unsettled, outside corridor, above u).
-    pub fn classify(&self, stone: &StoneBody, pose: &Isometry3<f64>, end: SimEnd) -> Outcome {
+    /// `penetration` is the stone's depth inside the patch surface, m.
+    pub fn classify(&self, stone: &StoneBody, pose: &Isometry3<f64>, end: SimEnd, penetration: f64) -> Outcome {
         let c = pose.translation.vector;
         if end == SimEnd::Stopped {
             return Outcome::Stopped;
@@ -101,7 +107,7 @@ impl<'a> SearchContext<'a> {
             lowest_gap = lowest_gap.min(v.z - self.h.sample(v.x, v.y));
             clearance = clearance.min(self.u.sample(v.x, v.y) - v.z);
         }
-        if lowest_gap < -FALL_TOLERANCE {
+        if lowest_gap < -FALL_TOLERANCE || penetration > PENETRATION_TOLERANCE {
             return Outcome::FellThrough;
         }
         if end == SimEnd::Unsettled {
@@ -136,7 +142,8 @@ impl<'a> SearchContext<'a> {
         };
         contact.translation.vector -= dir.into_inner() * lift;
         let r = simulate(stone, &contact, &patch, &self.settings, &|| cancel.is_cancelled());
-        Settle { outcome: self.classify(stone, &r.pose, r.end), pose: Some(r.pose), steps: r.steps }
+        let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, &patch) };
+        Settle { outcome: self.classify(stone, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
     }
 }
 
