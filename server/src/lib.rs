@@ -3,7 +3,8 @@
 //!
 //! - Planner core (plain types and functions, no tokio, no SQL): [`geom`],
 //!   [`model`], [`mars`] (MARS, corridors, target selection), [`nav`]
-//!   (navigability and paths).
+//!   (navigability and paths), [`physics`] (one candidate's rapier world),
+//!   [`search`] (Valid Pose Search, the plan), [`filter`] (levels 1-5).
 //! - Service layer: [`service`] (tonic handlers, validation, conversions),
 //!   [`error`], [`limits`], [`config`].
 //! - State: [`store`] (sqlx on SQLite).
@@ -19,7 +20,10 @@ pub mod geom;
 pub mod limits;
 pub mod mars;
 pub mod model;
+pub mod filter;
 pub mod nav;
+pub mod physics;
+pub mod search;
 pub mod service;
 pub mod store;
 
