@@ -44,12 +44,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             .await
             .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
     );
-    let pool = Arc::new(
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(config.planner_threads)
-            .thread_name(|i| format!("cairn-planner-{i}"))
-            .build()?,
-    );
+    let pool = Arc::new(search::planner_pool(config.planner_threads)?);
     let service = service::PlannerService::new(store.clone(), pool);
     let planner = PlannerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)

@@ -3,6 +3,7 @@
 
 pub mod compute;
 pub mod convert;
+pub mod deposition;
 pub mod planning;
 pub mod validate;
 
@@ -44,10 +45,6 @@ impl PlannerService {
 
 fn ok<T>(r: Result<T, ServiceError>) -> Reply<T> {
     r.map(Response::new).map_err(Status::from)
-}
-
-fn unimplemented<T>(what: &str) -> Reply<T> {
-    Err(Status::unimplemented(what.to_string()))
 }
 
 /// The mesh a RegisterStone request carries, parsed and validated.
@@ -322,12 +319,24 @@ impl Planner for PlannerService {
         .await)
     }
 
-    async fn plan_deposition(&self, _request: Request<pb::PlanDepositionRequest>) -> Reply<pb::DepositionPlan> {
-        unimplemented("PlanDeposition is not built yet: Valid Pose Search and hierarchical filtering land with the planner issue")
+    #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
+    async fn plan_deposition(&self, request: Request<pb::PlanDepositionRequest>) -> Reply<pb::DepositionPlan> {
+        let deadline = deposition::deadline(request.metadata(), std::time::Instant::now());
+        let r = deposition::plan_deposition(&self.store, &self.pool, request.into_inner(), deadline).await;
+        match &r {
+            Ok(p) => tracing::info!(plan_id = %p.id, stone_id = %p.stone_id, poses = p.poses.len(), ms = p.timings.map(|t| t.total_ms).unwrap_or_default(), "plan"),
+            Err(e) => tracing::info!(error = %e, "plan failed"),
+        }
+        ok(r)
     }
 
-    async fn get_plan(&self, _request: Request<pb::GetPlanRequest>) -> Reply<pb::DepositionPlan> {
-        unimplemented("GetPlan is not built yet: stored plans land with PlanDeposition")
+    async fn get_plan(&self, request: Request<pb::GetPlanRequest>) -> Reply<pb::DepositionPlan> {
+        let pb::GetPlanRequest { plan_id } = request.into_inner();
+        ok(async {
+            validate::id("plan_id", &plan_id)?;
+            Ok(self.store.get_plan(&plan_id).await?)
+        }
+        .await)
     }
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
