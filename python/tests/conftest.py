@@ -1,0 +1,42 @@
+"""Fixtures: one real ``cairn-server`` for the session (see support.py), a
+client for it, and a factory of small sites."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import numpy as np
+import pytest
+from support import CELL, START, TARGET, ServerProcess, ledge_terrain
+
+import cairn
+from cairn import pb
+
+
+@pytest.fixture(scope="session")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
+    """One server for the whole session, over a temporary database."""
+    s = ServerProcess(tmp_path_factory.mktemp("server") / "cairn.db")
+    yield s
+    s.stop()
+
+
+@pytest.fixture(scope="session")
+def client(server: ServerProcess) -> Iterator[cairn.Client]:
+    with cairn.Client(server.address, timeout=120.0) as c:
+        c.wait_until_ready(10.0)
+        yield c
+
+
+@pytest.fixture
+def make_site(client: cairn.Client) -> Callable[..., pb.Site]:
+    """Creates a 48 x 48 site (the ledge terrain unless given heights)."""
+
+    def make(name: str = "py-test", heights: np.ndarray | None = None, **kw: Any) -> pb.Site:
+        terrain = ledge_terrain() if heights is None else heights
+        return client.create_site(name, terrain, cell=CELL, start=START, target=TARGET, **kw)
+
+    return make
+
+

@@ -1,0 +1,130 @@
+"""Support for the tests: the real ``cairn-server`` binary on a free port
+with a temporary database, a small test site, and the skip rule for RPCs
+that are not built yet.
+
+The binary is ``$CAIRN_SERVER_BIN`` or ``<repo>/target/debug/cairn-server``
+(``cargo build --workspace --bins`` builds it). Set ``CAIRN_TEST_SERVER_LOG``
+to see the server's log.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any, TypeVar
+
+import numpy as np
+import pytest
+
+import cairn
+from cairn import errors, pb
+
+T = TypeVar("T")
+
+REPO = Path(__file__).resolve().parents[2]
+TESTS = Path(__file__).resolve().parent
+LISTENING = "cairn-server listening"
+
+
+def server_binary() -> Path:
+    """The cairn-server executable the tests run."""
+    path = Path(os.environ.get("CAIRN_SERVER_BIN", REPO / "target" / "debug" / "cairn-server"))
+    if not path.is_file():
+        pytest.fail(f"{path} is missing: build it first (cargo build --workspace --bins) or set CAIRN_SERVER_BIN")
+    return path
+
+
+def stone_mesh_path() -> Path:
+    """A shipped stone mesh: the repository's data/stones/ once it has one,
+    else the copy in tests/data/ (from the same MIT-licensed set)."""
+    shipped = REPO / "data" / "stones" / "stone_000.obj"
+    return shipped if shipped.is_file() else TESTS / "data" / "stone_000.obj"
+
+
+class ServerProcess:
+    """A running cairn-server; ``address`` is ``127.0.0.1:PORT``."""
+
+    def __init__(self, database: Path, *extra: str, start_timeout: float = 30.0) -> None:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("CAIRN_")}
+        self.proc = subprocess.Popen(
+            [str(server_binary()), "--listen", "127.0.0.1:0", "--database", str(database), "--log-json", *extra],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            env=env,
+        )
+        self.address = ""
+        self.log: list[str] = []
+        self._ready = threading.Event()
+        threading.Thread(target=self._read_log, daemon=True).start()
+        if not self._ready.wait(start_timeout) or not self.address:
+            self.stop()
+            tail = "\n".join(self.log[-20:])
+            raise RuntimeError(f"cairn-server did not report its address within {start_timeout} s; log:\n{tail}")
+
+    def _read_log(self) -> None:
+        # Keep draining after the address is known, so the pipe never fills.
+        assert self.proc.stderr is not None
+        show = "CAIRN_TEST_SERVER_LOG" in os.environ
+        for raw in self.proc.stderr:
+            line = raw.decode("utf-8", errors="replace").rstrip()
+            self.log.append(line)
+            if show:
+                print(f"[server] {line}", file=sys.stderr)
+            if not self._ready.is_set():
+                try:
+                    fields = json.loads(line).get("fields", {})
+                except (json.JSONDecodeError, AttributeError):
+                    continue
+                if fields.get("message") == LISTENING:
+                    self.address = str(fields.get("addr", ""))
+                    self._ready.set()
+        self._ready.set()
+
+    def stop(self, timeout: float = 20.0) -> int:
+        """SIGTERM, then SIGKILL if the server has not exited in time;
+        returns the exit status."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+CELL = 0.01
+N = 48
+LEDGE_X = 0.34
+LEDGE_HEIGHT = 0.04
+TARGET = [[0.38, 0.18], [0.46, 0.18], [0.46, 0.30], [0.38, 0.30]]
+START = (0.08, 0.24, 0.0)
+
+
+def ledge_terrain(n: int = N, height: float = LEDGE_HEIGHT) -> np.ndarray:
+    """``(n, n)`` heights on 1 cm cells: flat ground, and for x >= 0.34 m a
+    platform ``height`` high, more than the default rover's 2 cm step."""
+    xs = np.arange(n) * CELL
+    return np.where(xs[None, :] >= LEDGE_X - 1e-9, height, 0.0) * np.ones((n, 1))
+
+
+def stone_scale(path: Path, longest: float = 0.036) -> float:
+    """The scale that makes the mesh's longest extent ``longest`` metres."""
+    v, _ = cairn.convert.load_obj(path)
+    return longest / float(np.max(v.max(axis=0) - v.min(axis=0)))
+
+
+def call_or_skip(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """Calls ``fn``; skips the test only if the server answers
+    UNIMPLEMENTED (RPCs that are still being built)."""
+    try:
+        return fn(*args, **kwargs)
+    except errors.Unimplemented as e:
+        pytest.skip(f"the server answers UNIMPLEMENTED for {e.method}: {e.message}")
