@@ -1,34 +1,19 @@
-"""Build hooks: generate the gRPC stubs from ../proto before building.
+"""Build hook: generate the gRPC stubs (cairn/v1/) from ../proto before
+setuptools looks at the packages.
 
-Everything else about the package is in pyproject.toml.
+It runs on every setup command (egg_info, build, sdist, editable installs),
+because setuptools checks that ``cairn/v1`` exists before any build step. A
+build from an sdist, which has no ../proto, keeps the stubs the sdist
+carries. Everything else about the package is in pyproject.toml.
 """
 
 import os
 import sys
 
 from setuptools import setup
-from setuptools.command.build_py import build_py
-from setuptools.command.sdist import sdist
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import build_stubs  # noqa: E402
 
-
-class BuildPyWithStubs(build_py):
-    """build_py that first writes cairn/v1/ from the proto files."""
-
-    def run(self):
-        build_stubs.generate()
-        super().run()
-
-
-class SdistWithStubs(sdist):
-    """sdist that carries the generated stubs, so that a wheel built from it
-    needs no proto files."""
-
-    def run(self):
-        build_stubs.generate()
-        super().run()
-
-
-setup(cmdclass={"build_py": BuildPyWithStubs, "sdist": SdistWithStubs})
+build_stubs.generate()
+setup()
