@@ -13,7 +13,7 @@ import sys
 from setuptools import setup
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import build_stubs  # noqa: E402
+import build_stubs
 
 build_stubs.generate()
 setup()

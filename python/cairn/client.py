@@ -16,8 +16,8 @@ API has geometry, or the messages themselves.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, Callable, TypeVar, Union
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any, TypeVar, Union
 
 import grpc
 import numpy as np
@@ -216,7 +216,7 @@ class Client:
         site_id: str,
         terrain: Terrain,
         *,
-        cause: int = pb.STRUCTURE_CAUSE_RESCAN,
+        cause: pb.StructureCause = pb.STRUCTURE_CAUSE_RESCAN,
         expected_version: int | None = None,
         timeout: float | None = None,
     ) -> pb.Structure:
@@ -401,7 +401,7 @@ class Client:
         site_id: str,
         stone_id: str,
         *,
-        outcome: int,
+        outcome: pb.PlacementOutcome,
         intended: PoseLike,
         observed: PoseLike | None = None,
         structure: Terrain | None = None,

@@ -191,7 +191,8 @@ def stone_scan(
     """A StoneScan: the seen points ``(n, 3)``, the ground plane
     ``{p : normal . p = offset}`` with the normal pointing up into free
     space, and optionally where the sensor was and its range noise (m)."""
-    scan = pb.StoneScan(points=point_cloud_from_array(points), ground=pb.Plane(normal=vec3(ground_normal), offset=float(ground_offset)))
+    ground = pb.Plane(normal=vec3(ground_normal), offset=float(ground_offset))
+    scan = pb.StoneScan(points=point_cloud_from_array(points), ground=ground)
     if sensor_origin is not None:
         scan.sensor_origin.CopyFrom(vec3(sensor_origin))
     if noise_sigma is not None:

@@ -6,12 +6,11 @@ from __future__ import annotations
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import cairn
 import numpy as np
 import pytest
-from support import CELL, START, TARGET, ServerProcess, ledge_terrain
-
-import cairn
 from cairn import pb
+from support import CELL, START, TARGET, ServerProcess, ledge_terrain
 
 
 @pytest.fixture(scope="session")
@@ -19,7 +18,7 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServerProcess]:
     """One server for the whole session, over a temporary database."""
     s = ServerProcess(tmp_path_factory.mktemp("server") / "cairn.db")
     yield s
-    s.stop()
+    assert s.stop() == 0, "cairn-server did not shut down cleanly on SIGTERM"
 
 
 @pytest.fixture(scope="session")

@@ -15,15 +15,14 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
+import cairn
 import numpy as np
 import pytest
-
-import cairn
-from cairn import errors, pb
+from cairn import errors
 
 T = TypeVar("T")
 

@@ -7,12 +7,11 @@ from __future__ import annotations
 
 import math
 
+import cairn
 import numpy as np
 import pytest
-from support import CELL, LEDGE_HEIGHT, TARGET, call_or_skip, ledge_terrain, stone_mesh_path, stone_scale
-
-import cairn
 from cairn import convert, errors, pb
+from support import CELL, LEDGE_HEIGHT, TARGET, call_or_skip, ledge_terrain, stone_mesh_path, stone_scale
 
 
 def closed_mesh_volume_and_com(v: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:

@@ -7,9 +7,8 @@ import math
 
 import numpy as np
 import pytest
-from support import stone_mesh_path
-
 from cairn import convert, pb
+from support import stone_mesh_path
 
 RNG_SEED = 7
 
@@ -190,7 +189,8 @@ def test_rotation_from_quaternion_matches_rodrigues() -> None:
         axis = np.array([x, y, z]) / max(math.sqrt(x * x + y * y + z * z), 1e-300)
         np.testing.assert_allclose(convert.rotation_from_quaternion(q), rodrigues(axis, angle), atol=1e-12)
     # Not normalised: the same rotation.
-    np.testing.assert_allclose(convert.rotation_from_quaternion([0, 0, 2, 2]), rodrigues(np.array([0, 0, 1.0]), math.pi / 2), atol=1e-12)
+    quarter_turn = rodrigues(np.array([0, 0, 1.0]), math.pi / 2)
+    np.testing.assert_allclose(convert.rotation_from_quaternion([0, 0, 2, 2]), quarter_turn, atol=1e-12)
     with pytest.raises(ValueError, match="normalised"):
         convert.rotation_from_quaternion([0, 0, 0, 0])
 

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import socket
 
+import cairn
 import grpc
 import numpy as np
 import pytest
-from support import CELL, START, TARGET, ServerProcess, ledge_terrain
-
-import cairn
 from cairn import errors
+from support import CELL, START, TARGET, ServerProcess, ledge_terrain
 
 
 def test_invalid_argument_names_the_field(client) -> None:

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import importlib.util
 
-from support import REPO
-
 from cairn import pb
+from support import REPO
 
 
 def load_build_stubs():
@@ -26,7 +25,7 @@ def test_stubs_match_the_proto_files() -> None:
 
 def test_stubs_export_every_message() -> None:
     # cairn.pb re-exports every message and enum the protos define.
-    from cairn.v1 import (  # noqa: F401 - imported for their descriptors
+    from cairn.v1 import (
         geometry_pb2,
         mars_pb2,
         params_pb2,
