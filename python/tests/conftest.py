@@ -30,7 +30,7 @@ def client(server: ServerProcess) -> Iterator[cairn.Client]:
 
 @pytest.fixture
 def make_site(client: cairn.Client) -> Callable[..., pb.Site]:
-    """Creates a 48 x 48 site (the ledge terrain unless given heights)."""
+    """Creates a 64 x 48 site (the ledge terrain unless given heights)."""
 
     def make(name: str = "py-test", heights: np.ndarray | None = None, **kw: Any) -> pb.Site:
         terrain = ledge_terrain() if heights is None else heights

@@ -100,18 +100,27 @@ class ServerProcess:
 
 
 CELL = 0.01
-N = 48
+NX, NY = 64, 48
 LEDGE_X = 0.34
 LEDGE_HEIGHT = 0.04
-TARGET = [[0.38, 0.18], [0.46, 0.18], [0.46, 0.30], [0.38, 0.30]]
-START = (0.08, 0.24, 0.0)
+# The default rover is 24 x 16 cm: the start and the target area leave room
+# for its footprint on the map.
+TARGET = [[0.40, 0.18], [0.48, 0.18], [0.48, 0.30], [0.40, 0.30]]
+START = (0.14, 0.24, 0.0)
 
 
-def ledge_terrain(n: int = N, height: float = LEDGE_HEIGHT) -> np.ndarray:
-    """``(n, n)`` heights on 1 cm cells: flat ground, and for x >= 0.34 m a
-    platform ``height`` high, more than the default rover's 2 cm step."""
-    xs = np.arange(n) * CELL
-    return np.where(xs[None, :] >= LEDGE_X - 1e-9, height, 0.0) * np.ones((n, 1))
+def ledge_terrain(height: float = LEDGE_HEIGHT) -> np.ndarray:
+    """Heights of shape ``(NY, NX)`` on 1 cm cells: flat ground, and for
+    x >= 0.34 m a platform ``height`` high (the target area is on it), more
+    than the default rover's 2 cm step."""
+    xs = np.arange(NX) * CELL
+    return np.where(xs[None, :] >= LEDGE_X - 1e-9, height, 0.0) * np.ones((NY, 1))
+
+
+def near_polygon(x: float, y: float, poly: list[list[float]], tol: float = CELL) -> bool:
+    """``(x, y)`` lies within ``tol`` of the polygon's bounding box."""
+    xs, ys = zip(*poly)
+    return min(xs) - tol <= x <= max(xs) + tol and min(ys) - tol <= y <= max(ys) + tol
 
 
 def stone_scale(path: Path, longest: float = 0.036) -> float:

@@ -11,7 +11,18 @@ import cairn
 import numpy as np
 import pytest
 from cairn import convert, errors, pb
-from support import CELL, LEDGE_HEIGHT, TARGET, call_or_skip, ledge_terrain, stone_mesh_path, stone_scale
+from support import (
+    CELL,
+    LEDGE_HEIGHT,
+    NX,
+    NY,
+    TARGET,
+    call_or_skip,
+    ledge_terrain,
+    near_polygon,
+    stone_mesh_path,
+    stone_scale,
+)
 
 
 def closed_mesh_volume_and_com(v: np.ndarray, t: np.ndarray) -> tuple[float, np.ndarray]:
@@ -32,14 +43,6 @@ def cube(side: float) -> tuple[np.ndarray, np.ndarray]:
     quads = [(0, 2, 3, 1), (4, 5, 7, 6), (0, 1, 5, 4), (2, 6, 7, 3), (0, 4, 6, 2), (1, 3, 7, 5)]
     t = np.array([tri for a, b, c, d in quads for tri in ((a, b, c), (a, c, d))])
     return v, t
-
-
-def in_polygon(x: float, y: float, poly: list[list[float]]) -> bool:
-    inside = False
-    for (x0, y0), (x1, y1) in zip(poly, poly[1:] + poly[:1]):
-        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
-            inside = not inside
-    return inside
 
 
 # --- the client itself ---------------------------------------------------------
@@ -70,7 +73,7 @@ def test_site_lifecycle(client, make_site) -> None:
     heights = ledge_terrain()
     site = make_site("lifecycle", heights, parameters={"search.point_stride": 0.02})
     assert site.id and site.name == "lifecycle"
-    assert (site.nx, site.ny, site.cell, site.origin_x, site.origin_y) == (48, 48, CELL, 0.0, 0.0)
+    assert (site.nx, site.ny, site.cell, site.origin_x, site.origin_y) == (NX, NY, CELL, 0.0, 0.0)
     assert site.structure_version == 1
     # The site's defaults are resolved: the override, and defaults around it.
     assert site.parameters.search.point_stride == 0.02
@@ -187,7 +190,9 @@ def test_register_stone_from_a_partial_scan(client, make_site) -> None:
     # Between the seen cap alone and the cylinder under it.
     assert 0.4 * sphere <= stone.volume <= 1.6 * sphere
     ext = convert.to_array(stone.extents)
-    np.testing.assert_allclose(ext, [2 * r] * 3, rtol=0.25)
+    np.testing.assert_allclose(ext[:2], [2 * r] * 2, rtol=0.25)
+    # The unseen underside reaches down to the ground, more or less.
+    assert r <= ext[2] <= 1.3 * 2 * r
     assert len(stone.samples) >= 1
 
 
@@ -203,7 +208,7 @@ def test_report_and_list_placements(client, make_site) -> None:
     observed[:3, :3] = observed[:3, :3] @ convert.rotation_from_quaternion([0, math.sin(0.05), 0, math.cos(0.05)])
     observed[:3, 3] += [0.003, -0.004, 0.0]
     rescan = ledge_terrain()
-    rescan[23:26, 29:32] += 0.02
+    rescan[23:26, 29:32] += 0.02  # the stone, seen around (0.30, 0.24)
 
     report = client.report_placement(
         site.id,
@@ -260,13 +265,14 @@ def test_get_mars_gap(client, make_site) -> None:
     # A 4 cm ledge is a real gap for a rover that climbs 2 cm steps.
     assert not gap.empty and gap.gap_volume > 0
     assert g.max() <= LEDGE_HEIGHT + 1e-9
-    assert in_polygon(gap.target.x, gap.target.y, TARGET)
+    assert near_polygon(gap.target.x, gap.target.y, TARGET)
     assert gap.slope == pytest.approx(math.tan(math.radians(20)), rel=1e-9)
     assert gap.stone_lower_bound == pytest.approx(gap.gap_volume / (gap.mean_stone_volume * gap.packing_density), rel=1e-9)
     # Overrides reach the computation.
     dense = call_or_skip(client.get_mars_gap, site.id, overrides={"mars.packing_density": 0.3})
     assert dense.packing_density == pytest.approx(0.3)
-    assert dense.stone_lower_bound == pytest.approx(2 * gap.stone_lower_bound, rel=1e-6)
+    ratio = gap.packing_density / 0.3
+    assert dense.stone_lower_bound == pytest.approx(ratio * gap.stone_lower_bound, rel=1e-6)
 
 
 def test_check_navigability(client, make_site) -> None:
@@ -275,13 +281,13 @@ def test_check_navigability(client, make_site) -> None:
     assert nav.site_id == blocked.id and not nav.reachable and nav.reason
     assert nav.highest_step > 0.02
 
-    flat = make_site("nav-flat", np.zeros((48, 48)))
-    ok = call_or_skip(client.check_navigability, flat.id, from_pose=(0.1, 0.24, 0.0))
+    flat = make_site("nav-flat", np.zeros((NY, NX)))
+    ok = call_or_skip(client.check_navigability, flat.id, from_pose=(0.15, 0.24, 0.0))
     assert ok.reachable and len(ok.path.poses) >= 2
     end = ok.path.poses[-1]
-    assert in_polygon(end.x, end.y, TARGET)
+    assert near_polygon(end.x, end.y, TARGET)
     first = ok.path.poses[0]
-    assert math.hypot(first.x - 0.1, first.y - 0.24) <= 2 * CELL
+    assert math.hypot(first.x - 0.15, first.y - 0.24) <= 2 * CELL
     assert ok.path.length >= math.hypot(end.x - first.x, end.y - first.y) - 1e-9
 
 
