@@ -38,8 +38,8 @@ fn main() {
     let files = real::list(&dir).unwrap_or_else(|e| panic!("{e}"));
     println!("stones in {}: {}, max_faces {max_faces}, noise 1 mm, scale {:.4e} m/unit", dir.display(), files.len(), real::DATASET_UNIT_M);
     println!(
-        "{:<14} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} {:>7} | {:>6} {}",
-        "stone", "pts", "L cm", "vol", "ext", "haus", "mean", "b.vol", "b.ext", "b.haus", "b.mean", "ms", "notes"
+        "{:<14} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} {:>7} | {:>6} notes",
+        "stone", "pts", "L cm", "vol", "ext", "haus", "mean", "b.vol", "b.ext", "b.haus", "b.mean", "ms"
     );
     let mut full: Vec<compare::Comparison> = Vec::new();
     let mut base: Vec<compare::Comparison> = Vec::new();
@@ -95,7 +95,8 @@ fn main() {
     println!("from_scan time per stone (1 sample): median {:.0} ms, p90 {:.0} ms", quantile(&times, 0.5), quantile(&times, 0.9));
     println!();
     println!("{:<28} {:>10} {:>10} {:>10} {:>10}", "metric", "full p50", "full p90", "naive p50", "naive p90");
-    let metrics: [(&str, fn(&compare::Comparison) -> f64); 4] = [
+    type Metric = (&'static str, fn(&compare::Comparison) -> f64);
+    let metrics: [Metric; 4] = [
         ("volume error", |c| c.volume_error),
         ("extents error", |c| c.extents_error),
         ("Hausdorff / L", |c| c.hausdorff),

@@ -286,7 +286,7 @@ impl Frame {
         self.rot * p - Vector3::z() * self.offset
     }
 
-    fn from_ground_point(&self, p: &Point3<f64>) -> Point3<f64> {
+    fn to_input(&self, p: &Point3<f64>) -> Point3<f64> {
         self.rot.inverse() * (p + Vector3::z() * self.offset)
     }
 }
@@ -302,7 +302,7 @@ fn assemble(seed: &TriMesh, samples: Vec<TriMesh>, density: f64, frame: &Frame, 
     };
     let r: Matrix3<f64> = *inv.matrix();
     let props = MassProperties {
-        center_of_mass: frame.from_ground_point(&com_g),
+        center_of_mass: frame.to_input(&com_g),
         inertia: r * ground_props.inertia * r.transpose(),
         ..ground_props
     };

@@ -50,7 +50,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     }
     let (lo, hi) = points.iter().fold((points[0], points[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
     let size = (hi - lo).max();
-    if !(size > 0.0) {
+    if size.is_nan() || size <= 0.0 {
         return None;
     }
     let cell = size / params.resolution.max(4) as f64;
@@ -171,7 +171,7 @@ fn marching_tetrahedra(field: &[f64], dims: [usize; 3], origin: Point3<f64>, cel
                     // Outward: from the inside corners towards the outside ones.
                     let centre = |s: &[usize]| s.iter().fold(Vector3::zeros(), |a, &v| a + pos(v).coords) / s.len() as f64;
                     let out_dir = centre(&outside) - centre(&inside);
-                    let mut emit = |tri: [u32; 3], mesh: &mut TriMesh| {
+                    let emit = |tri: [u32; 3], mesh: &mut TriMesh| {
                         let [a, b, c] = tri.map(|v| mesh.vertices[v as usize]);
                         if (b - a).cross(&(c - a)).dot(&out_dir) >= 0.0 {
                             mesh.triangles.push(tri);
@@ -272,7 +272,7 @@ pub fn clean(mesh: &TriMesh) -> Option<TriMesh> {
             t.swap(1, 2);
         }
     }
-    Some(compact(&vertices, &keep))
+    Some(compact(vertices, &keep))
 }
 
 /// The vertices that `triangles` use, renumbered in order of first use.

@@ -141,3 +141,31 @@ fn bad_input_is_refused_by_name() {
     let e = from_mesh(&TriMesh::cuboid(1.0, 0.1, 0.1), DEFAULT_DENSITY, 250).unwrap_err();
     assert!(matches!(e, StoneError::BadSize { field: "mesh", .. }), "{e}");
 }
+
+#[test]
+fn shipped_stones_beat_the_naive_baseline() {
+    // Four shipped stones spread over the sizes (every eighth by name).
+    // On the 132 stones (docs/STONES.md) the full method's median mean
+    // surface distance is 0.036 L (p90 0.045 L) against the baseline's
+    // 0.038 L (p90 0.056 L), its median extents error 0.07 against 0.11,
+    // and its median volume error 0.12 (p90 0.29). The bounds below leave
+    // room for four stones being a small sample.
+    let files = real::list(&real::shipped_dir()).unwrap();
+    let (mut full, mut base) = (Vec::new(), Vec::new());
+    for (i, f) in files.iter().enumerate().filter(|(i, _)| i % 8 == 2) {
+        let truth = real::load_rested(f, real::DATASET_UNIT_M).unwrap();
+        let ev = compare::evaluate(&truth, 0.001, 250, i as u64).unwrap();
+        assert!(ev.model.samples[0].triangles.len() <= 250);
+        ev.model.samples[0].validate_closed().unwrap();
+        assert!(ev.full.volume_error < 0.5, "{}: {:?}", f.display(), ev.full);
+        assert!(ev.full.hausdorff < 0.35, "{}: {:?}", f.display(), ev.full);
+        full.push(ev.full);
+        base.push(ev.baseline);
+    }
+    let mean = |v: &[compare::Comparison], g: fn(&compare::Comparison) -> f64| v.iter().map(g).sum::<f64>() / v.len() as f64;
+    let (fm, bm) = (mean(&full, |c| c.mean_distance), mean(&base, |c| c.mean_distance));
+    assert!(fm < 0.05, "mean surface distance {fm}");
+    assert!(fm < bm, "full {fm} vs baseline {bm}");
+    let (fe, be) = (mean(&full, |c| c.extents_error), mean(&base, |c| c.extents_error));
+    assert!(fe < be && fe < 0.12, "extents full {fe} vs baseline {be}");
+}
