@@ -4,7 +4,9 @@
 //! - Planner core (plain types and functions, no tokio, no SQL): [`geom`],
 //!   [`model`], [`mars`] (MARS, corridors, target selection), [`nav`]
 //!   (navigability and paths), [`physics`] (one candidate's rapier world),
-//!   [`search`] (Valid Pose Search, the plan), [`filter`] (levels 1-5).
+//!   [`search`] (Valid Pose Search, the plan), [`filter`] (levels 1-5),
+//!   [`stone`] (scans to shape distributions, the virtual scanner,
+//!   morphology).
 //! - Service layer: [`service`] (tonic handlers, validation, conversions),
 //!   [`error`], [`limits`], [`config`].
 //! - State: [`store`] (sqlx on SQLite).
@@ -25,6 +27,7 @@ pub mod nav;
 pub mod physics;
 pub mod search;
 pub mod service;
+pub mod stone;
 pub mod store;
 
 pub use config::Config;
