@@ -43,7 +43,9 @@ fn main() {
         Setting { name: "fast, 2 mm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.002) },
         Setting { name: "fast, 1 cm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.01) },
     ];
-    let mut runs: Vec<(Vec<Option<Isometry3<f64>>>, f64, u64)> = Vec::new();
+    // Per setting: the settled poses, the wall time (s) and the steps.
+    type Run = (Vec<Option<Isometry3<f64>>>, f64, u64);
+    let mut runs: Vec<Run> = Vec::new();
     for st in &settings {
         let mut params = s.params.clone();
         params.search.sim_time_step = st.dt;

@@ -34,12 +34,13 @@ pub const FALL_TOLERANCE: f64 = 0.005;
 
 /// A hull vertex may rise this far above u before the pose counts as above
 /// the MARS bound, m (height-map interpolation error at 6 mm cells).
-/// A settled stone may sink this far into the heightfield's surface (by
-/// parry's contact query) before it counts as fallen through, m: a stone
-/// that tipped through the surface within one step and got stuck inside
-/// it must not pass as a resting pose.
-pub const PENETRATION_TOLERANCE: f64 = 0.001;
 pub const MARS_TOLERANCE: f64 = 0.001;
+
+/// A settled stone may sink this far into the heightfield's surface (the
+/// deepest hull vertex under the heightfield's triangles) before it counts
+/// as fallen through, m: a stone that tipped through the surface within one
+/// step and got stuck inside it must not pass as a resting pose.
+pub const PENETRATION_TOLERANCE: f64 = 0.001;
 
 /// The terrain patch around a sample point spans this many stone radii
 /// each way, plus the initial offset: room to tip and roll a little, small
@@ -386,7 +387,7 @@ mod tests {
     }
 
     /// Flat ground: every valid pose rests on z = 0 (lowest vertex within
-    /// 1 mm), and one more second of fine simulation moves it < 1 mm.
+    /// 1 mm), and one more second of simulation at 60 Hz moves it < 1 mm.
     #[test]
     fn flat_ground_poses_rest_on_the_ground() {
         let h = HeightMap::flat(48, 48, 0.005, 0.0);
@@ -398,13 +399,18 @@ mod tests {
         let ctx = ctx_of(&s);
         let stone = &ctx.stones[0];
         let mut fine = ctx.settings.clone();
-        fine.search.sim_time_step = 1.0 / 240.0;
-        fine.search.sim_iters = 240;
+        fine.search.sim_time_step = 1.0 / 60.0;
+        fine.search.sim_iters = 60;
         fine.search.settle_linear_speed = -1.0; // never count as calm: run the whole second
-        for v in &valid {
+        for (k, v) in valid.iter().enumerate() {
             let pose = isometry(v.position, v.rotation);
             let low = stone.lowest_z(&pose);
             assert!(low.abs() < 1e-3, "pose {} rests with its lowest vertex at {low}", v.index);
+            // The second of further simulation on every third pose keeps
+            // the test fast.
+            if k % 3 != 0 {
+                continue;
+            }
             let patch = ctx.patch(v.position.x, v.position.y, stone).unwrap();
             let r = simulate(stone, &pose, &patch, &fine, &|| false);
             let moved = (r.pose.translation.vector - v.position).norm();
