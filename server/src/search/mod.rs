@@ -21,6 +21,6 @@ pub mod vps;
 
 pub use cancel::{CancelToken, Cancelled};
 pub use plan::{
-    FilterCounts, PhaseTimings, PlanInput, PlanOutput, RankedPose, SearchCounts, StoneShapes, ValidPose, plan,
-    planner_pool,
+    FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, RankedPose, SearchCounts, StoneShapes, ValidPose,
+    plan, planner_pool, try_plan,
 };

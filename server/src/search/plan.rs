@@ -145,7 +145,9 @@ pub struct SearchCounts {
     pub physics_steps: u64,
 }
 
-/// Poses left after each level (proto `FilterCounts`).
+/// Poses left after each level (proto `FilterCounts`). `after_dynamics`
+/// counts the poses with at least one valid level-5 sample (success
+/// probability > 0); the others are dropped from the ranking.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[allow(missing_docs)]
 pub struct FilterCounts {
@@ -221,7 +223,9 @@ fn ms(since: Instant) -> f64 {
 /// Returns `Err(Cancelled)` as soon as the token fires (every candidate and
 /// every few physics steps check it). Invalid input (grids of the wrong
 /// size, no mesh samples, a degenerate hull) gives no poses and zero counts
-/// rather than a panic; the service validates input first.
+/// rather than a panic; the service validates input first (use
+/// [`try_plan`] to tell that case apart). `pose_inits` and `mesh_samples`
+/// below 1 count as 1.
 pub fn plan(input: &PlanInput, pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<PlanOutput, Cancelled> {
     match try_plan(input, pool, cancel) {
         Ok(out) => Ok(out),
