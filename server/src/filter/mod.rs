@@ -410,6 +410,48 @@ mod tests {
         assert!(((my - 0.1).atan2(mx - 0.3) - 1.0).abs() < 1e-9);
     }
 
+    /// Level 1 on flat ground: keeps a pose only when some stand pose passes
+    /// `stand_ok` and the height range, records that stand pose, and drops
+    /// everything for a stone over the arm's payload or in a narrow pit.
+    #[test]
+    fn level_one_needs_a_stand_pose_the_arm_reaches() {
+        let h = HeightMap::flat(80, 80, 0.005, 0.0);
+        let s = open_ground(h, 0.05);
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
+        let z = 0.012;
+        let mut poses = synthetic(6);
+        for (i, v) in poses.iter_mut().enumerate() {
+            v.position = Vector3::new(0.1 + 0.04 * i as f64, 0.2, z);
+        }
+        let robot = RobotModel::default();
+        let line = [(0.0, 0.2), (0.4, 0.2)];
+        let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0);
+        assert_eq!(all.len(), 6);
+        // The first stand pose tried lies towards the corridor's start (-x).
+        assert!(all.iter().all(|v| v.robot_pose.unwrap().x < v.position.x));
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D| false, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, 1.0).is_empty());
+        // Only stand poses with y > 0.3 allowed: found, and recorded.
+        let north = |p: &Pose2D| p.y > 0.3;
+        let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, 1.0);
+        assert_eq!(kept.len(), 6);
+        assert!(kept.iter().all(|v| v.robot_pose.unwrap().y > 0.3));
+        // Out of the arm's height range: a deposition 0.5 m up.
+        let mut high = poses.clone();
+        high.iter_mut().for_each(|v| v.position.z = 0.5);
+        assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
+        // A stone at the bottom of a narrow shaft: no room for the fingers.
+        let shaft = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).hypot(y - 0.2) < 0.025 { 0.0 } else { 0.1 });
+        let s2 = open_ground(shaft, 0.05);
+        let ctx2 = SearchContext::new(&s2.h, &s2.u, &s2.corridor, &s2.stone, &s2.params).unwrap();
+        let mut deep = poses[..1].to_vec();
+        deep[0].position = Vector3::new(0.2, 0.2, z);
+        assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
+        assert_eq!(level1_kinematics(deep, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // The share applies after the check.
+        assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, 0.5).len(), 3);
+    }
+
     /// A V-shaped valley (slopes 0.4) and a ridge (a 2 cm wide crest, less
     /// than the stone's length, with flanks of slope 0.8), with a stone
     /// settled at the bottom of one and on the crest of the other, and a
@@ -441,6 +483,5 @@ mod tests {
         assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
         assert!(best.score < worst.score);
         assert!(best.success_probability >= worst.success_probability);
-        let _ = stand_anywhere;
     }
 }
