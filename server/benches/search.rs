@@ -5,27 +5,38 @@
 //!
 //! - `vps_throughput/threads/{1,2}`: the search alone over a fixed slice of
 //!   the scenario's candidates (criterion reports candidates per second).
-//! - then, outside criterion, `PLAN_RUNS` (default 5) whole plans
-//!   (about 1320 candidates and level 5) on 2 threads, printing the p50 and
-//!   p90 latency and the counts.
+//! - then, outside criterion, the CPU time (from /proc/self/stat, which a
+//!   shared machine distorts less than wall time) per candidate of the
+//!   search on one thread over `CPU_POINTS` (default 150) x 3 candidates,
+//!   with engine variants from the environment: `PRED` (contact prediction,
+//!   m), `ITERS` (solver iterations), `DT` (s), `SETTLE` (calm steps),
+//!   `MAXSTEPS`, `CCD` (0/1);
+//! - then `PLAN_RUNS` (default 5) whole plans (about 1320 candidates and
+//!   level 5) on 2 threads, printing the p50 and p90 latency and the
+//!   counts. `SKIP_LATENCY` skips them.
 
 use std::time::{Duration, Instant};
 
 use cairn_server::search::scenario::{self, stand_anywhere};
-use cairn_server::search::vps::{SearchContext, run_search, sample_points};
+use cairn_server::search::vps::{SearchContext, SamplePoint, collect_valid, run_search, sample_points};
 use cairn_server::search::{CancelToken, plan, planner_pool};
 use criterion::{BenchmarkId, Criterion, Throughput};
 
 /// Sample points in the throughput slice (x 3 inits = candidates).
 const SLICE_POINTS: usize = 80;
 
+/// Every k-th sample point of the scenario, `n` of them, so that a slice
+/// covers the whole scenario.
+fn slice(s: &scenario::Scenario, n: usize) -> Vec<SamplePoint> {
+    let all = sample_points(&s.h, &s.u, &s.corridor, s.params.search.point_stride, s.params.mars.gap_tolerance);
+    let step = (all.len() / n.max(1)).max(1);
+    all.iter().step_by(step).take(n).copied().collect()
+}
+
 fn throughput(c: &mut Criterion) {
     let s = scenario::benchmark();
     let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).expect("context");
-    let all = sample_points(&s.h, &s.u, &s.corridor, s.params.search.point_stride, s.params.mars.gap_tolerance);
-    // Every k-th point, so the slice covers the whole scenario.
-    let step = (all.len() / SLICE_POINTS).max(1);
-    let points: Vec<_> = all.iter().step_by(step).take(SLICE_POINTS).copied().collect();
+    let points = slice(&s, SLICE_POINTS);
     let inits = s.params.search.pose_inits;
     let mut g = c.benchmark_group("vps_throughput");
     g.sample_size(10);
@@ -37,6 +48,64 @@ fn throughput(c: &mut Criterion) {
         });
     }
     g.finish();
+}
+
+fn env<T: std::str::FromStr>(k: &str) -> Option<T> {
+    std::env::var(k).ok().and_then(|v| v.parse().ok())
+}
+
+/// Process CPU time (user + system), s.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok()).unwrap_or(0.0);
+    (ticks(11) + ticks(12)) / 100.0
+}
+
+fn cpu_per_candidate() {
+    let s = scenario::benchmark();
+    let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).expect("context");
+    let st = &mut ctx.settings;
+    if let Some(p) = env("PRED") {
+        st.prediction_distance = p;
+    }
+    if let Some(i) = env("ITERS") {
+        st.search.solver_iterations = i;
+    }
+    if let Some(d) = env("DT") {
+        st.search.sim_time_step = d;
+    }
+    if let Some(m) = env("MAXSTEPS") {
+        st.search.sim_iters = m;
+    }
+    if let Some(k) = env("SETTLE") {
+        st.search.settle_steps = k;
+    }
+    if let Some(c) = env::<u8>("CCD") {
+        st.ccd = c == 1;
+    }
+    let points = slice(&s, env("CPU_POINTS").unwrap_or(150));
+    let pool = planner_pool(1).expect("pool");
+    let c0 = cpu_seconds();
+    let t = Instant::now();
+    let r = pool.install(|| run_search(&ctx, &points, s.params.search.pose_inits, 1, s.seed, &CancelToken::new())).expect("search");
+    let (wall, cpu) = (t.elapsed().as_secs_f64(), cpu_seconds() - c0);
+    let (_, c) = collect_valid(&r, &points);
+    let n = c.candidates as f64;
+    println!(
+        "cpu_per_candidate (1 thread, {} candidates): {:.2} ms CPU ({:.2} ms wall), {:.3} ms CPU per step, {:.1} steps; \
+         valid {} fell through {} off map {} unsettled {}",
+        c.candidates,
+        cpu * 1e3 / n,
+        wall * 1e3 / n,
+        cpu * 1e3 / c.physics_steps.max(1) as f64,
+        c.physics_steps as f64 / n,
+        c.valid,
+        c.rejected_fell_through,
+        c.rejected_off_map,
+        c.rejected_unsettled
+    );
 }
 
 fn latency() {
@@ -72,6 +141,7 @@ fn main() {
     let mut c = Criterion::default().configure_from_args();
     throughput(&mut c);
     c.final_summary();
+    cpu_per_candidate();
     if std::env::var("SKIP_LATENCY").is_err() {
         latency();
     }
