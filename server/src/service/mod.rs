@@ -47,11 +47,16 @@ fn ok<T>(r: Result<T, ServiceError>) -> Reply<T> {
     r.map(Response::new).map_err(Status::from)
 }
 
-/// The mesh a RegisterStone request carries, parsed and validated.
-fn request_mesh(shape: &pb::register_stone_request::Shape) -> Result<TriMesh, ServiceError> {
+/// What a RegisterStone request carries, parsed and validated.
+enum StoneInput {
+    Mesh(TriMesh),
+    Scan(crate::stone::Scan),
+}
+
+fn request_shape(shape: &pb::register_stone_request::Shape) -> Result<StoneInput, ServiceError> {
     use pb::register_stone_request::Shape;
     match shape {
-        Shape::Mesh(m) => validate::mesh("mesh", m),
+        Shape::Mesh(m) => Ok(StoneInput::Mesh(validate::mesh("mesh", m)?)),
         Shape::MeshFile(f) => {
             let scale = match f.scale {
                 Some(s) => validate::positive("mesh_file.scale", s, 1.0e6)?,
@@ -69,38 +74,95 @@ fn request_mesh(shape: &pb::register_stone_request::Shape) -> Result<TriMesh, Se
             if let Some(i) = parsed.vertices.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
                 return Err(ServiceError::invalid("mesh_file.data", format!("vertex {i} has a NaN or infinite coordinate")));
             }
-            validate::solid("mesh_file.data", parsed.scaled(scale))
+            Ok(StoneInput::Mesh(validate::solid("mesh_file.data", parsed.scaled(scale))?))
         }
-        Shape::Scan(_) => Err(ServiceError::Unimplemented(
-            "RegisterStone from a partial scan (scan) is not built yet: it lands with the stone-reconstruction issue; send a full mesh".into(),
-        )),
+        Shape::Scan(scan) => {
+            let pb::StoneScan { points, ground, sensor_origin, noise_sigma } = scan;
+            let points = validate::required("scan.points", points.as_ref())?;
+            if !points.xyz.len().is_multiple_of(3) {
+                return Err(ServiceError::invalid("scan.points.xyz", format!("has {} values, not a multiple of 3", points.xyz.len())));
+            }
+            let n = points.xyz.len() / 3;
+            if n > crate::stone::limits::MAX_POINTS {
+                return Err(ServiceError::invalid("scan.points", format!("{n} points, at most {} are accepted", crate::stone::limits::MAX_POINTS)));
+            }
+            let ground = validate::required("scan.ground", ground.as_ref())?;
+            let normal = validate::vec3("scan.ground.normal", validate::required("scan.ground.normal", ground.normal.as_ref())?)?;
+            let offset = validate::finite("scan.ground.offset", ground.offset)?;
+            let sensor_origin = match sensor_origin {
+                Some(o) => Some(validate::vec3("scan.sensor_origin", o)?),
+                None => None,
+            };
+            let noise_sigma = match noise_sigma {
+                Some(s) => validate::in_range("scan.noise_sigma", *s, 0.0, crate::stone::limits::MAX_NOISE_SIGMA_M)?,
+                None => 0.001,
+            };
+            Ok(StoneInput::Scan(crate::stone::Scan {
+                points: points.xyz.chunks_exact(3).map(|c| nalgebra::Point3::new(c[0], c[1], c[2])).collect(),
+                ground: (normal.coords, offset),
+                sensor_origin,
+                noise_sigma,
+            }))
+        }
     }
 }
 
-/// A stone message from a validated full mesh: meshes in the body frame
-/// (origin at the centre of mass).
-fn stone_from_mesh(site_id: &str, name: &str, density: f64, mesh: &TriMesh) -> pb::Stone {
-    let props = mesh.mass_properties(density);
-    let body = mesh.translated(-props.center_of_mass.coords);
-    let ext = body.extents();
-    let body_pb = pb::Mesh { vertices: body.flat_vertices(), triangles: body.flat_triangles() };
+fn stone_error(e: crate::stone::StoneError) -> ServiceError {
+    let field = e.field();
+    let msg = e.to_string();
+    let problem = msg.strip_prefix(&format!("{field}: ")).unwrap_or(&msg).to_string();
+    ServiceError::invalid(field, problem)
+}
+
+fn mesh_pb(m: &TriMesh) -> pb::Mesh {
+    pb::Mesh { vertices: m.flat_vertices(), triangles: m.flat_triangles() }
+}
+
+/// A stone message from a reconstructed stone model (meshes in the body
+/// frame, origin at the centre of mass).
+fn stone_to_pb(site_id: &str, name: &str, density: f64, source: pb::StoneSource, m: &crate::stone::StoneModel) -> pb::Stone {
+    let crate::stone::Morphology {
+        elongation,
+        riley_sphericity,
+        wadell_roundness,
+        true_sphericity,
+        zingg_intermediate_long,
+        zingg_short_intermediate,
+        inscribed_diameter,
+        circumscribed_diameter,
+        corner_radius,
+    } = m.morphology;
+    let com = m.props.center_of_mass;
     pb::Stone {
         id: String::new(),
         site_id: site_id.to_string(),
         name: name.to_string(),
-        source: pb::StoneSource::Mesh as i32,
+        source: source as i32,
         density,
-        volume: props.volume,
-        mass: props.mass,
-        center_of_mass: Some(pb::Vec3 { x: props.center_of_mass.x, y: props.center_of_mass.y, z: props.center_of_mass.z }),
-        extents: Some(pb::Vec3 { x: ext.x, y: ext.y, z: ext.z }),
-        inertia: props.inertia.transpose().iter().copied().collect(),
-        mesh: Some(body_pb.clone()),
-        samples: vec![body_pb],
-        morphology: None,
-        collision: pb::CollisionKind::ConvexHull as i32,
-        hull_fallback: false,
-        notes: Vec::new(),
+        volume: m.props.volume,
+        mass: m.props.mass,
+        center_of_mass: Some(pb::Vec3 { x: com.x, y: com.y, z: com.z }),
+        extents: Some(pb::Vec3 { x: m.extents.x, y: m.extents.y, z: m.extents.z }),
+        inertia: m.props.inertia.transpose().iter().copied().collect(),
+        mesh: Some(mesh_pb(&m.seed_mesh)),
+        samples: m.samples.iter().map(mesh_pb).collect(),
+        morphology: Some(pb::Morphology {
+            elongation,
+            riley_sphericity,
+            wadell_roundness,
+            true_sphericity,
+            zingg_intermediate_long,
+            zingg_short_intermediate,
+            inscribed_diameter,
+            circumscribed_diameter,
+            corner_radius,
+        }),
+        collision: match m.collision {
+            crate::stone::CollisionKind::ConvexHull => pb::CollisionKind::ConvexHull,
+            crate::stone::CollisionKind::ConvexDecomposition => pb::CollisionKind::ConvexDecomposition,
+        } as i32,
+        hull_fallback: m.hull_fallback,
+        notes: m.notes.clone(),
         created_at_unix_ms: 0,
         placed: false,
     }
@@ -222,9 +284,9 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn register_stone(&self, request: Request<pb::RegisterStoneRequest>) -> Reply<pb::Stone> {
-        let pb::RegisterStoneRequest { site_id, name, shape, density, seed: _, mesh_samples } = request.into_inner();
+        let pb::RegisterStoneRequest { site_id, name, shape, density, seed, mesh_samples } = request.into_inner();
         ok(async {
-            self.site_and_map(&site_id).await?;
+            let site = self.site_and_map(&site_id).await?;
             validate::name("name", &name, false)?;
             let density = match density {
                 Some(d) => validate::in_range("density", d, crate::limits::MIN_DENSITY, crate::limits::MAX_DENSITY)?,
@@ -234,8 +296,21 @@ impl Planner for PlannerService {
                 validate::count("mesh_samples", n, 1, crate::limits::MAX_MESH_SAMPLES)?;
             }
             let shape = shape.ok_or_else(|| ServiceError::invalid("shape", "needs a mesh, a mesh_file or a scan"))?;
-            let mesh = request_mesh(&shape)?;
-            let stone = stone_from_mesh(&site_id, &name, density, &mesh);
+            let input = request_shape(&shape)?;
+            let params = convert::apply_overrides(&Params::default(), site.parameters.as_ref().unwrap_or(&pb::Parameters::default()));
+            let max_faces = params.search.max_faces as usize;
+            let samples = mesh_samples.unwrap_or(params.search.mesh_samples) as usize;
+            let (source, model) = match input {
+                StoneInput::Mesh(mesh) => (
+                    pb::StoneSource::Mesh,
+                    compute::on_pool(&self.pool, move || crate::stone::from_mesh(&mesh, density, max_faces)).await?.map_err(stone_error)?,
+                ),
+                StoneInput::Scan(scan) => (
+                    pb::StoneSource::Scan,
+                    compute::on_pool(&self.pool, move || crate::stone::from_scan(&scan, density, samples, max_faces, seed)).await?.map_err(stone_error)?,
+                ),
+            };
+            let stone = stone_to_pb(&site_id, &name, density, source, &model);
             let stone = self.store.insert_stone(stone).await?;
             tracing::info!(stone_id = %stone.id, mass = stone.mass, "stone registered");
             Ok(stone)
