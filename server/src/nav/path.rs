@@ -12,7 +12,7 @@
 //!
 //! A move is allowed when both poses pass [`super::pose_check`] and no wheel
 //! faces a step over the robot's `max_step_height` along it: each wheel's
-//! track, sampled every quarter cell, crosses from cell to cell, and the
+//! track, sampled every half cell, crosses from cell to cell, and the
 //! height difference between two consecutive cells is the step it faces (up
 //! or down: dropping into a hole is as bad as climbing out). This is what
 //! stops the robot at a 13 cm step even where both poses, taken alone, are
@@ -63,7 +63,8 @@ pub struct NavResult {
     /// True when a pose over the target area was reached.
     pub reachable: bool,
     /// Lattice poses from the (snapped) start to the target; when not
-    /// reachable, to the reachable pose closest to the target.
+    /// reachable, to the reachable pose closest to the target; empty when
+    /// the start itself is off the map or not navigable.
     pub path: Vec<Pose2D>,
     /// Metres driven along `path` (turns in place add nothing).
     pub length: f64,
@@ -96,28 +97,59 @@ pub fn wheel_step(h: &HeightMap, robot: &RobotModel, a: &Pose2D, b: &Pose2D) -> 
     let dyaw = angle_diff(b.yaw, a.yaw);
     let reach = robot.wheel_contacts.iter().map(|p| p.norm()).fold(0.0, f64::max);
     let travel = (b.x - a.x).hypot(b.y - a.y) + reach * dyaw.abs();
-    let n = (travel / (h.cell * 0.25)).ceil().max(1.0) as usize;
+    let n = (travel / (h.cell * SUBSTEP)).ceil().max(1.0) as usize;
+    // One rotation per substep, shared by the wheels.
+    let frames: Vec<(f64, f64, f64, f64)> = (0..=n)
+        .map(|t| {
+            let f = t as f64 / n as f64;
+            let (s, c) = (a.yaw + f * dyaw).sin_cos();
+            (a.x + f * (b.x - a.x), a.y + f * (b.y - a.y), s, c)
+        })
+        .collect();
     let mut best = (0.0, (a.x, a.y));
     for w in &robot.wheel_contacts {
         let mut prev: Option<(usize, usize)> = None;
-        for t in 0..=n {
-            let f = t as f64 / n as f64;
-            let pose = Pose2D { x: a.x + f * (b.x - a.x), y: a.y + f * (b.y - a.y), yaw: a.yaw + f * dyaw };
-            let (x, y) = PoseChecker::to_world(&pose, w.x, w.y);
-            let Some(c) = h.cell_of(x, y) else {
+        for &(px, py, s, c) in &frames {
+            let (x, y) = (px + c * w.x - s * w.y, py + s * w.x + c * w.y);
+            let Some(cell) = h.cell_of(x, y) else {
                 return (f64::INFINITY, (x, y));
             };
-            if let Some(p) = prev.filter(|&p| p != c) {
-                let step = (h.at(c.0, c.1) - h.at(p.0, p.1)).abs();
+            if let Some(p) = prev.filter(|&p| p != cell) {
+                let step = (h.at(cell.0, cell.1) - h.at(p.0, p.1)).abs();
                 if step > best.0 {
-                    let (c0, c1) = (h.cell_center(p.0, p.1), h.cell_center(c.0, c.1));
+                    let (c0, c1) = (h.cell_center(p.0, p.1), h.cell_center(cell.0, cell.1));
                     best = (step, ((c0.0 + c1.0) * 0.5, (c0.1 + c1.1) * 0.5));
                 }
             }
-            prev = Some(c);
+            prev = Some(cell);
         }
     }
     best
+}
+
+/// Wheel tracks are sampled every this many cells: consecutive samples
+/// then lie in the same or neighbouring cells.
+const SUBSTEP: f64 = 0.5;
+
+/// The maximum of `v` (an `nx` by `ny` grid) over the square of half-side
+/// `r` cells around each cell; cells off the grid count as `outside`.
+fn square_max(v: &[f64], nx: usize, ny: usize, r: usize, outside: f64) -> Vec<f64> {
+    let pass = |src: &[f64], along_x: bool| -> Vec<f64> {
+        let (n, m) = if along_x { (nx, ny) } else { (ny, nx) };
+        let idx = |a: usize, b: usize| if along_x { b * nx + a } else { a * nx + b };
+        let mut out = vec![0.0; nx * ny];
+        for b in 0..m {
+            for a in 0..n {
+                let mut best = if a < r || a + r >= n { outside } else { f64::NEG_INFINITY };
+                for t in a.saturating_sub(r)..(a + r + 1).min(n) {
+                    best = best.max(src[idx(t, b)]);
+                }
+                out[idx(a, b)] = best;
+            }
+        }
+        out
+    };
+    pass(&pass(v, true), false)
 }
 
 /// `a - b` wrapped to (-pi, pi].
@@ -141,6 +173,14 @@ struct Lattice<'a> {
     dirs: Vec<(i32, i32)>,
     yaws: Vec<f64>,
     cache: Vec<u8>,
+    /// Per lattice cell: the highest terrain within the footprint's reach
+    /// (plus a cell), for the fast pose check.
+    terrain_max: Vec<f64>,
+    /// Per lattice cell: the largest step between neighbouring cells within
+    /// reach of any wheel during a move from there; infinity where that
+    /// reach leaves the map. Moves from cells where it is within the limit
+    /// need no wheel trace.
+    step_max: Vec<f64>,
     checked: usize,
     navigable: usize,
 }
@@ -156,7 +196,41 @@ impl<'a> Lattice<'a> {
         let dirs: Vec<(i32, i32)> = (0..k).map(|i| OFFSETS[i * (16 / k)]).collect();
         let yaws = dirs.iter().map(|&(dx, dy)| (dy as f64).atan2(dx as f64)).collect();
         let (lx, ly) = ((h.nx.max(1) - 1) / stride + 1, (h.ny.max(1) - 1) / stride + 1);
-        Self { h, checker: PoseChecker::new(robot, h.cell), stride, k, lx, ly, dirs, yaws, cache: vec![UNKNOWN; lx * ly * k], checked: 0, navigable: 0 }
+        let fp = (robot.length * 0.5).hypot(robot.width * 0.5);
+        let reach = robot.wheel_contacts.iter().map(|p| p.norm()).fold(0.0, f64::max);
+        let r_terrain = (fp / h.cell).ceil() as usize + 1;
+        let r_step = ((reach / h.cell) + 5f64.sqrt() * stride as f64).ceil() as usize + 1;
+        let tmax = square_max(&h.heights, h.nx, h.ny, r_terrain, f64::NEG_INFINITY);
+        let steps: Vec<f64> = (0..h.len())
+            .map(|i| {
+                let (ix, iy) = h.coords(i);
+                let mut m: f64 = 0.0;
+                for (dx, dy) in [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)] {
+                    let (jx, jy) = (ix as i64 + dx, iy as i64 + dy);
+                    if jx >= 0 && jy >= 0 && (jx as usize) < h.nx && (jy as usize) < h.ny {
+                        m = m.max((h.heights[i] - h.at(jx as usize, jy as usize)).abs());
+                    }
+                }
+                m
+            })
+            .collect();
+        let smax = square_max(&steps, h.nx, h.ny, r_step, f64::INFINITY);
+        let at = |v: &[f64]| (0..lx * ly).map(|c| v[h.index(c % lx * stride, c / lx * stride)]).collect::<Vec<f64>>();
+        Self {
+            h,
+            checker: PoseChecker::new(robot, h.cell),
+            stride,
+            k,
+            lx,
+            ly,
+            dirs,
+            yaws,
+            cache: vec![UNKNOWN; lx * ly * k],
+            terrain_max: at(&tmax),
+            step_max: at(&smax),
+            checked: 0,
+            navigable: 0,
+        }
     }
 
     fn len(&self) -> usize {
@@ -188,7 +262,7 @@ impl<'a> Lattice<'a> {
 
     fn navigable(&mut self, id: usize) -> bool {
         if self.cache[id] == UNKNOWN {
-            let ok = self.check(id).navigable;
+            let ok = self.checker.navigable_below(self.h, &self.pose(id), self.terrain_max[id / self.k]);
             self.cache[id] = if ok { GOOD } else { BAD };
             self.checked += 1;
             self.navigable += usize::from(ok);
@@ -282,7 +356,6 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
         let why = lat.check(start_id).reason.map(|r| r.to_string()).unwrap_or_default();
         res.reason = format!("the start pose ({:.3}, {:.3}, yaw {:.0} deg) is not navigable: {why}", p.x, p.y, p.yaw.to_degrees());
         res.blocked_at = (p.x, p.y);
-        res.path = vec![p];
         res.navigable_poses = lat.navigable;
         res.checked_poses = lat.checked;
         return res;
@@ -329,7 +402,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
             if closed[nb] || tentative >= g[nb] || !lat.navigable(nb) {
                 continue;
             }
-            if wheel_step(h, robot, &lat.pose(id), &lat.pose(nb)).0 > robot.max_step_height + 1e-12 {
+            if lat.step_max[id / lat.k] > robot.max_step_height + 1e-12 && wheel_step(h, robot, &lat.pose(id), &lat.pose(nb)).0 > robot.max_step_height + 1e-12 {
                 continue;
             }
             g[nb] = tentative;

@@ -166,6 +166,27 @@ impl PoseChecker {
     /// checker was built for (the border spacing follows it).
     pub fn check(&self, h: &HeightMap, pose: &Pose2D) -> PoseCheck {
         debug_assert!((h.cell - self.cell).abs() <= 1e-12 * self.cell.max(1.0));
+        let fail = |reason| PoseCheck { navigable: false, z: f64::NAN, pitch: f64::NAN, roll: f64::NAN, min_clearance: f64::NAN, reason: Some(reason) };
+        if !self.on_map(h, pose) {
+            return fail(PoseFailure::OffMap);
+        }
+        let (a, b, c, pitch, roll) = match self.attitude(h, pose) {
+            Ok(t) => t,
+            Err(e) => return fail(e),
+        };
+        let (min_clearance, at) = self.min_clearance(h, pose, (a, b, c));
+        let reason = if let Err(e) = self.attitude_ok(pitch, roll) {
+            Some(e)
+        } else if min_clearance < -1e-12 {
+            Some(PoseFailure::Clearance { clearance: min_clearance, at })
+        } else {
+            None
+        };
+        PoseCheck { navigable: reason.is_none(), z: a, pitch, roll, min_clearance, reason }
+    }
+
+    /// True when the footprint's corners and the wheels lie on the map.
+    fn on_map(&self, h: &HeightMap, pose: &Pose2D) -> bool {
         let r = &self.robot;
         let (hl, hw) = (r.length * 0.5, r.width * 0.5);
         let (bx0, by0, bx1, by1) = h.bounds();
@@ -173,16 +194,15 @@ impl PoseChecker {
             let (x, y) = Self::to_world(pose, px, py);
             x >= bx0 && x <= bx1 && y >= by0 && y <= by1
         };
-        let on_map = [(-hl, -hw), (-hl, hw), (hl, -hw), (hl, hw)].into_iter().all(on) && r.wheel_contacts.iter().all(|p| on((p.x, p.y)));
-        let fail = |reason| PoseCheck { navigable: false, z: f64::NAN, pitch: f64::NAN, roll: f64::NAN, min_clearance: f64::NAN, reason: Some(reason) };
-        if !on_map {
-            return fail(PoseFailure::OffMap);
-        }
-        let Some(fit) = &self.fit else {
-            return fail(PoseFailure::DegenerateWheels);
-        };
+        [(-hl, -hw), (-hl, hw), (hl, -hw), (hl, hw)].into_iter().all(on) && r.wheel_contacts.iter().all(|p| on((p.x, p.y)))
+    }
+
+    /// The body plane `(a, b, c)` and `(pitch, roll)`; the footprint is
+    /// assumed on the map.
+    fn attitude(&self, h: &HeightMap, pose: &Pose2D) -> Result<(f64, f64, f64, f64, f64), PoseFailure> {
+        let fit = self.fit.as_ref().ok_or(PoseFailure::DegenerateWheels)?;
         let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
-        for (p, wgt) in r.wheel_contacts.iter().zip(fit) {
+        for (p, wgt) in self.robot.wheel_contacts.iter().zip(fit) {
             let (x, y) = Self::to_world(pose, p.x, p.y);
             let z = h.sample(x, y);
             a += wgt[0] * z;
@@ -191,17 +211,36 @@ impl PoseChecker {
         }
         let pitch = b.atan();
         let roll = (c / ((1.0 + b * b + c * c).sqrt() * (1.0 + b * b).sqrt())).asin();
-        let (min_clearance, at) = self.min_clearance(h, pose, (a, b, c));
-        let reason = if pitch.abs() > r.max_pitch + 1e-12 {
-            Some(PoseFailure::Pitch { pitch, max: r.max_pitch })
+        Ok((a, b, c, pitch, roll))
+    }
+
+    fn attitude_ok(&self, pitch: f64, roll: f64) -> Result<(), PoseFailure> {
+        let r = &self.robot;
+        if pitch.abs() > r.max_pitch + 1e-12 {
+            Err(PoseFailure::Pitch { pitch, max: r.max_pitch })
         } else if roll.abs() > r.max_roll + 1e-12 {
-            Some(PoseFailure::Roll { roll, max: r.max_roll })
-        } else if min_clearance < -1e-12 {
-            Some(PoseFailure::Clearance { clearance: min_clearance, at })
+            Err(PoseFailure::Roll { roll, max: r.max_roll })
         } else {
-            None
-        };
-        PoseCheck { navigable: reason.is_none(), z: a, pitch, roll, min_clearance, reason }
+            Ok(())
+        }
+    }
+
+    /// `check(h, pose).navigable`, faster: given `terrain_max`, a height no
+    /// terrain sample under the footprint exceeds (e.g. the highest cell
+    /// within the footprint's reach plus one cell), the clearance scan is
+    /// skipped when even the underside's lowest corner is above it.
+    pub fn navigable_below(&self, h: &HeightMap, pose: &Pose2D, terrain_max: f64) -> bool {
+        let r = &self.robot;
+        let (hl, hw) = (r.length * 0.5, r.width * 0.5);
+        if !self.on_map(h, pose) {
+            return false;
+        }
+        let Ok((a, b, c, pitch, roll)) = self.attitude(h, pose) else { return false };
+        if self.attitude_ok(pitch, roll).is_err() {
+            return false;
+        }
+        let lowest = a - b.abs() * hl - c.abs() * hw + r.ground_clearance;
+        lowest >= terrain_max || self.min_clearance(h, pose, (a, b, c)).0 >= -1e-12
     }
 
     /// The least underside-to-terrain distance over the footprint and where.

@@ -195,7 +195,7 @@ fn start_off_the_map_or_unnavigable() {
     let r = find_path(&h, &RobotModel::default(), Pose2D { x: -1.0, y: 0.2, yaw: 0.0 }, &targets, &NavOptions::default());
     assert!(!r.reachable && r.reason.contains("off the map"));
     let r = find_path(&h, &RobotModel::default(), Pose2D { x: 0.02, y: 0.2, yaw: 0.0 }, &targets, &NavOptions::default());
-    assert!(!r.reachable && r.reason.contains("not navigable"), "{}", r.reason);
+    assert!(!r.reachable && r.reason.contains("not navigable") && r.path.is_empty(), "{}", r.reason);
 }
 
 #[test]
@@ -255,4 +255,37 @@ fn pose_check_matches_a_brute_force_check() {
         assert!(c.min_clearance <= cells + 1e-12, "{pose:?}: {} > cells {cells}", c.min_clearance);
         assert!(c.min_clearance >= dense - 1e-12 && c.min_clearance - dense < 0.002, "{pose:?}: {} vs dense {dense}", c.min_clearance);
     }
+}
+
+/// The search's shortcuts (skipping the clearance scan under a terrain
+/// bound, skipping wheel traces where no step nearby exceeds the limit)
+/// agree with the full checks: every path on rough terrain passes them.
+#[test]
+fn fast_paths_agree_with_the_full_checks_on_rough_terrain() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let robot = RobotModel::default();
+    let mut reached = 0;
+    for case in 0..3 {
+        // Smooth around the start, rough beyond x = 0.3 m.
+        let mut h = HeightMap::from_fn(100, 40, CELL, |x, _| if x < 0.3 { 0.0 } else { rng.random_range(0.0..0.012) });
+        for _ in 0..30 {
+            let i = h.index(rng.random_range(30..100), rng.random_range(0..40));
+            h.heights[i] += rng.random_range(0.0..0.04);
+        }
+        let checker = PoseChecker::new(&robot, CELL);
+        let top = h.heights.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        for _ in 0..200 {
+            let pose = Pose2D { x: rng.random_range(0.1..0.9), y: rng.random_range(0.1..0.3), yaw: rng.random_range(-3.2..3.2) };
+            let full = pose_check(&h, &robot, pose).navigable;
+            assert_eq!(checker.navigable_below(&h, &pose, top), full);
+            assert_eq!(checker.navigable_below(&h, &pose, f64::INFINITY), full);
+        }
+        let targets: Vec<usize> = (0..h.len()).filter(|&i| h.coords(i).0 >= 85).collect();
+        let r = run(&h, &targets);
+        assert!(r.path.len() > 10, "case {case}: {}", r.reason);
+        reached += usize::from(r.reachable);
+        assert_valid_path(&h, &r);
+    }
+    assert!(reached > 0, "no case reached the target");
 }
