@@ -155,11 +155,16 @@ impl Window {
     /// regions) a Dijkstra pass seeded with the current values finishes the
     /// job, bounding the worst case at O(N log N) more.
     ///
+    /// `forward_first` picks the first sweep's direction. Starting with the
+    /// direction in which material flows (from the high target down to the
+    /// start) makes the first sweep's volume nearly final, so pruning can
+    /// stop a hopeless candidate after one sweep.
+    ///
     /// With `abort_above = Some(v)`: u only grows, so the volume
     /// `sum (u - h) * cell^2` (m^3) after any sweep, and that of the
     /// Dijkstra pass's finalised cells, are lower bounds on the final gap
     /// volume; the pass returns `None` as soon as one exceeds `v`.
-    pub(crate) fn mars(&self, h: &HeightMap, slope: f64, abort_above: Option<f64>) -> Option<Vec<f64>> {
+    pub(crate) fn mars(&self, h: &HeightMap, slope: f64, forward_first: bool, abort_above: Option<f64>) -> Option<Vec<f64>> {
         let w = self.w as isize;
         let delta: [isize; 16] = std::array::from_fn(|k| OFFSETS[k].1 as isize * w + OFFSETS[k].0 as isize);
         let weights: [f64; 16] = std::array::from_fn(|k| slope * edge_length(k) * h.cell);
@@ -198,7 +203,7 @@ impl Window {
         let mut quiet = 0;
         let mut sweeps = 0;
         while quiet < 2 && sweeps < MAX_SWEEPS {
-            let changed = sweep(&mut u, sweeps % 2 == 0);
+            let changed = sweep(&mut u, (sweeps % 2 == 0) == forward_first);
             sweeps += 1;
             quiet = if changed { 0 } else { quiet + 1 };
             if changed && over(&u) {
@@ -266,6 +271,19 @@ impl Window {
     }
 }
 
+/// Whether the first sweep over a corridor along `centerline` should run
+/// forward (in raster order): material flows from the far end (the target)
+/// back to the first point (the start), and a forward sweep carries values
+/// to later cells, so forward first when the start comes later in raster
+/// order than the target.
+pub(crate) fn forward_first(centerline: &[(f64, f64)]) -> bool {
+    match (centerline.first(), centerline.last()) {
+        (Some(s), Some(t)) if (s.1 - t.1).abs() > 1e-12 => s.1 > t.1,
+        (Some(s), Some(t)) => s.0 > t.0,
+        _ => true,
+    }
+}
+
 /// The cell index box covering the world box, clipped to the map; `None`
 /// when they do not overlap.
 fn cell_range(h: &HeightMap, min_x: f64, min_y: f64, max_x: f64, max_y: f64) -> Option<(usize, usize, usize, usize)> {
@@ -312,6 +330,6 @@ impl PartialOrd for Entry {
 pub fn mars(h: &HeightMap, region: &[bool], slope: f64) -> Vec<f64> {
     assert_eq!(region.len(), h.len(), "region must have one flag per cell");
     let win = Window::from_mask(h, region);
-    let u = win.mars(h, slope, None).expect("no abort bound given");
+    let u = win.mars(h, slope, true, None).expect("no abort bound given");
     win.scatter(h, &u)
 }

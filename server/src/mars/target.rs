@@ -21,7 +21,7 @@
 use rayon::prelude::*;
 
 use super::corridor::Corridor;
-use super::dijkstra::Window;
+use super::dijkstra::{Window, forward_first};
 use crate::geom::HeightMap;
 
 /// Candidates evaluated against the same incumbent, in parallel.
@@ -62,7 +62,7 @@ pub struct TargetSelection {
 /// MARS of `h` restricted to the corridor, with slope bound `slope`.
 pub fn restricted_mars(h: &HeightMap, corridor: &Corridor, slope: f64) -> RestrictedMars {
     let win = Window::from_mask(h, &corridor.mask);
-    let uc = win.mars(h, slope, None).expect("no abort bound given");
+    let uc = win.mars(h, slope, forward_first(&corridor.centerline), None).expect("no abort bound given");
     let gap_volume = win.volume(h, &uc);
     let u = win.scatter(h, &uc);
     let mut gap = vec![0.0; h.len()];
@@ -135,8 +135,9 @@ fn search_pruned(h: &HeightMap, start: (f64, f64), targets: &[usize], half_width
         let results: Vec<Option<f64>> = chunk
             .par_iter()
             .map(|&c| {
-                let win = Window::from_polyline(h, &[start, cell_point(h, c)], half_width);
-                win.mars(h, slope, bound).map(|u| win.volume(h, &u))
+                let line = [start, cell_point(h, c)];
+                let win = Window::from_polyline(h, &line, half_width);
+                win.mars(h, slope, forward_first(&line), bound).map(|u| win.volume(h, &u))
             })
             .collect();
         for (&c, r) in chunk.iter().zip(results) {

@@ -290,3 +290,22 @@ fn serpentine_region_exercises_the_dijkstra_fallback() {
     }
     assert!(u[h.index(0, 0)] > 0.0, "the spike's influence reaches the start");
 }
+
+/// Restricted MARS sweeps corridors from their target end first; the fixed
+/// point is the same as the plain pass's, for corridors in every direction.
+#[test]
+fn restricted_mars_is_mars_on_the_corridor_in_every_direction() {
+    let mut rng = ChaCha8Rng::seed_from_u64(9);
+    let h = random_map(&mut rng, 40, 40);
+    let c = h.cell_center(20, 20);
+    for k in 0..12 {
+        let a = k as f64 * std::f64::consts::TAU / 12.0;
+        let end = (c.0 + 0.18 * a.cos(), c.1 + 0.18 * a.sin());
+        let corridor = Corridor::straight(&h, c, end, 0.03);
+        let r = restricted_mars(&h, &corridor, SLOPE);
+        let u = mars(&h, &corridor.mask, SLOPE);
+        assert!(r.u.iter().zip(&u).all(|(a, b)| (a - b).abs() < EPS), "direction {k}");
+        let vol: f64 = corridor.cells.iter().map(|&i| u[i as usize] - h.heights[i as usize]).sum::<f64>() * 1e-4;
+        assert!((r.gap_volume - vol).abs() < 1e-15);
+    }
+}
