@@ -43,6 +43,15 @@ fn bench(c: &mut Criterion) {
     }
     let robot = RobotModel::default();
     let half = robot.half_width() + 0.02;
+    let sel = select_target(&site, (0.1, 1.2), &targets, half, slope, Some(&pool)).unwrap();
+    eprintln!(
+        "select_target: t* cell {}, gap {:.6} m^3, corridor {} cells, {} evaluated, {} pruned",
+        sel.target_cell,
+        sel.gap_volume,
+        sel.corridor.cells.len(),
+        sel.evaluated,
+        sel.pruned
+    );
     c.bench_function("select_target 1000 cells, 256x256, 2 threads", |b| {
         b.iter(|| black_box(select_target(&site, (0.1, 1.2), &targets, half, slope, Some(&pool))))
     });

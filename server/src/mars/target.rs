@@ -59,6 +59,13 @@ pub struct TargetSelection {
     pub pruned: usize,
 }
 
+impl TargetSelection {
+    /// The least number of stones the gap needs; see [`stone_lower_bound`].
+    pub fn stone_lower_bound(&self, mean_stone_volume: f64, packing_density: f64) -> f64 {
+        stone_lower_bound(self.gap_volume, mean_stone_volume, packing_density)
+    }
+}
+
 /// MARS of `h` restricted to the corridor, with slope bound `slope`.
 pub fn restricted_mars(h: &HeightMap, corridor: &Corridor, slope: f64) -> RestrictedMars {
     let win = Window::from_mask(h, &corridor.mask);
