@@ -95,6 +95,26 @@ mod tests {
     }
 
     #[test]
+    fn random_segments_match_a_brute_force_distance_test() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let h = HeightMap::flat(37, 23, 0.01, 0.0);
+        for _ in 0..200 {
+            let mut p = || (rng.random_range(-0.1..0.47), rng.random_range(-0.1..0.33));
+            let line = [p(), p()];
+            let hw = rng.random_range(0.0..0.06);
+            let c = Corridor::from_polyline(&h, &line, hw);
+            let expect: Vec<u32> = (0..h.len() as u32)
+                .filter(|&i| {
+                    let (ix, iy) = h.coords(i as usize);
+                    point_segment_distance(h.cell_center(ix, iy), line[0], line[1]) <= hw + 1e-12
+                })
+                .collect();
+            assert_eq!(c.cells, expect, "{line:?} {hw}");
+        }
+    }
+
+    #[test]
     fn straight_corridor_width_in_cells() {
         let h = HeightMap::flat(40, 21, 0.01, 0.0);
         let c = Corridor::straight(&h, (0.0, 0.1), (0.39, 0.1), 0.03);

@@ -1,12 +1,23 @@
-//! MARS by a max-plus Dijkstra pass over the 16-neighbour stencil.
+//! MARS in max-plus form over the 16-neighbour stencil: raster sweeps,
+//! with a Dijkstra pass as the fallback.
 //!
-//! Every cell of the region starts at its height; the highest tentative
-//! value is finalised first and pushes `u(c) - s * L(c, n)` on to each
-//! stencil neighbour `n` in the region (edge length `L` in metres). Because
-//! values only decrease along edges, a popped value is final, exactly as in
-//! Dijkstra's shortest paths: the result is
-//! `u(x) = max_y [h(y) - s * d_stencil(x, y)]`, with `d_stencil` the graph
-//! shortest path inside the region. O(N log N) for N region cells.
+//! The result is `u(x) = max_y [h(y) - s * d_stencil(x, y)]`, with
+//! `d_stencil` the graph shortest path inside the region (edge lengths `L`
+//! in metres), i.e. the least fixed point above h of
+//! `u(x) = max(h(x), max over edges (x, n) of u(n) - s L(x, n))`.
+//!
+//! - Sweeps: each cell, in raster order and then in reverse, pulls
+//!   `u(n) - s L` from the neighbours already visited in that order, until
+//!   a forward and a backward sweep both change nothing (see
+//!   `Window::mars`).
+//! - Dijkstra (after `MAX_SWEEPS` sweeps): every cell starts at its current
+//!   value; the highest tentative value is finalised first and pushes
+//!   `u(c) - s L(c, n)` on to its neighbours. Values only decrease along
+//!   edges, so a popped value is final, as in Dijkstra's shortest paths.
+//!   O(N log N) for N region cells.
+//!
+//! Both only raise u from h, never past the MARS, so where they stop is the
+//! MARS.
 //!
 //! The pass runs on a [`Window`]: the region's bounding box padded by two
 //! cells of "outside", so that neighbour lookups are plain index offsets
@@ -113,12 +124,27 @@ impl Window {
         let mut win = Self::with_box(ix0, iy0, ix1, iy1);
         for &(a, b, range) in &boxes {
             let Some((x0, y0, x1, y1)) = range else { continue };
+            // The distance to the segment is convex along a row, so each
+            // row's members form one run around the row's closest point:
+            // scan outwards from it and stop at the first cell outside.
+            let (dx, dy) = (b.0 - a.0, b.1 - a.1);
             for iy in y0..=y1 {
-                for ix in x0..=x1 {
-                    if point_segment_distance(h.cell_center(ix, iy), a, b) <= tol {
-                        let l = win.local(ix, iy);
-                        win.mask[l] = true;
-                    }
+                let y = h.origin_y + iy as f64 * h.cell;
+                let xm = if dy.abs() > 1e-15 { a.0 + ((y - a.1) / dy).clamp(0.0, 1.0) * dx } else { 0.5 * (a.0 + b.0) };
+                let g = ((xm - h.origin_x) / h.cell).floor();
+                let g = if g.is_finite() { g.clamp(-1.0, h.nx as f64) as i64 } else { continue };
+                let inside = |ix: i64| point_segment_distance(h.cell_center(ix as usize, iy), a, b) <= tol;
+                let mut ix = g.min(x1 as i64);
+                while ix >= x0 as i64 && inside(ix) {
+                    let l = win.local(ix as usize, iy);
+                    win.mask[l] = true;
+                    ix -= 1;
+                }
+                let mut ix = (g + 1).max(x0 as i64);
+                while ix <= x1 as i64 && inside(ix) {
+                    let l = win.local(ix as usize, iy);
+                    win.mask[l] = true;
+                    ix += 1;
                 }
             }
         }
@@ -127,7 +153,8 @@ impl Window {
     }
 
     /// Bit k set when stencil edge k from member `q` lies in the region.
-    fn edge_bits(&self, delta: &[isize; 16]) -> Vec<u16> {
+    /// Only the edges in `ks` are tested: a sweep needs half of them.
+    fn edge_bits(&self, delta: &[isize; 16], ks: std::ops::Range<usize>) -> Vec<u16> {
         let w = self.w as isize;
         let sides: [[isize; 2]; 16] = std::array::from_fn(|k| side_cells(k).map(|(dx, dy)| dy as isize * w + dx as isize));
         let m = |i: isize| self.mask[i as usize];
@@ -137,7 +164,7 @@ impl Window {
                 let i = c as isize;
                 // Members sit at least PAD cells inside the window, so every
                 // offset stays in it.
-                (0..16).filter(|&k| m(i + delta[k]) && (OFFSETS[k].0 == 0 || OFFSETS[k].1 == 0 || (m(i + sides[k][0]) && m(i + sides[k][1])))).fold(0u16, |b, k| b | 1 << k)
+                ks.clone().filter(|&k| m(i + delta[k]) && (OFFSETS[k].0 == 0 || OFFSETS[k].1 == 0 || (m(i + sides[k][0]) && m(i + sides[k][1])))).fold(0u16, |b, k| b | 1 << k)
             })
             .collect()
     }
@@ -160,27 +187,34 @@ impl Window {
     /// start) makes the first sweep's volume nearly final, so pruning can
     /// stop a hopeless candidate after one sweep.
     ///
-    /// With `abort_above = Some(v)`: u only grows, so the volume
-    /// `sum (u - h) * cell^2` (m^3) after any sweep, and that of the
+    /// With `abort_above = Some(v)`: u only grows, so the running volume
+    /// `sum (u - h) * cell^2` (m^3) during the sweeps, and that of the
     /// Dijkstra pass's finalised cells, are lower bounds on the final gap
     /// volume; the pass returns `None` as soon as one exceeds `v`.
     pub(crate) fn mars(&self, h: &HeightMap, slope: f64, forward_first: bool, abort_above: Option<f64>) -> Option<Vec<f64>> {
         let w = self.w as isize;
         let delta: [isize; 16] = std::array::from_fn(|k| OFFSETS[k].1 as isize * w + OFFSETS[k].0 as isize);
         let weights: [f64; 16] = std::array::from_fn(|k| slope * edge_length(k) * h.cell);
-        let bits = self.edge_bits(&delta);
+        // Offsets 8..16 point to earlier cells in raster order, 0..8 later;
+        // each half's edge bits are found when first needed.
+        let mut bits_fwd: Option<Vec<u16>> = None;
+        let mut bits_bwd: Option<Vec<u16>> = None;
         let area = h.cell * h.cell;
         let base: Vec<f64> = self.global.iter().map(|&g| h.heights[g as usize]).collect();
         let mut u = vec![0.0; self.mask.len()];
         for (&l, &z) in self.cells.iter().zip(&base) {
             u[l as usize] = z;
         }
-        let over = |u: &[f64]| abort_above.is_some_and(|v| self.cells.iter().zip(&base).map(|(&l, &z)| u[l as usize] - z).sum::<f64>() * area > v);
-        // Offsets 8..16 point to earlier cells in raster order, 0..8 later.
-        let sweep = |u: &mut [f64], forward: bool| {
+        // The running gap total, sum of (u - h), kept up to date as u grows,
+        // is a lower bound on the final one at every moment.
+        let limit = abort_above.map(|v| v / area);
+        let mut total = 0.0;
+        let sweep = |u: &mut [f64], bits: &[u16], forward: bool, total: &mut f64| -> Option<bool> {
             let mut changed = false;
             let ks = if forward { 8..16 } else { 0..8 };
-            let mut pull = |q: usize| {
+            let n = self.cells.len();
+            for t in 0..n {
+                let q = if forward { t } else { n - 1 - t };
                 let i = self.cells[q] as isize;
                 let mut best = u[i as usize];
                 for k in ks.clone() {
@@ -189,29 +223,32 @@ impl Window {
                     }
                 }
                 if best > u[i as usize] {
+                    *total += best - u[i as usize];
                     u[i as usize] = best;
                     changed = true;
+                    if limit.is_some_and(|l| *total > l) {
+                        return None;
+                    }
                 }
-            };
-            if forward {
-                (0..self.cells.len()).for_each(&mut pull);
-            } else {
-                (0..self.cells.len()).rev().for_each(&mut pull);
             }
-            changed
+            Some(changed)
         };
         let mut quiet = 0;
         let mut sweeps = 0;
         while quiet < 2 && sweeps < MAX_SWEEPS {
-            let changed = sweep(&mut u, (sweeps % 2 == 0) == forward_first);
+            let forward = (sweeps % 2 == 0) == forward_first;
+            let bits = if forward { bits_fwd.get_or_insert_with(|| self.edge_bits(&delta, 8..16)) } else { bits_bwd.get_or_insert_with(|| self.edge_bits(&delta, 0..8)) };
+            let changed = sweep(&mut u, bits, forward, &mut total)?;
             sweeps += 1;
             quiet = if changed { 0 } else { quiet + 1 };
-            if changed && over(&u) {
+        }
+        if quiet < 2 {
+            let f = bits_fwd.unwrap_or_else(|| self.edge_bits(&delta, 8..16));
+            let b = bits_bwd.unwrap_or_else(|| self.edge_bits(&delta, 0..8));
+            let bits: Vec<u16> = f.iter().zip(&b).map(|(x, y)| x | y).collect();
+            if !self.dijkstra(&mut u, &bits, &delta, &weights, &base, area, abort_above) {
                 return None;
             }
-        }
-        if quiet < 2 && !self.dijkstra(&mut u, &bits, &delta, &weights, &base, area, abort_above) {
-            return None;
         }
         Some(self.cells.iter().map(|&l| u[l as usize]).collect())
     }

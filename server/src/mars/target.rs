@@ -10,9 +10,10 @@
 //! The search is exhaustive with pruning: candidates are taken nearest the
 //! start first (short corridors tend to need less material, which gives a
 //! low incumbent early), in fixed chunks of [`CHUNK`] run in parallel. Each
-//! candidate's Dijkstra pass stops as soon as the volume of its finalised
-//! cells, a lower bound on its total, exceeds the incumbent from the chunks
-//! before. The incumbent only changes between chunks, so the answer and the
+//! candidate's MARS pass stops as soon as its running volume, a lower bound
+//! on its total (u only grows during the pass), exceeds the incumbent from
+//! the chunks before; the pass sweeps from the target end first, so the
+//! first sweep's volume is nearly final and most candidates stop there. The incumbent only changes between chunks, so the answer and the
 //! evaluated/pruned counts do not depend on the number of threads or on
 //! scheduling. A small tolerance (relative 1e-9) keeps near-ties from being
 //! pruned by rounding, so the result is exactly that of
