@@ -361,6 +361,8 @@ impl PartialOrd for Entry {
 /// `region` is grid-shaped (`h.len()` flags); outside it `u = h`. The
 /// result satisfies `u >= h`, `|u(a) - u(b)| <= slope * L(a, b)` for every
 /// stencil edge inside the region, and is the smallest such function.
+/// `slope` must be finite and non-negative, and the heights finite (the
+/// service validates both).
 ///
 /// # Panics
 /// When `region.len() != h.len()`.

@@ -294,6 +294,21 @@ impl<'a> Lattice<'a> {
 /// `goal_cells` (flat indices; with a stride over 1 only cells on the
 /// lattice count). See the module docs.
 pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &[usize], opts: &NavOptions) -> NavResult {
+    if h.is_empty() {
+        return NavResult {
+            reachable: false,
+            path: Vec::new(),
+            length: 0.0,
+            reason: "the height map has no cells".into(),
+            highest_step: 0.0,
+            blocked_at: (start.x, start.y),
+            navigable_poses: 0,
+            checked_poses: 0,
+            lattice_poses: 0,
+            headings: 0,
+            expanded: 0,
+        };
+    }
     let mut lat = Lattice::new(h, robot, opts);
     let mut res = NavResult {
         reachable: false,

@@ -196,6 +196,10 @@ fn start_off_the_map_or_unnavigable() {
     assert!(!r.reachable && r.reason.contains("off the map"));
     let r = find_path(&h, &RobotModel::default(), Pose2D { x: 0.02, y: 0.2, yaw: 0.0 }, &targets, &NavOptions::default());
     assert!(!r.reachable && r.reason.contains("not navigable") && r.path.is_empty(), "{}", r.reason);
+    let empty = HeightMap::flat(0, 0, CELL, 0.0);
+    let r = find_path(&empty, &RobotModel::default(), start(), &[0], &NavOptions::default());
+    assert!(!r.reachable && r.reason.contains("no cells"));
+    assert_eq!(pose_check(&empty, &RobotModel::default(), start()).reason, Some(PoseFailure::OffMap));
 }
 
 #[test]
@@ -288,4 +292,14 @@ fn fast_paths_agree_with_the_full_checks_on_rough_terrain() {
         assert_valid_path(&h, &r);
     }
     assert!(reached > 0, "no case reached the target");
+}
+
+#[test]
+fn a_coarser_lattice_with_four_headings_still_finds_the_way() {
+    let (h, targets) = site(100, 0.85, |_, _| 0.0);
+    let opts = NavOptions { headings: 4, stride: 2, ..NavOptions::default() };
+    let r = find_path(&h, &RobotModel::default(), start(), &targets, &opts);
+    assert!(r.reachable && r.headings == 4 && r.lattice_poses == 50 * 20 * 4, "{}", r.reason);
+    assert!((r.length - 0.70).abs() < 1e-9);
+    assert_valid_path(&h, &r);
 }
