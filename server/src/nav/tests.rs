@@ -303,3 +303,15 @@ fn a_coarser_lattice_with_four_headings_still_finds_the_way() {
     assert!((r.length - 0.70).abs() < 1e-9);
     assert_valid_path(&h, &r);
 }
+
+/// A one-cell (1 cm) trench across the path: poses on either side are fine
+/// and knight moves could hop a wheel over it, but each wheel's track
+/// crosses it, so the step check blocks the way.
+#[test]
+fn a_one_cell_trench_cannot_be_hopped() {
+    let (h, targets) = site(100, 0.85, |x, _| if (x - 0.5).abs() < 0.004 { -0.10 } else { 0.0 });
+    let r = run(&h, &targets);
+    assert!(!r.reachable);
+    assert!(r.reason.contains("highest step 0.100 m"), "{}", r.reason);
+    assert_valid_path(&h, &r);
+}
