@@ -10,9 +10,10 @@
 //! The search is exhaustive with pruning: candidates are taken nearest the
 //! start first (short corridors tend to need less material, which gives a
 //! low incumbent early), in fixed chunks of [`CHUNK`] run in parallel. Each
-//! candidate's Dijkstra pass stops as soon as the volume of its finalised
-//! cells, a lower bound on its total, exceeds the incumbent from the chunks
-//! before. The incumbent only changes between chunks, so the answer and the
+//! candidate's MARS pass stops as soon as its running volume, a lower bound
+//! on its total (u only grows during the pass), exceeds the incumbent from
+//! the chunks before; the pass sweeps from the target end first, so the
+//! first sweep's volume is nearly final and most candidates stop there. The incumbent only changes between chunks, so the answer and the
 //! evaluated/pruned counts do not depend on the number of threads or on
 //! scheduling. A small tolerance (relative 1e-9) keeps near-ties from being
 //! pruned by rounding, so the result is exactly that of
@@ -21,7 +22,7 @@
 use rayon::prelude::*;
 
 use super::corridor::Corridor;
-use super::dijkstra::Window;
+use super::dijkstra::{Window, forward_first};
 use crate::geom::HeightMap;
 
 /// Candidates evaluated against the same incumbent, in parallel.
@@ -59,10 +60,17 @@ pub struct TargetSelection {
     pub pruned: usize,
 }
 
+impl TargetSelection {
+    /// The least number of stones the gap needs; see [`stone_lower_bound`].
+    pub fn stone_lower_bound(&self, mean_stone_volume: f64, packing_density: f64) -> f64 {
+        stone_lower_bound(self.gap_volume, mean_stone_volume, packing_density)
+    }
+}
+
 /// MARS of `h` restricted to the corridor, with slope bound `slope`.
 pub fn restricted_mars(h: &HeightMap, corridor: &Corridor, slope: f64) -> RestrictedMars {
     let win = Window::from_mask(h, &corridor.mask);
-    let uc = win.mars(h, slope, None).expect("no abort bound given");
+    let uc = win.mars(h, slope, forward_first(&corridor.centerline), None).expect("no abort bound given");
     let gap_volume = win.volume(h, &uc);
     let u = win.scatter(h, &uc);
     let mut gap = vec![0.0; h.len()];
@@ -135,8 +143,9 @@ fn search_pruned(h: &HeightMap, start: (f64, f64), targets: &[usize], half_width
         let results: Vec<Option<f64>> = chunk
             .par_iter()
             .map(|&c| {
-                let win = Window::from_polyline(h, &[start, cell_point(h, c)], half_width);
-                win.mars(h, slope, bound).map(|u| win.volume(h, &u))
+                let line = [start, cell_point(h, c)];
+                let win = Window::from_polyline(h, &line, half_width);
+                win.mars(h, slope, forward_first(&line), bound).map(|u| win.volume(h, &u))
             })
             .collect();
         for (&c, r) in chunk.iter().zip(results) {
