@@ -175,6 +175,30 @@ enum StoneCmd {
         #[arg(long, default_value = "")]
         name: String,
     },
+    /// A virtual scan of a mesh (the paper's overhead camera, 1.5 m away,
+    /// 30 deg from the vertical) to a PLY point cloud (feature `sim`).
+    #[cfg(feature = "sim")]
+    Scan {
+        /// Mesh file, .obj or .ply.
+        #[arg(long)]
+        mesh: PathBuf,
+        /// Scale the mesh so its longest principal extent is this many
+        /// metres (default the paper's mean stone, 0.03628).
+        #[arg(long, default_value_t = 0.03628)]
+        length: f64,
+        /// Range noise sigma, metres.
+        #[arg(long, default_value_t = 0.001)]
+        noise: f64,
+        /// Camera azimuth, degrees from +x.
+        #[arg(long, default_value_t = 0.0)]
+        azimuth: f64,
+        /// Noise seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output PLY file.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Morphology distribution over a site's stones (paper Fig. 5).
     Stats {
         /// Site id.
@@ -256,6 +280,26 @@ fn show_stone(s: &pb::Stone) {
     );
 }
 
+/// `cairn stone scan`: a virtual scan of a mesh at rest on the ground.
+#[cfg(feature = "sim")]
+fn virtual_scan(mesh: &std::path::Path, length: f64, noise: f64, azimuth_deg: f64, seed: u64, out: &std::path::Path, json: bool) -> anyhow::Result<()> {
+    use cairn_server::stone::{real, scanner};
+    let m = real::load_scaled(mesh, length).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ext = m.extents();
+    let target = nalgebra::Point3::new(0.0, 0.0, ext.z * 0.5);
+    let camera = scanner::Camera::paper(target, azimuth_deg.to_radians());
+    let scan = scanner::scan(&m, &camera, noise, seed);
+    std::fs::write(out, cairn_server::geom::mesh_io::write_ply_points(&scan.points)).with_context(|| format!("writing {}", out.display()))?;
+    let o = camera.position;
+    if json {
+        print_json(&serde_json::json!({ "points": scan.points.len(), "out": out, "sensor_origin": [o.x, o.y, o.z], "extents": [ext.x, ext.y, ext.z] }))?;
+    } else {
+        println!("{} points from a {:.1} x {:.1} x {:.1} mm stone -> {}", scan.points.len(), ext.x * 1e3, ext.y * 1e3, ext.z * 1e3, out.display());
+        println!("register it with: cairn stone add SITE --scan {} --sensor {},{},{}", out.display(), o.x, o.y, o.z);
+    }
+    Ok(())
+}
+
 async fn list_all_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced: bool) -> anyhow::Result<Vec<pb::Stone>> {
     let mut token = String::new();
     let mut all = Vec::new();
@@ -322,6 +366,10 @@ fn status_error(e: tonic::Status) -> anyhow::Error {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    #[cfg(feature = "sim")]
+    if let Command::Stone(StoneCmd::Scan { mesh, length, noise, azimuth, seed, out }) = &cli.command {
+        return virtual_scan(mesh, *length, *noise, *azimuth, *seed, out, cli.json);
+    }
     let mut c = cairn_client::connect(&cli.server).await?;
     match cli.command {
         Command::Site(SiteCmd::Create(a)) => {
@@ -403,6 +451,8 @@ async fn main() -> anyhow::Result<()> {
             let s = c.register_stone(req).await.map_err(status_error)?.into_inner();
             if cli.json { print_json(&s)? } else { show_stone(&s) }
         }
+        #[cfg(feature = "sim")]
+        Command::Stone(StoneCmd::Scan { .. }) => unreachable!("handled before connecting"),
         Command::Stone(StoneCmd::Stats { site, png }) => {
             let all = list_all_stones(&mut c, &site, false).await?;
             let morph: Vec<pb::Morphology> = all.iter().filter_map(|s| s.morphology).collect();

@@ -67,3 +67,27 @@ async fn client_binary_round_trip() {
     let err = cairn_fails(&server, &["site", "show", &id]);
     assert!(err.contains("NotFound"), "{err}");
 }
+
+#[tokio::test]
+async fn a_virtual_scan_registers_as_a_stone() {
+    let server = TestServer::start();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = server.client().await;
+    let site = c.create_site(cairn_tests::small_site_request("scan", 8)).await.unwrap().into_inner();
+    let ply = dir.path().join("scan.ply");
+    let mesh = cairn_tests::data_dir().join("stones/stone_003.obj");
+    let scan = cairn(&server, &["stone", "scan", "--mesh", mesh.to_str().unwrap(), "--out", ply.to_str().unwrap(), "--seed", "3"]);
+    let n = scan["points"].as_u64().unwrap();
+    assert!((10..100).contains(&n), "the paper's camera sees fewer than 100 points, got {n}");
+    let o = scan["sensor_origin"].as_array().unwrap();
+    let sensor = format!("{},{},{}", o[0], o[1], o[2]);
+    let stone = cairn(&server, &["stone", "add", &site.id, "--scan", ply.to_str().unwrap(), "--sensor", &sensor, "--seed", "1"]);
+    assert_eq!(stone["source"], pb::StoneSource::Scan as i32);
+    let m = stone["morphology"].as_object().expect("morphology");
+    let e = m["elongation"].as_f64().unwrap();
+    assert!(e > 0.0 && e <= 1.0, "elongation {e}");
+    // The true stone is 36.3 x 20.9 x 15.1 mm and about 2300 kg/m^3; the
+    // reconstruction from 20-odd points of its top is within a factor two.
+    let mass = stone["mass"].as_f64().unwrap();
+    assert!(mass > 0.0 && mass < 0.05, "mass {mass}");
+}
