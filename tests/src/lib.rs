@@ -151,6 +151,38 @@ pub fn small_site_request(name: &str, n: u32) -> pb::CreateSiteRequest {
     }
 }
 
+/// 80 x 30 cells of 1 cm: ground at 0, a platform `step` high for
+/// x >= 0.45 m; the robot starts at (0.12, 0.15), the target is a 6 x 10 cm
+/// patch on the platform.
+pub fn platform_site(name: &str, step: f64) -> pb::CreateSiteRequest {
+    let (nx, ny, cell) = (80u32, 30u32, 0.01);
+    let heights = (0..nx * ny).map(|i| if (i % nx) as f64 * cell >= 0.45 { step } else { 0.0 }).collect();
+    pb::CreateSiteRequest {
+        name: name.into(),
+        height_map: Some(pb::HeightMap { nx, ny, cell, origin_x: 0.0, origin_y: 0.0, heights }),
+        robot: None,
+        start: Some(pb::Pose2D { x: 0.12, y: 0.15, yaw: 0.0 }),
+        target: Some(pb::TargetArea {
+            area: Some(pb::target_area::Area::Polygon(pb::Polygon {
+                vertices: vec![pb::Vec2 { x: 0.50, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.20 }, pb::Vec2 { x: 0.50, y: 0.20 }],
+            })),
+        }),
+        parameters: None,
+    }
+}
+
+/// A RegisterStone request for a box of half extents (m).
+pub fn box_stone(site_id: &str, name: &str, hx: f64, hy: f64, hz: f64) -> pb::RegisterStoneRequest {
+    pb::RegisterStoneRequest {
+        site_id: site_id.into(),
+        name: name.into(),
+        shape: Some(pb::register_stone_request::Shape::Mesh(box_mesh(hx, hy, hz))),
+        density: None,
+        seed: 0,
+        mesh_samples: None,
+    }
+}
+
 /// A closed box mesh of half extents (m), outward winding, as a message.
 pub fn box_mesh(hx: f64, hy: f64, hz: f64) -> pb::Mesh {
     let mut vertices = Vec::new();

@@ -2,35 +2,17 @@
 //! known: a raised target platform the robot cannot climb, and flat ground.
 
 use cairn_proto::v1 as pb;
-use cairn_tests::TestServer;
+use cairn_tests::{platform_site, TestServer};
 
-/// 80 x 30 cells of 1 cm: ground at 0, a platform `step` high for x >= 0.45 m;
-/// the robot starts at (0.12, 0.15), the target is on the platform.
-fn platform_site(step: f64) -> pb::CreateSiteRequest {
-    let (nx, ny, cell) = (80u32, 30u32, 0.01);
-    let heights = (0..nx * ny).map(|i| if (i % nx) as f64 * cell >= 0.45 { step } else { 0.0 }).collect();
-    pb::CreateSiteRequest {
-        name: "platform".into(),
-        height_map: Some(pb::HeightMap { nx, ny, cell, origin_x: 0.0, origin_y: 0.0, heights }),
-        robot: None,
-        start: Some(pb::Pose2D { x: 0.12, y: 0.15, yaw: 0.0 }),
-        target: Some(pb::TargetArea {
-            area: Some(pb::target_area::Area::Polygon(pb::Polygon {
-                vertices: vec![pb::Vec2 { x: 0.50, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.20 }, pb::Vec2 { x: 0.50, y: 0.20 }],
-            })),
-        }),
-        parameters: None,
-    }
-}
 
 #[tokio::test]
 async fn a_raised_target_has_a_gap_and_is_not_reachable() {
     let server = TestServer::start();
     let mut c = server.client().await;
     let step = 0.04;
-    let site = c.create_site(platform_site(step)).await.unwrap().into_inner();
+    let site = c.create_site(platform_site("platform", step)).await.unwrap().into_inner();
     let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.id.clone(), structure_version: None, overrides: None }).await.unwrap().into_inner();
-    let h = platform_site(step).height_map.unwrap();
+    let h = platform_site("platform", step).height_map.unwrap();
     let u = gap.mars.clone().unwrap().heights;
     let g = gap.gap.clone().unwrap().heights;
     let corridor = gap.corridor.clone().unwrap();
@@ -68,7 +50,7 @@ async fn a_raised_target_has_a_gap_and_is_not_reachable() {
 async fn flat_ground_is_reachable_with_an_empty_gap() {
     let server = TestServer::start();
     let mut c = server.client().await;
-    let site = c.create_site(platform_site(0.0)).await.unwrap().into_inner();
+    let site = c.create_site(platform_site("flat", 0.0)).await.unwrap().into_inner();
     let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.id.clone(), structure_version: None, overrides: None }).await.unwrap().into_inner();
     assert!(gap.empty);
     assert_eq!(gap.gap_volume, 0.0);

@@ -2,7 +2,7 @@
 //! idempotent.
 
 use cairn_proto::v1 as pb;
-use cairn_tests::{box_mesh, small_site_request, TestServer};
+use cairn_tests::{box_mesh, box_stone, small_site_request, TestServer};
 use prost::Message;
 
 #[tokio::test]
@@ -12,14 +12,7 @@ async fn everything_survives_a_restart_byte_for_byte() {
     let site = c.create_site(small_site_request("restart", 16)).await.unwrap().into_inner();
     assert_eq!(site.structure_version, 1);
     let stone = c
-        .register_stone(pb::RegisterStoneRequest {
-            site_id: site.id.clone(),
-            name: "box".into(),
-            shape: Some(pb::register_stone_request::Shape::Mesh(box_mesh(0.018, 0.014, 0.015))),
-            density: None,
-            seed: 1,
-            mesh_samples: None,
-        })
+        .register_stone(box_stone(&site.id, "box", 0.018, 0.014, 0.015))
         .await
         .unwrap()
         .into_inner();
@@ -108,14 +101,7 @@ async fn placement_reports_are_recorded_once_with_their_rescan() {
     let mut c = server.client().await;
     let site = c.create_site(small_site_request("placements", 8)).await.unwrap().into_inner();
     let stone = c
-        .register_stone(pb::RegisterStoneRequest {
-            site_id: site.id.clone(),
-            name: "s".into(),
-            shape: Some(pb::register_stone_request::Shape::Mesh(box_mesh(0.01, 0.01, 0.01))),
-            density: None,
-            seed: 0,
-            mesh_samples: None,
-        })
+        .register_stone(box_stone(&site.id, "s", 0.01, 0.01, 0.01))
         .await
         .unwrap()
         .into_inner();

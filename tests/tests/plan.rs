@@ -2,26 +2,9 @@
 //! plans, determinism across thread counts, deadlines that stop the search.
 
 use cairn_proto::v1 as pb;
-use cairn_tests::{box_mesh, TestServer};
+use cairn_tests::{box_stone, platform_site, TestServer};
 use prost::Message;
 
-/// 80 x 30 cells of 1 cm: ground at 0, a 4 cm platform for x >= 0.45 m.
-fn site() -> pb::CreateSiteRequest {
-    let (nx, ny, cell) = (80u32, 30u32, 0.01);
-    let heights = (0..nx * ny).map(|i| if (i % nx) as f64 * cell >= 0.45 { 0.04 } else { 0.0 }).collect();
-    pb::CreateSiteRequest {
-        name: "plan".into(),
-        height_map: Some(pb::HeightMap { nx, ny, cell, origin_x: 0.0, origin_y: 0.0, heights }),
-        robot: None,
-        start: Some(pb::Pose2D { x: 0.12, y: 0.15, yaw: 0.0 }),
-        target: Some(pb::TargetArea {
-            area: Some(pb::target_area::Area::Polygon(pb::Polygon {
-                vertices: vec![pb::Vec2 { x: 0.50, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.10 }, pb::Vec2 { x: 0.56, y: 0.20 }, pb::Vec2 { x: 0.50, y: 0.20 }],
-            })),
-        }),
-        parameters: None,
-    }
-}
 
 fn fast(threads: u32) -> pb::Parameters {
     pb::Parameters {
@@ -32,19 +15,8 @@ fn fast(threads: u32) -> pb::Parameters {
 }
 
 async fn setup(c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>) -> (String, String) {
-    let s = c.create_site(site()).await.unwrap().into_inner();
-    let stone = c
-        .register_stone(pb::RegisterStoneRequest {
-            site_id: s.id.clone(),
-            name: "box".into(),
-            shape: Some(pb::register_stone_request::Shape::Mesh(box_mesh(0.015, 0.012, 0.01))),
-            density: None,
-            seed: 0,
-            mesh_samples: None,
-        })
-        .await
-        .unwrap()
-        .into_inner();
+    let s = c.create_site(platform_site("plan", 0.04)).await.unwrap().into_inner();
+    let stone = c.register_stone(box_stone(&s.id, "box", 0.015, 0.012, 0.01)).await.unwrap().into_inner();
     (s.id, stone.id)
 }
 

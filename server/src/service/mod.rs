@@ -168,6 +168,18 @@ fn stone_to_pb(site_id: &str, name: &str, density: f64, source: pb::StoneSource,
     }
 }
 
+/// One page of a list fetched with `n + 1` rows: at most `n` items, and the
+/// token of the last one when more follow.
+fn page<T>(mut items: Vec<T>, n: u32, token: impl Fn(&T) -> String) -> (Vec<T>, String) {
+    if items.len() > n as usize {
+        items.truncate(n as usize);
+        let next = items.last().map(token).unwrap_or_default();
+        (items, next)
+    } else {
+        (items, String::new())
+    }
+}
+
 fn strip_meshes(mut s: pb::Stone) -> pb::Stone {
     s.mesh = None;
     s.samples.clear();
@@ -223,13 +235,7 @@ impl Planner for PlannerService {
             if page_token.len() > crate::limits::MAX_ID_BYTES {
                 return Err(ServiceError::invalid("page_token", "is not a token this server issued"));
             }
-            let mut sites = self.store.list_sites(&page_token, n + 1).await?;
-            let next_page_token = if sites.len() > n as usize {
-                sites.truncate(n as usize);
-                sites.last().map(|s| s.id.clone()).unwrap_or_default()
-            } else {
-                String::new()
-            };
+            let (sites, next_page_token) = page(self.store.list_sites(&page_token, n + 1).await?, n, |s| s.id.clone());
             Ok(pb::ListSitesResponse { sites, next_page_token })
         }
         .await)
@@ -336,13 +342,7 @@ impl Planner for PlannerService {
             if page_token.len() > crate::limits::MAX_ID_BYTES {
                 return Err(ServiceError::invalid("page_token", "is not a token this server issued"));
             }
-            let mut stones = self.store.list_stones(&site_id, &page_token, n + 1, unplaced_only).await?;
-            let next_page_token = if stones.len() > n as usize {
-                stones.truncate(n as usize);
-                stones.last().map(|s| s.id.clone()).unwrap_or_default()
-            } else {
-                String::new()
-            };
+            let (mut stones, next_page_token) = page(self.store.list_stones(&site_id, &page_token, n + 1, unplaced_only).await?, n, |s| s.id.clone());
             if !include_meshes {
                 stones = stones.into_iter().map(strip_meshes).collect();
             }
@@ -487,13 +487,7 @@ impl Planner for PlannerService {
             } else {
                 page_token.parse::<u64>().map_err(|_| ServiceError::invalid("page_token", "is not a token this server issued"))?
             };
-            let mut placements = self.store.list_placements(&site_id, after, n + 1).await?;
-            let next_page_token = if placements.len() > n as usize {
-                placements.truncate(n as usize);
-                placements.last().map(|p| p.sequence.to_string()).unwrap_or_default()
-            } else {
-                String::new()
-            };
+            let (placements, next_page_token) = page(self.store.list_placements(&site_id, after, n + 1).await?, n, |p| p.sequence.to_string());
             Ok(pb::ListPlacementsResponse { placements, next_page_token })
         }
         .await)
