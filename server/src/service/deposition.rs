@@ -156,7 +156,7 @@ pub async fn plan_deposition(
     for (i, id) in stone_ids.iter().enumerate() {
         validate::id(&format!("stone_ids[{i}]"), id)?;
         if stone_ids[..i].contains(id) {
-            return Err(ServiceError::invalid(&format!("stone_ids[{i}]"), format!("'{id}' is listed twice")));
+            return Err(ServiceError::invalid(format!("stone_ids[{i}]"), format!("'{id}' is listed twice")));
         }
     }
     let max_results = match *max_results {
