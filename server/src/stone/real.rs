@@ -1,11 +1,13 @@
 //! The real stone meshes (`data/stones/`, 32 of the 132 in
 //! `shared/data/stones`), scaled to metres and laid at rest on the ground.
 //!
-//! Scale rule: the meshes are in arbitrary units, and their longest
-//! principal extent averages 18.0 units over the 132 stones. The paper's
-//! stones average 3.628 cm long (III-A), so [`DATASET_UNIT_M`] maps 18.0
-//! units to 3.628 cm: the set keeps its spread of sizes (2 to 7 cm long)
-//! around the paper's mean length. [`load_scaled`] instead fixes one
+//! Scale rule: the meshes are in arbitrary units; the longest edge of
+//! their sorted bounding boxes averages 18.0 units over the 132 stones
+//! (`shared/data/stones/README.md`). The paper's stones average 3.628 cm
+//! long (III-A), so [`DATASET_UNIT_M`] maps 18.0 units to 3.628 cm: one
+//! global factor, so that the set keeps its spread of sizes (2 to 7 cm
+//! long) around the paper's mean length. (After [`rest`], the longest
+//! principal extent of the 132 averages 3.7 cm.) [`load_scaled`] instead fixes one
 //! stone's length. The meshes are flatter than the paper's pebbles (height
 //! about 0.4 of the length instead of 0.85); the scale keeps their shape.
 //!
@@ -19,8 +21,8 @@ use crate::geom::{TriMesh, mesh_io};
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use std::path::Path;
 
-/// Metres per dataset unit: 3.628 cm over the mean longest extent, 18.0
-/// units.
+/// Metres per dataset unit: 3.628 cm over the mean longest bounding-box
+/// edge, 18.0 units.
 pub const DATASET_UNIT_M: f64 = 0.03628 / 18.0;
 
 /// The paper's mean stone length, m (III-A).
