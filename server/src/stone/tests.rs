@@ -56,6 +56,10 @@ fn scanned_ellipsoid_is_reconstructed() {
     assert!(cmp.mean_distance < 0.06, "{cmp:?}");
     s.samples[0].validate_closed().unwrap();
     assert!(s.samples[0].triangles.len() <= 250);
+    // Without the sensor origin: normals face away from the footprint.
+    let blind = Scan { sensor_origin: None, ..scan };
+    let b = from_scan(&blind, DEFAULT_DENSITY, 1, 250, 9).unwrap();
+    assert!((b.props.volume - exact).abs() / exact < 0.5, "{} vs {exact}", b.props.volume);
 }
 
 #[test]
@@ -146,10 +150,10 @@ fn bad_input_is_refused_by_name() {
 fn shipped_stones_beat_the_naive_baseline() {
     // Four shipped stones spread over the sizes (every eighth by name).
     // On the 132 stones (docs/STONES.md) the full method's median mean
-    // surface distance is 0.036 L (p90 0.045 L) against the baseline's
-    // 0.038 L (p90 0.056 L), its median extents error 0.07 against 0.11,
-    // and its median volume error 0.12 (p90 0.29). The bounds below leave
-    // room for four stones being a small sample.
+    // surface distance is 0.037 L (p90 0.050 L) against the baseline's
+    // 0.039 L, its median extents error 0.067 (p90 0.12) against 0.11, its
+    // volume error p90 0.31 and Hausdorff p90 0.23 L. The bounds below sit
+    // at or above those p90s, for four stones are a small sample.
     let files = real::list(&real::shipped_dir()).unwrap();
     let (mut full, mut base) = (Vec::new(), Vec::new());
     for (i, f) in files.iter().enumerate().filter(|(i, _)| i % 8 == 2) {
