@@ -115,6 +115,12 @@ mod tests {
             assert!(c.x.abs() < 1e-9 && c.y.abs() < 1e-9);
             let s = load_scaled(f, 0.05).unwrap();
             assert!((s.extents().x - 0.05).abs() < 1e-9);
+            // Full-mesh registration: one closed sample within the budget.
+            let model = super::super::from_mesh(&m, 2300.0, 250).unwrap();
+            assert!(!model.hull_fallback, "{:?}", model.notes);
+            assert!(model.samples[0].triangles.len() <= 250);
+            let v = m.signed_volume();
+            assert!((model.samples[0].signed_volume() - v).abs() < 0.05 * v);
         }
     }
 }
