@@ -103,28 +103,30 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
         }
         num / den
     };
-    let idx = |i: usize, j: usize, k: usize| (k * dims[1] + j) * dims[0] + i;
-    let mut field = vec![0.0; dims[0] * dims[1] * dims[2]];
     // Grid values are kept at least 1 % of a cell from zero (the surface
     // moves by at most that): every crossing then lies strictly inside its
     // edge, the surface is a manifold, and no two of its vertices coincide
     // in the f32 positions that meshopt simplifies.
     let tiny = 0.01 * cell;
-    for k in 0..dims[2] {
-        for j in 0..dims[1] {
-            for i in 0..dims[0] {
-                let x = origin + Vector3::new(i as f64, j as f64, k as f64) * cell;
-                let boundary = i == 0 || j == 0 || k == 0 || i + 1 == dims[0] || j + 1 == dims[1] || k + 1 == dims[2];
-                // Intersected with the half-space above the ground (z >= 0):
-                // a stone does not reach below the plane it rests on.
-                let mut v = if boundary { cell } else { value(&x).max(-x.z) };
-                if v.abs() < tiny {
-                    v = if v < 0.0 { -tiny } else { tiny };
-                }
-                field[idx(i, j, k)] = v;
-            }
-        }
-    }
+    // Each value depends on its grid point only, so the slices run in
+    // parallel and the field is the same whatever the scheduling.
+    use rayon::prelude::*;
+    let field: Vec<f64> = (0..dims[2])
+        .into_par_iter()
+        .flat_map_iter(|k| {
+            let value = &value;
+            (0..dims[1]).flat_map(move |j| {
+                (0..dims[0]).map(move |i| {
+                    let x = origin + Vector3::new(i as f64, j as f64, k as f64) * cell;
+                    let boundary = i == 0 || j == 0 || k == 0 || i + 1 == dims[0] || j + 1 == dims[1] || k + 1 == dims[2];
+                    // Intersected with the half-space above the ground
+                    // (z >= 0): a stone does not reach below its support.
+                    let v = if boundary { cell } else { value(&x).max(-x.z) };
+                    if v.abs() < tiny { if v < 0.0 { -tiny } else { tiny } } else { v }
+                })
+            })
+        })
+        .collect();
     let mesh = marching_tetrahedra(&field, dims, origin, cell);
     let mesh = clean(&mesh)?;
     mesh.validate_closed().ok().map(|_| mesh)
