@@ -132,7 +132,7 @@ pub fn from_mesh(mesh: &TriMesh, density: f64, max_faces: usize) -> Result<Stone
     mesh.validate_closed()?;
     check_size("mesh", mesh.extents())?;
     let mut notes = Vec::new();
-    let (sample, fell_back) = simplified_or_hull(mesh, max_faces, "the mesh", &mut notes)?;
+    let (sample, fell_back) = simplified_or_hull(mesh, max_faces, "mesh", "the mesh", &mut notes)?;
     Ok(assemble(mesh, vec![sample], density, &Frame::identity(), fell_back, notes))
 }
 
@@ -217,7 +217,7 @@ pub fn from_scan(scan: &Scan, density: f64, mesh_samples: usize, max_faces: usiz
         let oriented = extrude::extrude(&analysis, &observed, &factors);
         let what = format!("sample {s}");
         let (full, hull) = surface(&oriented, &what, &mut notes)?;
-        let (sample, simplified_to_hull) = simplified_or_hull(&full, max_faces, &what, &mut notes)?;
+        let (sample, simplified_to_hull) = simplified_or_hull(&full, max_faces, "scan.points", &what, &mut notes)?;
         fell_back |= hull || simplified_to_hull;
         samples.push(sample);
     }
@@ -248,7 +248,13 @@ fn surface(oriented: &extrude::Oriented, what: &str, notes: &mut Vec<String>) ->
 
 /// The mesh simplified to `max_faces`, or its convex hull within the
 /// budget when simplification fails (noted). Returns whether it is the hull.
-fn simplified_or_hull(mesh: &TriMesh, max_faces: usize, what: &str, notes: &mut Vec<String>) -> Result<(TriMesh, bool), StoneError> {
+fn simplified_or_hull(
+    mesh: &TriMesh,
+    max_faces: usize,
+    field: &'static str,
+    what: &str,
+    notes: &mut Vec<String>,
+) -> Result<(TriMesh, bool), StoneError> {
     let why = match reconstruct::simplify(mesh, max_faces) {
         Ok(s) => return Ok((s, false)),
         Err(why) => why,
@@ -256,7 +262,7 @@ fn simplified_or_hull(mesh: &TriMesh, max_faces: usize, what: &str, notes: &mut 
     notes.push(format!("{what}: simplification to {max_faces} faces failed: {why}; using the convex hull"));
     reconstruct::convex_hull_at_most(&mesh.vertices, max_faces)
         .map(|h| (h, true))
-        .ok_or_else(|| StoneError::Reconstruction { field: "mesh", reason: format!("{what}: no convex hull") })
+        .ok_or_else(|| StoneError::Reconstruction { field, reason: format!("{what}: no convex hull") })
 }
 
 /// The rigid map between the input coordinates and the ground frame.
