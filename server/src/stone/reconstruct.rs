@@ -395,7 +395,7 @@ pub fn concavity(mesh: &TriMesh) -> f64 {
 /// Concavity above which a stone is simulated as a convex decomposition
 /// instead of its hull: 0.15, so that a stone whose hull adds more than
 /// 15 % to its volume (a marked dent or saddle, where another stone could
-/// lodge) keeps that dent. The shipped pebbles lie between 0.01 and 0.08.
+/// lodge) keeps that dent; rounded pebbles stay well below it.
 pub const CONCAVITY_THRESHOLD: f64 = 0.15;
 
 /// Collision kind for a mesh of this [`concavity`]: see
