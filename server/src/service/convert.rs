@@ -119,6 +119,11 @@ pub fn params_to_pb(p: &Params) -> pb::Parameters {
     }
 }
 
+/// A site's stored parameters, resolved over Cairn's defaults.
+pub fn site_params(site: &pb::Site) -> Params {
+    apply_overrides(&Params::default(), site.parameters.as_ref().unwrap_or(&pb::Parameters::default()))
+}
+
 /// Domain parameters: each field from `over` where set, else from `base`.
 pub fn apply_overrides(base: &Params, over: &pb::Parameters) -> Params {
     let pb::Parameters { search, filter, mars, noise } = over;

@@ -37,7 +37,8 @@ impl PlannerService {
         Self { store, pool }
     }
 
-    async fn site_and_map(&self, site_id: &str) -> Result<pb::Site, ServiceError> {
+    /// The site, after checking the id.
+    async fn load_site(&self, site_id: &str) -> Result<pb::Site, ServiceError> {
         validate::id("site_id", site_id)?;
         Ok(self.store.get_site(site_id).await?)
     }
@@ -225,7 +226,7 @@ impl Planner for PlannerService {
 
     async fn get_site(&self, request: Request<pb::GetSiteRequest>) -> Reply<pb::Site> {
         let pb::GetSiteRequest { site_id } = request.into_inner();
-        ok(self.site_and_map(&site_id).await)
+        ok(self.load_site(&site_id).await)
     }
 
     async fn list_sites(&self, request: Request<pb::ListSitesRequest>) -> Reply<pb::ListSitesResponse> {
@@ -257,7 +258,7 @@ impl Planner for PlannerService {
     async fn update_structure(&self, request: Request<pb::UpdateStructureRequest>) -> Reply<pb::Structure> {
         let pb::UpdateStructureRequest { site_id, height_map, cause, expected_version } = request.into_inner();
         ok(async {
-            let site = self.site_and_map(&site_id).await?;
+            let site = self.load_site(&site_id).await?;
             let cause = match pb::StructureCause::try_from(cause) {
                 Ok(c @ (pb::StructureCause::InitialScan | pb::StructureCause::Rescan)) => c,
                 Ok(pb::StructureCause::Unspecified) => pb::StructureCause::Rescan,
@@ -292,7 +293,7 @@ impl Planner for PlannerService {
     async fn register_stone(&self, request: Request<pb::RegisterStoneRequest>) -> Reply<pb::Stone> {
         let pb::RegisterStoneRequest { site_id, name, shape, density, seed, mesh_samples } = request.into_inner();
         ok(async {
-            let site = self.site_and_map(&site_id).await?;
+            let site = self.load_site(&site_id).await?;
             validate::name("name", &name, false)?;
             let density = match density {
                 Some(d) => validate::in_range("density", d, crate::limits::MIN_DENSITY, crate::limits::MAX_DENSITY)?,
@@ -303,7 +304,7 @@ impl Planner for PlannerService {
             }
             let shape = shape.ok_or_else(|| ServiceError::invalid("shape", "needs a mesh, a mesh_file or a scan"))?;
             let input = request_shape(&shape)?;
-            let params = convert::apply_overrides(&Params::default(), site.parameters.as_ref().unwrap_or(&pb::Parameters::default()));
+            let params = convert::site_params(&site);
             let max_faces = params.search.max_faces as usize;
             let samples = mesh_samples.unwrap_or(params.search.mesh_samples) as usize;
             let (source, model) = match input {
@@ -428,7 +429,7 @@ impl Planner for PlannerService {
             request_id,
         } = request.into_inner();
         ok(async {
-            let site = self.site_and_map(&site_id).await?;
+            let site = self.load_site(&site_id).await?;
             validate::id("stone_id", &stone_id)?;
             if !plan_id.is_empty() {
                 validate::id("plan_id", &plan_id)?;

@@ -48,7 +48,7 @@ impl SiteState {
         let (_, robot) = validate::robot("robot", site.robot.as_ref()).map_err(|e| ServiceError::Internal(format!("stored robot: {e}")))?;
         let start = convert::pose2d(site.start.as_ref().unwrap_or(&pb::Pose2D::default()));
         let targets = validate::target_cells("target", site.target.as_ref(), &map).map_err(|e| ServiceError::Internal(format!("stored target: {e}")))?;
-        let base = convert::apply_overrides(&Params::default(), site.parameters.as_ref().unwrap_or(&pb::Parameters::default()));
+        let base = convert::site_params(&site);
         let params = match overrides {
             Some(o) => convert::apply_overrides(&base, o),
             None => base,
