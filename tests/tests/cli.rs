@@ -91,3 +91,36 @@ async fn a_virtual_scan_registers_as_a_stone() {
     let mass = stone["mass"].as_f64().unwrap();
     assert!(mass > 0.0 && mass < 0.05, "mass {mass}");
 }
+
+#[tokio::test]
+async fn planning_commands_print_json_and_draw_pictures() {
+    let server = TestServer::start();
+    let dir = tempfile::tempdir().unwrap();
+    let mut c = server.client().await;
+    let fast = pb::Parameters {
+        search: Some(pb::SearchParameters { point_stride: Some(0.02), pose_inits: Some(1), ..Default::default() }),
+        filter: Some(pb::FilterParameters { dyn_samples: Some(2), ..Default::default() }),
+        ..Default::default()
+    };
+    // The site's defaults are fast here, so that `cairn plan` (which sends
+    // no overrides) finishes quickly.
+    let mut req = cairn_tests::platform_site("cli-plan", 0.04);
+    req.parameters = Some(fast);
+    let site = c.create_site(req).await.unwrap().into_inner();
+    let stone = c.register_stone(cairn_tests::box_stone(&site.id, "box", 0.015, 0.012, 0.01)).await.unwrap().into_inner();
+    let png = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+
+    let gap = cairn(&server, &["mars", &site.id, "--png", &png("mars.png")]);
+    assert!(gap["gap_volume"].as_f64().unwrap() > 0.0);
+    let nav = cairn(&server, &["path", &site.id, "--png", &png("path.png")]);
+    assert_eq!(nav["reachable"], false);
+    let plan = cairn(&server, &["plan", &site.id, "--stone", &stone.id, "--seed", "3", "--png", &png("plan.png")]);
+    assert_eq!(plan["stone_id"], stone.id.as_str());
+    assert!(!plan["poses"].as_array().unwrap().is_empty());
+    let stats = cairn(&server, &["stone", "stats", &site.id, "--png", &png("stats.png")]);
+    assert!(stats["mass (g)"].as_array().is_some());
+    for f in ["mars.png", "path.png", "plan.png", "stats.png"] {
+        let bytes = std::fs::read(dir.path().join(f)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 5000, "{f} is a picture");
+    }
+}
