@@ -7,6 +7,7 @@
 
 #![warn(missing_docs)]
 
+pub mod construct;
 pub mod files;
 pub mod render;
 
