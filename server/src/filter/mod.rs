@@ -72,10 +72,17 @@ pub const STAND_RADII: [f64; 3] = [0.5, 0.25, 0.75];
 /// deposition pose, first feasible wins.
 pub const STAND_HEADINGS: usize = 12;
 
-/// The gripper's fingers need this much room around the stone's
-/// horizontal extent, m: terrain within it must lie below the stone's top
-/// for a top-down approach.
+/// The gripper's fingers need this much room beyond the stone's horizontal
+/// extent, m: under each finger pad the terrain must lie below the stone's
+/// top for a top-down approach.
 pub const GRIPPER_CLEARANCE: f64 = 0.01;
+
+/// Half the width of a finger pad across the closing direction, m (the
+/// paper's gripper has two fingers of five 1-DOF sub-fingers each).
+pub const FINGER_HALF_WIDTH: f64 = 0.01;
+
+/// Closing directions tried for a top-down approach, over half a turn.
+pub const GRASP_DIRECTIONS: usize = 12;
 
 /// Robot stand poses around a deposition point at `(x, y)`, in the order
 /// level 1 tries them: the arm mount at distance r from the point, the robot
@@ -139,9 +146,13 @@ pub fn level1_kinematics(
     kept
 }
 
-/// Top-down approach: every terrain cell within the stone's horizontal
-/// radius plus [`GRIPPER_CLEARANCE`] of its centre lies below the stone's
-/// top.
+/// Top-down approach of the two-finger pinch gripper (paper III-C): for
+/// one of [`GRASP_DIRECTIONS`] closing directions through the stone's
+/// centre, the terrain under both finger pads lies below the stone's top.
+/// A pad spans [`GRIPPER_CLEARANCE`] beyond the stone's horizontal radius
+/// along the closing direction and [`FINGER_HALF_WIDTH`] either side of
+/// it. So a stone may be set against a ledge: the fingers close along it.
+/// Off the map counts as free.
 fn approach_clear(ctx: &SearchContext, v: &ValidPose) -> bool {
     let stone = &ctx.stones[v.mesh_sample as usize];
     let pose = isometry(v.position, v.rotation);
@@ -151,23 +162,25 @@ fn approach_clear(ctx: &SearchContext, v: &ValidPose) -> bool {
         top = top.max(w.z);
         reach = reach.max((w.x - v.position.x).hypot(w.y - v.position.y));
     }
-    let r = reach + GRIPPER_CLEARANCE;
     let h = ctx.h;
-    let n = (r / h.cell).ceil() as i64;
-    let Some((cx, cy)) = h.cell_of(v.position.x, v.position.y) else { return false };
-    for dy in -n..=n {
-        for dx in -n..=n {
-            let (ix, iy) = (cx as i64 + dx, cy as i64 + dy);
-            if ix < 0 || iy < 0 || ix >= h.nx as i64 || iy >= h.ny as i64 {
-                continue;
-            }
-            let (x, y) = h.cell_center(ix as usize, iy as usize);
-            if (x - v.position.x).hypot(y - v.position.y) <= r && h.at(ix as usize, iy as usize) > top {
-                return false;
-            }
-        }
-    }
-    true
+    let step = h.cell * 0.5;
+    let along = (GRIPPER_CLEARANCE / step).ceil() as usize;
+    let across = (FINGER_HALF_WIDTH / step).ceil() as i64;
+    let pad_clear = |ux: f64, uy: f64| {
+        (0..=along).all(|i| {
+            let d = reach + i as f64 * step;
+            (-across..=across).all(|j| {
+                let l = j as f64 * step;
+                let (x, y) = (v.position.x + d * ux - l * uy, v.position.y + d * uy + l * ux);
+                h.cell_of(x, y).is_none_or(|(ix, iy)| h.at(ix, iy) <= top)
+            })
+        })
+    };
+    (0..GRASP_DIRECTIONS).any(|k| {
+        let theta = std::f64::consts::PI * k as f64 / GRASP_DIRECTIONS as f64;
+        let (uy, ux) = theta.sin_cos();
+        pad_clear(ux, uy) && pad_clear(-ux, -uy)
+    })
 }
 
 /// Level 2, distance to target: nearest t* first, keep the share.
@@ -412,7 +425,8 @@ mod tests {
 
     /// Level 1 on flat ground: keeps a pose only when some stand pose passes
     /// `stand_ok` and the height range, records that stand pose, and drops
-    /// everything for a stone over the arm's payload or in a narrow pit.
+    /// everything for a stone over the arm's payload or in a narrow pit;
+    /// keeps a stone set against a ledge.
     #[test]
     fn level_one_needs_a_stand_pose_the_arm_reaches() {
         let h = HeightMap::flat(80, 80, 0.005, 0.0);
@@ -447,7 +461,19 @@ mod tests {
         let mut deep = poses[..1].to_vec();
         deep[0].position = Vector3::new(0.2, 0.2, z);
         assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
-        assert_eq!(level1_kinematics(deep, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // Against a ledge (higher than the stone, right beside it on +x):
+        // the fingers close along the ledge, so the pose is kept.
+        let ledge = HeightMap::from_fn(80, 80, 0.005, |x, _| if x > 0.222 { 0.1 } else { 0.0 });
+        let s3 = open_ground(ledge, 0.05);
+        let ctx3 = SearchContext::new(&s3.h, &s3.u, &s3.corridor, &s3.stone, &s3.params).unwrap();
+        assert_eq!(level1_kinematics(deep.clone(), &ctx3, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // In a trench as narrow as the shaft across x but long along y: the
+        // fingers close along the trench.
+        let slot = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).abs() < 0.025 && (y - 0.2).abs() < 0.1 { 0.0 } else { 0.1 });
+        let s4 = open_ground(slot, 0.05);
+        let ctx4 = SearchContext::new(&s4.h, &s4.u, &s4.corridor, &s4.stone, &s4.params).unwrap();
+        assert_eq!(level1_kinematics(deep, &ctx4, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
         // The share applies after the check.
         assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, 0.5).len(), 3);
     }
