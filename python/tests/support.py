@@ -27,7 +27,6 @@ from cairn import errors
 T = TypeVar("T")
 
 REPO = Path(__file__).resolve().parents[2]
-TESTS = Path(__file__).resolve().parent
 LISTENING = "cairn-server listening"
 
 
@@ -40,10 +39,8 @@ def server_binary() -> Path:
 
 
 def stone_mesh_path() -> Path:
-    """A shipped stone mesh: the repository's data/stones/ once it has one,
-    else the copy in tests/data/ (from the same MIT-licensed set)."""
-    shipped = REPO / "data" / "stones" / "stone_000.obj"
-    return shipped if shipped.is_file() else TESTS / "data" / "stone_000.obj"
+    """A shipped stone mesh from the repository's data/stones/."""
+    return REPO / "data" / "stones" / "stone_003.obj"
 
 
 class ServerProcess:

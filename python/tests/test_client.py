@@ -122,9 +122,9 @@ def test_register_stone_from_the_shipped_mesh_file(client, make_site) -> None:
     site = make_site("stones")
     path = stone_mesh_path()
     scale = stone_scale(path)
-    stone = client.register_stone(site.id, mesh_file=path, scale=scale, name="stone_000", seed=3)
+    stone = client.register_stone(site.id, mesh_file=path, scale=scale, name="stone_003", seed=3)
     assert stone.id and stone.site_id == site.id and stone.source == pb.STONE_SOURCE_MESH
-    assert stone.name == "stone_000" and not stone.placed
+    assert stone.name == "stone_003" and not stone.placed
 
     v, t = convert.load_obj(path)
     volume, com = closed_mesh_volume_and_com(v * scale, t)
