@@ -128,22 +128,6 @@ pub struct Report {
     pub initial_stone_lower_bound: f64,
 }
 
-async fn all_stones(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::Stone>> {
-    let mut out = Vec::new();
-    let mut token = String::new();
-    loop {
-        let r = c
-            .list_stones(pb::ListStonesRequest { site_id: site.into(), page_size: 1000, page_token: token, unplaced_only: false, include_meshes: false })
-            .await?
-            .into_inner();
-        out.extend(r.stones);
-        if r.next_page_token.is_empty() {
-            return Ok(out);
-        }
-        token = r.next_page_token;
-    }
-}
-
 async fn all_placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::PlacementReport>> {
     let mut out = Vec::new();
     let mut token = String::new();
@@ -174,7 +158,7 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
 /// budget or the quarry runs out. Resumes where an earlier run stopped.
 pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn Robot, budget: &Budget, seed: u64) -> Result<Report> {
     let t0 = Instant::now();
-    let known = all_stones(c, site).await?;
+    let known = crate::list_stones(c, site, false).await?;
     register(c, site, &known, robot.scan_quarry()?, seed).await?;
     let mut steps = Vec::new();
     let mut initial_stone_lower_bound = None;
@@ -204,7 +188,7 @@ pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn R
                 *failures.entry(p.stone_id.as_str()).or_default() += 1;
             }
         }
-        let stones = all_stones(c, site).await?;
+        let stones = crate::list_stones(c, site, false).await?;
         let mut candidates: Vec<&pb::Stone> =
             stones.iter().filter(|s| !s.placed && failures.get(s.id.as_str()).copied().unwrap_or(0) < budget.max_pickup_failures).collect();
         candidates.sort_by(|a, b| b.mass.total_cmp(&a.mass).then(a.id.cmp(&b.id)));

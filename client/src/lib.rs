@@ -11,6 +11,7 @@ pub mod construct;
 pub mod files;
 pub mod render;
 
+use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
 use tonic::transport::{Channel, Endpoint};
 
@@ -27,4 +28,20 @@ pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Channel>> {
         .connect_timeout(std::time::Duration::from_secs(5));
     let channel = endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {e}"))?;
     Ok(PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES))
+}
+
+/// Every stone of a site, following the pages (meshes left out); with
+/// `unplaced_only`, only the stones not yet placed.
+pub async fn list_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced_only: bool) -> anyhow::Result<Vec<pb::Stone>> {
+    let mut out = Vec::new();
+    let mut token = String::new();
+    loop {
+        let req = pb::ListStonesRequest { site_id: site.to_string(), page_size: 1000, page_token: token, unplaced_only, include_meshes: false };
+        let r = c.list_stones(req).await?.into_inner();
+        out.extend(r.stones);
+        if r.next_page_token.is_empty() {
+            return Ok(out);
+        }
+        token = r.next_page_token;
+    }
 }

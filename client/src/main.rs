@@ -2,8 +2,6 @@
 
 use anyhow::Context;
 use cairn_client::{files, render};
-use cairn_proto::v1::planner_client::PlannerClient;
-use tonic::transport::Channel;
 use cairn_proto::v1 as pb;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
@@ -300,20 +298,6 @@ fn virtual_scan(mesh: &std::path::Path, length: f64, noise: f64, azimuth_deg: f6
     Ok(())
 }
 
-async fn list_all_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced: bool) -> anyhow::Result<Vec<pb::Stone>> {
-    let mut token = String::new();
-    let mut all = Vec::new();
-    loop {
-        let req = pb::ListStonesRequest { site_id: site.to_string(), page_size: 500, page_token: token, unplaced_only: unplaced, include_meshes: false };
-        let r = c.list_stones(req).await.map_err(status_error)?.into_inner();
-        all.extend(r.stones);
-        if r.next_page_token.is_empty() {
-            return Ok(all);
-        }
-        token = r.next_page_token;
-    }
-}
-
 /// min, p10, median, p90, max.
 fn stats(v: &[f64]) -> [f64; 5] {
     if v.is_empty() {
@@ -356,6 +340,14 @@ fn show_plan(p: &pb::DepositionPlan) {
             r.mars_clearance * 1e3,
             r.distance_to_target
         );
+    }
+}
+
+/// A gRPC status in the CLI's format; other errors as they are.
+fn status_or_other(e: anyhow::Error) -> anyhow::Error {
+    match e.downcast::<tonic::Status>() {
+        Ok(s) => status_error(s),
+        Err(e) => e,
     }
 }
 
@@ -454,7 +446,7 @@ async fn main() -> anyhow::Result<()> {
         #[cfg(feature = "sim")]
         Command::Stone(StoneCmd::Scan { .. }) => unreachable!("handled before connecting"),
         Command::Stone(StoneCmd::Stats { site, png }) => {
-            let all = list_all_stones(&mut c, &site, false).await?;
+            let all = cairn_client::list_stones(&mut c, &site, false).await.map_err(status_or_other)?;
             let morph: Vec<pb::Morphology> = all.iter().filter_map(|s| s.morphology).collect();
             let series: Vec<(&str, Vec<f64>)> = vec![
                 ("elongation W/L", morph.iter().map(|m| m.elongation).collect()),
@@ -561,7 +553,7 @@ async fn main() -> anyhow::Result<()> {
             }
         }
         Command::Stone(StoneCmd::List { site, unplaced }) => {
-            let all = list_all_stones(&mut c, &site, unplaced).await?;
+            let all = cairn_client::list_stones(&mut c, &site, unplaced).await.map_err(status_or_other)?;
             if cli.json {
                 print_json(&all)?
             } else {

@@ -72,9 +72,7 @@ fn request_shape(shape: &pb::register_stone_request::Shape) -> Result<StoneInput
                 _ => return Err(ServiceError::invalid("mesh_file.format", format!("must be FORMAT_OBJ or FORMAT_PLY, got {}", f.format))),
             }
             .map_err(|e| ServiceError::invalid("mesh_file.data", e.to_string()))?;
-            if let Some(i) = parsed.vertices.iter().position(|p| !p.coords.iter().all(|c| c.is_finite())) {
-                return Err(ServiceError::invalid("mesh_file.data", format!("vertex {i} has a NaN or infinite coordinate")));
-            }
+            // `solid` refuses NaN and infinite vertices (`validate_closed`).
             Ok(StoneInput::Mesh(validate::solid("mesh_file.data", parsed.scaled(scale))?))
         }
         Shape::Scan(scan) => {
