@@ -12,7 +12,7 @@
 use anyhow::{Context, Result};
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
@@ -54,10 +54,48 @@ pub trait Robot {
     fn scan_structure(&mut self) -> Result<pb::HeightMap>;
     /// Picks up the stone with this handle.
     fn pick(&mut self, handle: &str) -> Result<Pickup>;
-    /// Places the held stone at `pose` (its centre of mass).
-    fn place(&mut self, pose: &pb::Pose) -> Result<Deposition>;
+    /// Places the held stone at `pose`: the pose of the registered
+    /// stone's body frame (origin at its `center_of_mass` in the frame it
+    /// was scanned or meshed in).
+    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition>;
     /// Drives along the path; true when the robot arrived over the target.
     fn drive(&mut self, path: &pb::Path) -> Result<bool>;
+    /// The server acknowledged a report: a robot that keeps state saves it
+    /// here.
+    fn reported(&mut self, _report: &pb::PlacementReport) -> Result<()> {
+        Ok(())
+    }
+    /// Called once when a run starts, with what the server holds of the
+    /// site, so that a restarted robot can catch up with reports it made
+    /// before it stopped.
+    fn resume(&mut self, _placements: &[pb::PlacementReport], _stones: &[pb::Stone]) -> Result<()> {
+        Ok(())
+    }
+}
+
+/// What the loop tells an observer (a progress bar, a report writer).
+#[derive(Debug, Clone)]
+pub enum Event<'a> {
+    /// The gap and navigability at the top of an iteration.
+    Gap {
+        /// The MARS gap now.
+        gap: &'a pb::MarsGap,
+        /// Whether the target is reachable now.
+        nav: &'a pb::Navigability,
+    },
+    /// A step was reported.
+    Step {
+        /// The step as logged.
+        log: &'a StepLog,
+        /// The plan it followed.
+        plan: &'a pb::DepositionPlan,
+        /// The server's record of it.
+        report: &'a pb::PlacementReport,
+    },
+    /// The robot asked for more stones and got this many.
+    MoreStones(usize),
+    /// The loop stopped.
+    Done(&'a Stop),
 }
 
 /// Limits on one construction run.
@@ -115,6 +153,25 @@ pub struct StepLog {
     pub structure_version: u64,
     /// The planner's time for this step, ms.
     pub plan_ms: f64,
+    /// Wall-clock time of this step's parts as the client saw them, ms:
+    /// gap and navigability, registering stones, planning (round trip),
+    /// the robot (pick, place, rescan) and the report.
+    pub wall_ms: StepWall,
+}
+
+/// Where a step's wall-clock time went, ms.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepWall {
+    /// GetMarsGap and CheckNavigability.
+    pub gap_nav: f64,
+    /// Scanning the quarry and RegisterStone.
+    pub register: f64,
+    /// PlanDeposition, round trip.
+    pub plan: f64,
+    /// Pick, place and rescan.
+    pub robot: f64,
+    /// ReportPlacement and the robot's save.
+    pub report: f64,
 }
 
 /// The result of a run.
@@ -128,7 +185,8 @@ pub struct Report {
     pub initial_stone_lower_bound: f64,
 }
 
-async fn all_placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::PlacementReport>> {
+/// Every placement report of a site, in order.
+pub async fn placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::PlacementReport>> {
     let mut out = Vec::new();
     let mut token = String::new();
     loop {
@@ -148,8 +206,15 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
             continue;
         }
         let req = pb::RegisterStoneRequest { site_id: site.into(), name: s.handle.clone(), shape: Some(s.shape), density: None, seed, mesh_samples: None };
-        c.register_stone(req).await.with_context(|| format!("registering stone '{}'", s.handle))?;
-        n += 1;
+        match c.register_stone(req).await {
+            Ok(_) => n += 1,
+            // A scan the server cannot make a stone of (too few points, say):
+            // the robot leaves that stone in the quarry.
+            Err(e) if e.code() == tonic::Code::InvalidArgument => {
+                tracing::warn!(stone = %s.handle, error = %e.message(), "stone not registered; skipping it");
+            }
+            Err(e) => return Err(e).with_context(|| format!("registering stone '{}'", s.handle)),
+        }
     }
     Ok(n)
 }
@@ -157,46 +222,85 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
 /// Runs Algorithm 2 on `site` with `robot` until the goal is reached or a
 /// budget or the quarry runs out. Resumes where an earlier run stopped.
 pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn Robot, budget: &Budget, seed: u64) -> Result<Report> {
+    build_observed(c, site, robot, budget, seed, &mut |_| {}).await
+}
+
+/// [`build`], telling `observe` what happens.
+pub async fn build_observed(
+    c: &mut PlannerClient<Channel>,
+    site: &str,
+    robot: &mut dyn Robot,
+    budget: &Budget,
+    seed: u64,
+    observe: &mut (dyn FnMut(Event) + Send),
+) -> Result<Report> {
     let t0 = Instant::now();
-    let known = crate::list_stones(c, site, false).await?;
-    register(c, site, &known, robot.scan_quarry()?, seed).await?;
+    robot.resume(&placements(c, site).await?, &crate::list_stones(c, site, false).await?)?;
     let mut steps = Vec::new();
     let mut initial_stone_lower_bound = None;
-    loop {
+    let stop = loop {
+        let mut wall = StepWall::default();
+        let mut mark = Instant::now();
+        let mut lap = || {
+            let ms = mark.elapsed().as_secs_f64() * 1e3;
+            mark = Instant::now();
+            ms
+        };
         let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.into(), structure_version: None, overrides: None }).await?.into_inner();
         initial_stone_lower_bound.get_or_insert(gap.stone_lower_bound);
         let nav = c.check_navigability(pb::CheckNavigabilityRequest { site_id: site.into(), structure_version: None, from: None }).await?.into_inner();
-        let finish = |stop| Report { stop, steps: steps.clone(), initial_stone_lower_bound: initial_stone_lower_bound.unwrap_or_default() };
+        observe(Event::Gap { gap: &gap, nav: &nav });
+        wall.gap_nav = lap();
         if nav.reachable {
             let arrived = robot.drive(nav.path.as_ref().context("a reachable answer without a path")?)?;
-            return Ok(finish(if arrived { Stop::GoalReached } else { Stop::DriveFailed }));
+            break if arrived { Stop::GoalReached } else { Stop::DriveFailed };
         }
         if gap.empty {
-            return Ok(finish(Stop::GapFilledButUnreachable(nav.reason)));
+            break Stop::GapFilledButUnreachable(nav.reason);
         }
-        let placements = all_placements(c, site).await?;
+        let placements = placements(c, site).await?;
         if steps.len() as u32 >= budget.max_steps {
-            return Ok(finish(Stop::StepBudget));
+            break Stop::StepBudget;
         }
         if t0.elapsed() > budget.max_time {
-            return Ok(finish(Stop::TimeBudget));
+            break Stop::TimeBudget;
         }
-        // Largest first, skipping stones that keep slipping out of the gripper.
+        // The quarry as the robot sees it now (new stones registered).
+        let known = crate::list_stones(c, site, false).await?;
+        let view = robot.scan_quarry()?;
+        let in_view: HashSet<String> = view.iter().map(|s| s.handle.clone()).collect();
+        register(c, site, &known, view, seed).await?;
+        wall.register = lap();
+        // Largest first among the stones in view, skipping stones that keep
+        // slipping out of the gripper and stones already deposited (a failed
+        // deposition leaves the stone on the structure or off the map).
         let mut failures: HashMap<&str, u32> = HashMap::new();
+        let mut deposited: HashSet<&str> = HashSet::new();
         for p in &placements {
             if p.outcome == pb::PlacementOutcome::FailedPickup as i32 {
                 *failures.entry(p.stone_id.as_str()).or_default() += 1;
+            } else {
+                deposited.insert(p.stone_id.as_str());
             }
         }
         let stones = crate::list_stones(c, site, false).await?;
-        let mut candidates: Vec<&pb::Stone> =
-            stones.iter().filter(|s| !s.placed && failures.get(s.id.as_str()).copied().unwrap_or(0) < budget.max_pickup_failures).collect();
+        let mut candidates: Vec<&pb::Stone> = stones
+            .iter()
+            .filter(|s| {
+                !s.placed
+                    && !deposited.contains(s.id.as_str())
+                    && in_view.contains(&s.name)
+                    && failures.get(s.id.as_str()).copied().unwrap_or(0) < budget.max_pickup_failures
+            })
+            .collect();
         candidates.sort_by(|a, b| b.mass.total_cmp(&a.mass).then(a.id.cmp(&b.id)));
         candidates.truncate(budget.candidates_per_plan.max(1));
         if candidates.is_empty() {
             let more = robot.more_stones()?;
-            if register(c, site, &stones, more, seed).await? == 0 {
-                return Ok(finish(Stop::OutOfStones));
+            let n = register(c, site, &stones, more, seed).await?;
+            observe(Event::MoreStones(n));
+            if n == 0 {
+                break Stop::OutOfStones;
             }
             continue;
         }
@@ -212,22 +316,26 @@ pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn R
             })
             .await?
             .into_inner();
+        wall.plan = lap();
         let Some(best) = plan.poses.first() else {
             let more = robot.more_stones()?;
-            if register(c, site, &stones, more, seed).await? == 0 {
-                return Ok(finish(Stop::NoPose));
+            let n = register(c, site, &stones, more, seed).await?;
+            observe(Event::MoreStones(n));
+            if n == 0 {
+                break Stop::NoPose;
             }
             continue;
         };
         let intended = best.pose.context("a ranked pose without a pose")?;
-        let handle = stones.iter().find(|s| s.id == plan.stone_id).map(|s| s.name.clone()).context("the plan's stone is not in the site")?;
-        let (outcome, observed, structure) = match robot.pick(&handle)? {
+        let stone = stones.iter().find(|s| s.id == plan.stone_id).context("the plan's stone is not in the site")?;
+        let (outcome, observed, structure) = match robot.pick(&stone.name)? {
             Pickup::Failed => (pb::PlacementOutcome::FailedPickup, None, None),
             Pickup::Picked => {
-                let d = robot.place(&intended)?;
+                let d = robot.place(stone, &intended)?;
                 (d.outcome, d.observed, Some(robot.scan_structure()?))
             }
         };
+        wall.robot = lap();
         let r = c
             .report_placement(pb::ReportPlacementRequest {
                 site_id: site.into(),
@@ -242,7 +350,9 @@ pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn R
             })
             .await?
             .into_inner();
-        steps.push(StepLog {
+        robot.reported(&r)?;
+        wall.report = lap();
+        let log = StepLog {
             step: r.sequence,
             stone_id: plan.stone_id.clone(),
             plan_id: plan.id.clone(),
@@ -250,6 +360,11 @@ pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn R
             intended,
             structure_version: r.structure_version,
             plan_ms: plan.timings.map(|t| t.total_ms).unwrap_or_default(),
-        });
-    }
+            wall_ms: wall,
+        };
+        observe(Event::Step { log: &log, plan: &plan, report: &r });
+        steps.push(log);
+    };
+    observe(Event::Done(&stop));
+    Ok(Report { stop, steps, initial_stone_lower_bound: initial_stone_lower_bound.unwrap_or_default() })
 }

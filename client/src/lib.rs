@@ -10,6 +10,8 @@
 pub mod construct;
 pub mod files;
 pub mod render;
+#[cfg(feature = "sim")]
+pub mod sim;
 
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;

@@ -6,12 +6,16 @@ use cairn_proto::v1 as pb;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
+#[cfg(feature = "sim")]
+mod sim_cli;
+
 #[derive(Parser)]
 #[command(name = "cairn", version, about = "Client of the Cairn ramp-building planner")]
 struct Cli {
-    /// Server address.
-    #[arg(long, global = true, env = "CAIRN_SERVER", default_value = cairn_client::DEFAULT_SERVER)]
-    server: String,
+    /// Server address (default http://127.0.0.1:50051; `demo` and
+    /// `experiments` start an embedded server when it is not given).
+    #[arg(long, global = true, env = "CAIRN_SERVER")]
+    server: Option<String>,
     /// Print responses as JSON, for scripts.
     #[arg(long, global = true)]
     json: bool,
@@ -21,6 +25,13 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The main job: a simulated robot builds a ramp (experiment 1 by
+    /// default) with an embedded server on cairn.db, and writes a report.
+    #[cfg(feature = "sim")]
+    Demo(sim_cli::DemoArgs),
+    /// Runs the paper's five experiment kinds and writes docs/EXPERIMENTS.md.
+    #[cfg(feature = "sim")]
+    Experiments(sim_cli::ExperimentsArgs),
     /// Sites: create, list, show, delete.
     #[command(subcommand)]
     Site(SiteCmd),
@@ -362,7 +373,17 @@ async fn main() -> anyhow::Result<()> {
     if let Command::Stone(StoneCmd::Scan { mesh, length, noise, azimuth, seed, out }) = &cli.command {
         return virtual_scan(mesh, *length, *noise, *azimuth, *seed, out, cli.json);
     }
-    let mut c = cairn_client::connect(&cli.server).await?;
+    #[cfg(feature = "sim")]
+    match cli.command {
+        Command::Demo(a) => return sim_cli::demo(cli.server, a).await,
+        Command::Experiments(a) => {
+            let line = std::iter::once("cairn".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ");
+            return sim_cli::experiments(cli.server, a, line).await;
+        }
+        _ => {}
+    }
+    let server = cli.server.clone().unwrap_or_else(|| cairn_client::DEFAULT_SERVER.to_string());
+    let mut c = cairn_client::connect(&server).await?;
     match cli.command {
         Command::Site(SiteCmd::Create(a)) => {
             let hm = files::read_npy_height_map(&a.heights, a.cell, a.origin)?;
@@ -445,6 +466,8 @@ async fn main() -> anyhow::Result<()> {
         }
         #[cfg(feature = "sim")]
         Command::Stone(StoneCmd::Scan { .. }) => unreachable!("handled before connecting"),
+        #[cfg(feature = "sim")]
+        Command::Demo(_) | Command::Experiments(_) => unreachable!("handled before connecting"),
         Command::Stone(StoneCmd::Stats { site, png }) => {
             let all = cairn_client::list_stones(&mut c, &site, false).await.map_err(status_or_other)?;
             let morph: Vec<pb::Morphology> = all.iter().filter_map(|s| s.morphology).collect();

@@ -210,13 +210,15 @@ pub struct MarsParams {
     pub mean_stone_volume: Option<f64>,
     /// Gap below this counts as none, m.
     pub gap_tolerance: f64,
+    /// A valid pose's highest point may rise this far above u, m.
+    pub rise_tolerance: f64,
 }
 
 impl Default for MarsParams {
     /// Packing density 0.6: random packings of irregular convex grains fill
     /// about 0.55-0.65 of space.
     fn default() -> Self {
-        Self { corridor_margin: 0.02, packing_density: 0.6, mean_stone_volume: None, gap_tolerance: 0.002 }
+        Self { corridor_margin: 0.02, packing_density: 0.6, mean_stone_volume: None, gap_tolerance: 0.002, rise_tolerance: 0.001 }
     }
 }
 

@@ -98,7 +98,7 @@ impl Robot for ExactRobot {
         self.held = Some(handle.to_string());
         Ok(Pickup::Picked)
     }
-    fn place(&mut self, pose: &pb::Pose) -> anyhow::Result<Deposition> {
+    fn place(&mut self, _stone: &pb::Stone, pose: &pb::Pose) -> anyhow::Result<Deposition> {
         let handle = self.held.take().expect("place without a stone in the gripper");
         self.draw(pose);
         self.placed.push((handle, *pose));

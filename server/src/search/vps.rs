@@ -32,8 +32,9 @@ use crate::model::Params;
 /// the stone counts as fallen through, m.
 pub const FALL_TOLERANCE: f64 = 0.005;
 
-/// A hull vertex may rise this far above u before the pose counts as above
-/// the MARS bound, m (height-map interpolation error at 6 mm cells).
+/// The default `mars.rise_tolerance`: a hull vertex may rise this far
+/// above u before the pose counts as above the MARS bound, m (height-map
+/// interpolation error at 6 mm cells).
 pub const MARS_TOLERANCE: f64 = 0.001;
 
 /// A settled stone may sink this far into the heightfield's surface (the
@@ -62,6 +63,8 @@ pub struct SearchContext<'a> {
     pub settings: SimSettings,
     /// Initial offset along the normal, m.
     pub init_offset: f64,
+    /// How far a valid pose may rise above u, m (`mars.rise_tolerance`).
+    pub rise_tolerance: f64,
 }
 
 impl<'a> SearchContext<'a> {
@@ -82,6 +85,7 @@ impl<'a> SearchContext<'a> {
             stones,
             settings: SimSettings::from(&params.search),
             init_offset: params.search.init_offset,
+            rise_tolerance: params.mars.rise_tolerance,
         })
     }
 
@@ -117,7 +121,7 @@ impl<'a> SearchContext<'a> {
         if !self.corridor[self.h.index(ix, iy)] {
             return Outcome::OutsideCorridor;
         }
-        if clearance < -MARS_TOLERANCE {
+        if clearance < -self.rise_tolerance {
             return Outcome::AboveMars;
         }
         Outcome::Valid { pose: *pose, clearance }
@@ -166,7 +170,7 @@ pub enum Outcome {
     Valid {
         /// The settled pose.
         pose: Isometry3<f64>,
-        /// Least clearance between the hull and u, m (>= -MARS_TOLERANCE).
+        /// Least clearance between the hull and u, m (>= -rise_tolerance).
         clearance: f64,
     },
     /// Some hull vertex above u.
@@ -444,6 +448,27 @@ mod tests {
             let (ix, iy) = s.h.cell_of(v.position.x, v.position.y).unwrap();
             assert!(s.corridor[s.h.index(ix, iy)]);
             assert!(v.mars_clearance >= -MARS_TOLERANCE);
+        }
+    }
+
+    /// `mars.rise_tolerance` moves the bound exactly: with u a few
+    /// millimetres over flat ground (thinner than the stone), no pose is
+    /// valid at the default, and with the tolerance raised past the
+    /// stone's height every settled pose is, each rising above u by no
+    /// more than the tolerance.
+    #[test]
+    fn rise_tolerance_lets_a_stone_fill_a_thin_gap() {
+        let h = HeightMap::flat(48, 48, 0.005, 0.0);
+        let mut s = open_ground(h, 0.004);
+        s.params.search.point_stride = 0.05;
+        let (valid, counts) = search(&s);
+        assert!(valid.is_empty() && counts.rejected_above_mars > 0, "{counts:?}");
+        s.params.mars.rise_tolerance = 0.05;
+        let (valid, counts) = search(&s);
+        assert_eq!(valid.len() as u32, counts.settled, "{counts:?}");
+        assert!(!valid.is_empty());
+        for v in &valid {
+            assert!(v.mars_clearance >= -0.05 && v.mars_clearance < 0.0, "{}", v.mars_clearance);
         }
     }
 

@@ -75,7 +75,7 @@ pub fn params_to_pb(p: &Params) -> pb::Parameters {
         threads,
     } = search;
     let FilterParams { keep_kinematics, keep_distance, keep_functionality, keep_mars, size_threshold, dyn_samples, dyn_tolerance } = filter;
-    let MarsParams { corridor_margin, packing_density, mean_stone_volume, gap_tolerance } = mars;
+    let MarsParams { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = mars;
     let PlacementNoise { position_sigma, height_sigma, orientation_sigma } = noise;
     pb::Parameters {
         search: Some(pb::SearchParameters {
@@ -110,6 +110,7 @@ pub fn params_to_pb(p: &Params) -> pb::Parameters {
             packing_density: Some(*packing_density),
             mean_stone_volume: *mean_stone_volume,
             gap_tolerance: Some(*gap_tolerance),
+            rise_tolerance: Some(*rise_tolerance),
         }),
         noise: Some(pb::PlacementNoise {
             position_sigma: Some(*position_sigma),
@@ -177,12 +178,13 @@ pub fn apply_overrides(base: &Params, over: &pb::Parameters) -> Params {
         t.dyn_tolerance = dyn_tolerance.unwrap_or(t.dyn_tolerance);
     }
     if let Some(m) = mars {
-        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance } = m;
+        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = m;
         let t = &mut p.mars;
         t.corridor_margin = corridor_margin.unwrap_or(t.corridor_margin);
         t.packing_density = packing_density.unwrap_or(t.packing_density);
         t.mean_stone_volume = mean_stone_volume.or(t.mean_stone_volume);
         t.gap_tolerance = gap_tolerance.unwrap_or(t.gap_tolerance);
+        t.rise_tolerance = rise_tolerance.unwrap_or(t.rise_tolerance);
     }
     if let Some(n) = noise {
         let pb::PlacementNoise { position_sigma, height_sigma, orientation_sigma } = n;

@@ -427,7 +427,7 @@ pub fn parameters(field: &str, p: &pb::Parameters) -> Result<()> {
         }
     }
     if let Some(m) = mars {
-        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance } = m;
+        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = m;
         let f = |k: &str| format!("{field}.mars.{k}");
         if let Some(v) = corridor_margin {
             in_range(&f("corridor_margin"), *v, 0.0, 100.0)?;
@@ -440,6 +440,9 @@ pub fn parameters(field: &str, p: &pb::Parameters) -> Result<()> {
         }
         if let Some(v) = gap_tolerance {
             in_range(&f("gap_tolerance"), *v, 0.0, 10.0)?;
+        }
+        if let Some(v) = rise_tolerance {
+            in_range(&f("rise_tolerance"), *v, 0.0, 0.1)?;
         }
     }
     if let Some(n) = noise {

@@ -1,0 +1,578 @@
+//! The simulated robot and its world (feature `sim`): ground truth that the
+//! server never sees directly.
+//!
+//! - [`terrain`]: the initial terrains of the paper's five experiments.
+//! - [`quarry`]: real stone meshes scaled to the paper's stones.
+//! - [`world`]: the true physics, every placed stone a dynamic body.
+//! - [`SimRobot`]: the virtual scanners (partial clouds of quarry stones,
+//!   noisy height maps of the structure), the gripper (pickups that fail
+//!   more often for large and elongated stones, releases with position and
+//!   orientation noise) and the drive (the path checked on the true
+//!   surface).
+//! - [`experiment`]: one experiment end to end, with its report.
+//!
+//! Frames. A quarry stone's mesh lies in the frame of its quarry spot,
+//! which is also the frame of its scan; the server's body frame for the
+//! stone is that frame shifted to the estimated centre of mass `c` (the
+//! registered stone's `center_of_mass`). A planned pose P (body to world)
+//! therefore puts the true mesh at `P * translation(-c)`.
+
+pub mod experiment;
+pub mod quarry;
+pub mod terrain;
+pub mod world;
+
+use crate::construct::{Deposition, Pickup, QuarryStone, Robot};
+use anyhow::{Context, Result};
+use cairn_proto::v1 as pb;
+use cairn_server::geom::HeightMap;
+use cairn_server::model::{Pose2D, RobotModel};
+use cairn_server::nav::{PoseChecker, wheel_step};
+use cairn_server::stone::scanner;
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
+use quarry::{DENSITY, Quarry, TrueStone};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::path::PathBuf;
+use terrain::Terrain;
+use world::World;
+
+/// The simulated robot's noise and quarry settings.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Seed of every random draw (quarry, scanners, gripper).
+    pub seed: u64,
+    /// Folder of stone meshes; `None` for the shipped `data/stones`.
+    pub quarry_dir: Option<PathBuf>,
+    /// Unplaced stones kept in view in the quarry.
+    pub visible: usize,
+    /// Most stones the quarry supplies in all.
+    pub max_stones: usize,
+    /// Stone size relative to the paper's (1).
+    pub stone_scale: f64,
+    /// A stone in view for this many quarry scans without being picked is
+    /// left behind for a fresh one.
+    pub pass_over: u32,
+    /// Height-map scanner noise sigma, m.
+    pub structure_noise: f64,
+    /// Stone scanner range noise sigma, m.
+    pub stone_noise: f64,
+    /// Release position noise sigma per axis, m.
+    pub release_position_sigma: f64,
+    /// Release orientation noise sigma, rad.
+    pub release_rotation_sigma: f64,
+    /// A stone that comes to rest further than this from the intended pose
+    /// is a failed deposition, m.
+    pub deposition_tolerance: f64,
+}
+
+impl Default for SimConfig {
+    /// 1 mm scanners (IV-A's sensor), 2 mm and 3 deg release noise, 24
+    /// stones in view (the overhead camera sees a patch of the quarry),
+    /// each left behind after 8 scans, 2000 in all; a deposition fails beyond 2 cm, about
+    /// half a stone.
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            quarry_dir: None,
+            visible: 24,
+            max_stones: 2000,
+            pass_over: 8,
+            stone_scale: 1.0,
+            structure_noise: 0.001,
+            stone_noise: scanner::DEFAULT_NOISE_SIGMA_M,
+            release_position_sigma: 0.002,
+            release_rotation_sigma: 3f64.to_radians(),
+            deposition_tolerance: 0.02,
+        }
+    }
+}
+
+/// The probability that the gripper fails to pick up `stone`: 1 %, plus
+/// 10 % per unit of length over the paper's mean (3.6 cm) and 5 % per unit
+/// of elongation over 1.5, at most 50 %. (The paper saw 1 to 3 failed
+/// pickups in 21 to 74 depositions with its largest-first stones.)
+pub fn pickup_failure_probability(stone: &TrueStone) -> f64 {
+    let length = stone.extents.x.max(stone.extents.y).max(stone.extents.z);
+    let over = (length / quarry::PAPER_MEAN_EXTENTS[0] - 1.0).max(0.0);
+    (0.01 + 0.1 * over + 0.05 * (stone.elongation() - 1.5).max(0.0)).min(0.5)
+}
+
+/// What the simulated robot counted.
+#[derive(Debug, Clone, Default, Serialize, Deserialize, PartialEq)]
+pub struct SimStats {
+    /// Stones placed and at rest near their intended pose.
+    pub placed: u32,
+    /// Pickups that failed.
+    pub failed_pickups: u32,
+    /// Depositions that ended away from the intended pose or off the map.
+    pub failed_depositions: u32,
+    /// Mass of every stone deposited (placed or failed), kg.
+    pub deposited_mass: f64,
+    /// Placements that moved an earlier stone by more than 5 mm.
+    pub disturbing_placements: u32,
+    /// Distance from the intended to the resting pose, m, per deposition.
+    pub deviations: Vec<f64>,
+}
+
+/// A placed stone in the robot's saved state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct SavedStone {
+    handle: String,
+    /// Mesh-frame pose: translation xyz then quaternion ijkw.
+    pose: [f64; 7],
+}
+
+/// The robot's memory, saved after each acknowledged report so that a
+/// killed client can carry on.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+struct Saved {
+    site_id: String,
+    drawn: usize,
+    step: u64,
+    stones: Vec<SavedStone>,
+    /// The stones in view, with the scans each has been in view for.
+    in_quarry: Vec<(String, u32)>,
+    stats: SimStats,
+}
+
+/// The simulated robot.
+pub struct SimRobot {
+    cfg: SimConfig,
+    terrain: Terrain,
+    rover: RobotModel,
+    quarry: Quarry,
+    world: World,
+    /// Every stone drawn, by handle.
+    stones: HashMap<String, TrueStone>,
+    /// Drawn and not deposited, in draw order.
+    in_quarry: Vec<String>,
+    held: Option<String>,
+    /// Quarry scans each stone has been in view for.
+    passed: HashMap<String, u32>,
+    stats: SimStats,
+    rng: ChaCha8Rng,
+    step: u64,
+    state_file: Option<PathBuf>,
+    site_id: String,
+}
+
+impl std::fmt::Debug for SimRobot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SimRobot").field("world", &self.world).field("stats", &self.stats).finish()
+    }
+}
+
+fn iso_to_array(p: &Isometry3<f64>) -> [f64; 7] {
+    let t = p.translation.vector;
+    let q = p.rotation.coords;
+    [t.x, t.y, t.z, q.x, q.y, q.z, q.w]
+}
+
+fn array_to_iso(a: &[f64; 7]) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::new(a[0], a[1], a[2]), UnitQuaternion::from_quaternion(Quaternion::new(a[6], a[3], a[4], a[5])))
+}
+
+/// A message pose as an isometry.
+pub fn pose_from_pb(p: &pb::Pose) -> Isometry3<f64> {
+    let t = p.position.unwrap_or_default();
+    let q = p.orientation.unwrap_or(pb::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 });
+    Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)))
+}
+
+/// An isometry as a message pose.
+pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
+    let t = p.translation.vector;
+    let q = p.rotation.coords;
+    pb::Pose { position: Some(pb::Vec3 { x: t.x, y: t.y, z: t.z }), orientation: Some(pb::Quaternion { x: q.x, y: q.y, z: q.z, w: q.w }) }
+}
+
+/// A height map as a message.
+pub fn height_map_to_pb(m: &HeightMap) -> pb::HeightMap {
+    cairn_server::service::convert::height_map_to_pb(m)
+}
+
+/// The registered stone's centre of mass (its body frame's origin in the
+/// scan frame).
+fn centre(stone: &pb::Stone) -> Vector3<f64> {
+    stone.center_of_mass.map(|c| Vector3::new(c.x, c.y, c.z)).unwrap_or_default()
+}
+
+impl SimRobot {
+    /// A robot at the terrain's start with a quarry from `cfg`.
+    pub fn new(terrain: Terrain, rover: RobotModel, cfg: SimConfig) -> Result<Self> {
+        let quarry = match &cfg.quarry_dir {
+            Some(d) => Quarry::open(d, cfg.seed)?,
+            None => Quarry::shipped(cfg.seed)?,
+        }
+        .with_scale(cfg.stone_scale);
+        let world = World::new(terrain.ground.clone());
+        let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_0F_5100);
+        Ok(Self {
+            cfg,
+            terrain,
+            rover,
+            quarry,
+            world,
+            stones: HashMap::new(),
+            in_quarry: Vec::new(),
+            held: None,
+            passed: HashMap::new(),
+            stats: SimStats::default(),
+            rng,
+            step: 0,
+            state_file: None,
+            site_id: String::new(),
+        })
+    }
+
+    /// Saves the robot's state to `path` after every acknowledged report,
+    /// for the site `site_id`; loads it first if it is there and for the
+    /// same site. Returns true when it loaded a state.
+    pub fn persist_to(&mut self, path: PathBuf, site_id: &str) -> Result<bool> {
+        self.site_id = site_id.to_string();
+        let mut loaded = false;
+        if path.exists() {
+            let saved: Saved = serde_json::from_slice(&std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?)
+                .with_context(|| format!("parsing {}", path.display()))?;
+            if saved.site_id == site_id {
+                self.restore(&saved)?;
+                loaded = true;
+            }
+        }
+        self.state_file = Some(path);
+        Ok(loaded)
+    }
+
+    fn restore(&mut self, saved: &Saved) -> Result<()> {
+        while self.quarry.drawn() < saved.drawn {
+            self.draw();
+        }
+        for s in &saved.stones {
+            let stone = self.stones.get(&s.handle).with_context(|| format!("saved stone {} is not in the quarry", s.handle))?.clone();
+            self.in_quarry.retain(|h| *h != s.handle);
+            self.world.insert_at_rest(&s.handle, &stone.mesh, DENSITY, &array_to_iso(&s.pose));
+        }
+        self.in_quarry = saved.in_quarry.iter().map(|(h, _)| h.clone()).collect();
+        self.passed = saved.in_quarry.iter().cloned().collect();
+        self.stats = saved.stats.clone();
+        self.step = saved.step;
+        self.rng = ChaCha8Rng::seed_from_u64(self.cfg.seed ^ saved.step.wrapping_mul(0x9E37_79B9));
+        Ok(())
+    }
+
+    fn save(&self) -> Result<()> {
+        let Some(path) = &self.state_file else { return Ok(()) };
+        let stones = self
+            .world
+            .handles()
+            .into_iter()
+            .filter_map(|h| self.world.pose(&h).map(|p| SavedStone { handle: h, pose: iso_to_array(&p) }))
+            .collect();
+        let in_quarry = self.in_quarry.iter().map(|h| (h.clone(), self.passed.get(h).copied().unwrap_or(0))).collect();
+        let saved = Saved { site_id: self.site_id.clone(), drawn: self.quarry.drawn(), step: self.step, stones, in_quarry, stats: self.stats.clone() };
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, serde_json::to_vec_pretty(&saved)?)?;
+        std::fs::rename(&tmp, path)?;
+        Ok(())
+    }
+
+    /// What the robot counted.
+    pub fn stats(&self) -> &SimStats {
+        &self.stats
+    }
+
+    /// The terrain it started from.
+    pub fn terrain(&self) -> &Terrain {
+        &self.terrain
+    }
+
+    /// The true world.
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The rover it drives.
+    pub fn rover(&self) -> &RobotModel {
+        &self.rover
+    }
+
+    /// A true stone by handle.
+    pub fn stone(&self, handle: &str) -> Option<&TrueStone> {
+        self.stones.get(handle)
+    }
+
+    fn draw(&mut self) -> Option<String> {
+        if self.quarry.drawn() >= self.cfg.max_stones {
+            return None;
+        }
+        let s = self.quarry.draw();
+        let h = s.handle.clone();
+        self.stones.insert(h.clone(), s);
+        self.in_quarry.push(h.clone());
+        Some(h)
+    }
+
+    /// A partial scan of a quarry stone from the paper's overhead camera,
+    /// from a side that depends on the stone.
+    fn scan_stone(&self, handle: &str) -> QuarryStone {
+        let s = &self.stones[handle];
+        let salt = handle.bytes().fold(self.cfg.seed, |a, b| a.wrapping_mul(31).wrapping_add(b as u64));
+        let azimuth = (salt % 360) as f64 * std::f64::consts::PI / 180.0;
+        let camera = scanner::Camera::paper(Point3::new(0.0, 0.0, 0.5 * s.extents.z), azimuth);
+        let scan = scanner::scan(&s.mesh, &camera, self.cfg.stone_noise, salt);
+        let xyz = scan.points.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
+        let o = camera.position;
+        QuarryStone {
+            handle: handle.to_string(),
+            shape: pb::register_stone_request::Shape::Scan(pb::StoneScan {
+                points: Some(pb::PointCloud { xyz }),
+                ground: Some(pb::Plane { normal: Some(pb::Vec3 { x: 0.0, y: 0.0, z: 1.0 }), offset: 0.0 }),
+                sensor_origin: Some(pb::Vec3 { x: o.x, y: o.y, z: o.z }),
+                noise_sigma: Some(self.cfg.stone_noise),
+            }),
+        }
+    }
+
+    /// The true surface, no noise.
+    pub fn true_surface(&self) -> HeightMap {
+        self.world.surface()
+    }
+
+    /// True when the robot can drive `path` on the true surface: every pose
+    /// stands, no wheel faces a step over the limit between poses, and the
+    /// last pose is over the target area.
+    pub fn drivable(&self, path: &[Pose2D]) -> bool {
+        let surface = self.true_surface();
+        let checker = PoseChecker::new(&self.rover, surface.cell);
+        let Some(last) = path.last() else { return false };
+        let (x0, y0, x1, y1) = self.terrain.target;
+        let over = last.x >= x0 - 0.5 * surface.cell && last.x <= x1 + 0.5 * surface.cell && last.y >= y0 - 0.5 * surface.cell && last.y <= y1 + 0.5 * surface.cell;
+        over && path.iter().all(|p| checker.check(&surface, p).navigable)
+            && path.windows(2).all(|w| wheel_step(&surface, &self.rover, &w[0], &w[1]).0 <= self.rover.max_step_height)
+    }
+}
+
+impl Robot for SimRobot {
+    fn scan_quarry(&mut self) -> Result<Vec<QuarryStone>> {
+        // The robot works along the quarry: a stone passed over in
+        // `pass_over` scans is left behind and a fresh one comes into view.
+        for h in &self.in_quarry {
+            *self.passed.entry(h.clone()).or_default() += 1;
+        }
+        let limit = self.cfg.pass_over;
+        let passed = &self.passed;
+        self.in_quarry.retain(|h| passed.get(h).copied().unwrap_or(0) <= limit);
+        while self.in_quarry.len() < self.cfg.visible {
+            if self.draw().is_none() {
+                break;
+            }
+        }
+        Ok(self.in_quarry.iter().map(|h| self.scan_stone(h)).collect())
+    }
+
+    fn more_stones(&mut self) -> Result<Vec<QuarryStone>> {
+        let fresh: Vec<String> = (0..self.cfg.visible).filter_map(|_| self.draw()).collect();
+        Ok(fresh.iter().map(|h| self.scan_stone(h)).collect())
+    }
+
+    fn scan_structure(&mut self) -> Result<pb::HeightMap> {
+        let mut m = self.true_surface();
+        let noise = Normal::new(0.0, self.cfg.structure_noise.max(0.0)).context("structure noise")?;
+        for z in &mut m.heights {
+            *z += noise.sample(&mut self.rng);
+        }
+        Ok(height_map_to_pb(&m))
+    }
+
+    fn pick(&mut self, handle: &str) -> Result<Pickup> {
+        anyhow::ensure!(self.held.is_none(), "the gripper already holds {:?}", self.held);
+        anyhow::ensure!(self.in_quarry.iter().any(|h| h == handle), "stone '{handle}' is not in the quarry");
+        let p = pickup_failure_probability(&self.stones[handle]);
+        if self.rng.random_bool(p) {
+            self.stats.failed_pickups += 1;
+            return Ok(Pickup::Failed);
+        }
+        self.in_quarry.retain(|h| h != handle);
+        self.held = Some(handle.to_string());
+        Ok(Pickup::Picked)
+    }
+
+    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition> {
+        let handle = self.held.take().context("place without a stone in the gripper")?;
+        let truth = self.stones[&handle].clone();
+        let c = centre(stone);
+        let intended = pose_from_pb(pose);
+        // The true mesh frame where the plan wants it, then the gripper's
+        // noise: a small rotation about the centre of mass and an offset.
+        let mesh_pose = intended * Translation3::from(-c);
+        let pos = Normal::new(0.0, self.cfg.release_position_sigma.max(0.0)).context("release noise")?;
+        let rot = Normal::new(0.0, self.cfg.release_rotation_sigma.max(0.0)).context("release noise")?;
+        let axis = Unit::new_normalize(Vector3::new(pos.sample(&mut self.rng), pos.sample(&mut self.rng), pos.sample(&mut self.rng)) + Vector3::new(1e-9, 0.0, 0.0));
+        let turn = UnitQuaternion::from_axis_angle(&axis, rot.sample(&mut self.rng));
+        let dp = Vector3::new(pos.sample(&mut self.rng), pos.sample(&mut self.rng), 0.0);
+        let about = intended.translation.vector;
+        let noisy = Translation3::from(about + dp) * turn * Translation3::from(-about) * mesh_pose;
+        let shape = World::hull(&truth.mesh).context("a stone without a convex hull")?;
+        let start = self.world.lower_to_contact(&shape, &noisy);
+        let release = self.world.release(&handle, &truth.mesh, DENSITY, &start);
+        self.stats.deposited_mass += truth.mass;
+        if !release.disturbed.is_empty() {
+            self.stats.disturbing_placements += 1;
+        }
+        let Some(rest) = release.rest else {
+            self.stats.failed_depositions += 1;
+            return Ok(Deposition { observed: None, outcome: pb::PlacementOutcome::FailedDeposition });
+        };
+        let observed = rest * Translation3::from(c);
+        let deviation = (observed.translation.vector - intended.translation.vector).norm();
+        self.stats.deviations.push(deviation);
+        let outcome = if deviation > self.cfg.deposition_tolerance {
+            self.stats.failed_depositions += 1;
+            pb::PlacementOutcome::FailedDeposition
+        } else {
+            self.stats.placed += 1;
+            pb::PlacementOutcome::Placed
+        };
+        Ok(Deposition { observed: Some(pose_to_pb(&observed)), outcome })
+    }
+
+    fn drive(&mut self, path: &pb::Path) -> Result<bool> {
+        let poses: Vec<Pose2D> = path.poses.iter().map(|p| Pose2D { x: p.x, y: p.y, yaw: p.yaw }).collect();
+        Ok(self.drivable(&poses))
+    }
+
+    fn reported(&mut self, report: &pb::PlacementReport) -> Result<()> {
+        self.step = self.step.max(report.sequence);
+        self.save()
+    }
+
+    fn resume(&mut self, placements: &[pb::PlacementReport], stones: &[pb::Stone]) -> Result<()> {
+        // Reports the server holds beyond the saved state (the client died
+        // after the report was acknowledged, before saving): the stone is
+        // where the report says it came to rest.
+        let saved_step = self.step;
+        for p in placements.iter().filter(|p| p.sequence > saved_step) {
+            let Some(stone) = stones.iter().find(|s| s.id == p.stone_id) else { continue };
+            if p.outcome == pb::PlacementOutcome::FailedPickup as i32 {
+                self.step = p.sequence;
+                continue;
+            }
+            self.in_quarry.retain(|h| *h != stone.name);
+            if let (Some(observed), Some(truth)) = (&p.observed, self.stones.get(&stone.name).cloned()) {
+                let mesh_pose = pose_from_pb(observed) * Translation3::from(-centre(stone));
+                self.world.insert_at_rest(&stone.name, &truth.mesh, DENSITY, &mesh_pose);
+            }
+            self.step = p.sequence;
+        }
+        self.save()
+    }
+}
+
+/// A Cairn server run in this process on a free local port: the demo's
+/// server when no `--server` is given.
+#[derive(Debug)]
+pub struct EmbeddedServer {
+    /// `http://127.0.0.1:PORT`.
+    pub addr: String,
+    stop: Option<tokio::sync::oneshot::Sender<()>>,
+    task: tokio::task::JoinHandle<Result<()>>,
+}
+
+impl EmbeddedServer {
+    /// Starts a server on `database` (created if missing).
+    pub async fn start(database: PathBuf) -> Result<Self> {
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.context("binding a local port")?;
+        let addr = format!("http://{}", listener.local_addr()?);
+        let config = cairn_server::config::Config { database, shutdown_grace: std::time::Duration::from_secs(2), ..cairn_server::config::Config::defaults() };
+        let (tx, rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(async move {
+            cairn_server::run(listener, config, async move {
+                let _ = rx.await;
+            })
+            .await
+        });
+        Ok(Self { addr, stop: Some(tx), task })
+    }
+
+    /// Stops it and waits for the store to close.
+    pub async fn stop(mut self) -> Result<()> {
+        if let Some(tx) = self.stop.take() {
+            let _ = tx.send(());
+        }
+        self.task.await.context("the embedded server panicked")?
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stone_msg(handle: &str, c: Vector3<f64>) -> pb::Stone {
+        pb::Stone { name: handle.into(), center_of_mass: Some(pb::Vec3 { x: c.x, y: c.y, z: c.z }), ..Default::default() }
+    }
+
+    fn quiet() -> SimConfig {
+        SimConfig { structure_noise: 0.0, release_position_sigma: 0.0, release_rotation_sigma: 0.0, ..SimConfig::default() }
+    }
+
+    #[test]
+    fn pickups_fail_more_often_for_large_and_elongated_stones() {
+        let mut q = Quarry::shipped(2).unwrap();
+        let s = q.draw();
+        let mut big = s.clone();
+        big.extents *= 1.5;
+        let mut long = s.clone();
+        long.extents.x = 3.0 * long.extents.x.max(long.extents.y);
+        assert!(pickup_failure_probability(&big) > pickup_failure_probability(&s));
+        assert!(pickup_failure_probability(&long) > pickup_failure_probability(&s));
+        assert!((0.0..=0.5).contains(&pickup_failure_probability(&long)));
+    }
+
+    /// The frame mapping: a pose asking for the stone's body frame (origin
+    /// at its centre of mass c, scan axes) to sit where the true stone rests
+    /// on flat ground, with no gripper noise, puts it there: placed, and the
+    /// observed pose is the intended one.
+    #[test]
+    fn a_noiseless_placement_lands_where_it_was_planned() {
+        let terrain = terrain::small(0.04);
+        let mut robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
+        let view = robot.scan_quarry().unwrap();
+        assert_eq!(view.len(), robot.cfg.visible);
+        let handle = view[0].handle.clone();
+        let truth = robot.stone(&handle).unwrap().clone();
+        let c = truth.mesh.mass_properties(DENSITY).center_of_mass.coords;
+        let mut picked = robot.pick(&handle).unwrap();
+        while picked == Pickup::Failed {
+            robot.in_quarry.push(handle.clone());
+            picked = robot.pick(&handle).unwrap();
+        }
+        let intended = Isometry3::translation(0.2, 0.15, 0.0) * Translation3::from(c);
+        let d = robot.place(&stone_msg(&handle, c), &pose_to_pb(&intended)).unwrap();
+        assert_eq!(d.outcome, pb::PlacementOutcome::Placed, "{d:?} {:?} lost {:?}", intended, robot.world.lost());
+        let observed = pose_from_pb(&d.observed.unwrap());
+        assert!((observed.translation.vector - intended.translation.vector).norm() < 2e-3, "{observed:?} vs {intended:?}");
+        assert!(observed.rotation.angle_to(&intended.rotation) < 0.05);
+        // The rescan shows the stone's top over its centre.
+        let m = robot.scan_structure().unwrap();
+        let ix = ((0.2 - m.origin_x) / m.cell).round() as usize;
+        let iy = ((0.15 - m.origin_y) / m.cell).round() as usize;
+        let top = m.heights[iy * m.nx as usize + ix];
+        assert!(top > 0.5 * truth.extents.z && top < truth.extents.z + 2e-3, "{top} vs {}", truth.extents.z);
+        assert!(robot.pick(&handle).is_err(), "a deposited stone is no longer in the quarry");
+    }
+
+    #[test]
+    fn the_drive_is_checked_on_the_true_surface() {
+        let robot = SimRobot::new(terrain::small(0.04), RobotModel::default(), quiet()).unwrap();
+        let flat = [Pose2D { x: 0.12, y: 0.15, yaw: 0.0 }, Pose2D { x: 0.2, y: 0.15, yaw: 0.0 }];
+        // Not over the target.
+        assert!(!robot.drivable(&flat));
+        // Straight up the 4 cm step onto the target: the wheels face it.
+        let up: Vec<Pose2D> = (0..=38).map(|i| Pose2D { x: 0.12 + 0.01 * i as f64, y: 0.15, yaw: 0.0 }).collect();
+        assert!(!robot.drivable(&up));
+    }
+}

@@ -1,0 +1,182 @@
+//! The quarry: real scanned stone meshes, scaled to the paper's stones.
+//!
+//! The source is a folder of OBJ/PLY meshes: the shipped `data/stones/` by
+//! default. Each quarry stone is one of them (drawn with replacement, so
+//! meshes repeat), laid at rest on its broad face, possibly flipped, and
+//! turned by a random yaw, then scaled per axis to a size drawn around the
+//! paper's mean of 3.628 x 2.764 x 3.1 cm (III-A): a common log-normal size
+//! factor (sigma 0.2) times a per-axis one (sigma 0.1), and dropped onto
+//! flat ground in the true physics to rest as it would. A stone over the
+//! arm's 200 g payload is scaled down to it. The shipped meshes are flatter
+//! than the paper's pebbles, so the per-axis scale makes them rounder: the
+//! set's mean extents match the paper's, the shapes keep their outlines.
+
+use anyhow::{Context, Result};
+use super::world::World;
+use cairn_server::geom::{HeightMap, TriMesh};
+use cairn_server::stone::real;
+use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, LogNormal};
+use std::path::Path;
+
+/// The paper's mean stone extents, m (III-A).
+pub const PAPER_MEAN_EXTENTS: [f64; 3] = [0.03628, 0.02764, 0.031];
+/// The arm's safe payload, kg (IV-A).
+pub const PAYLOAD_KG: f64 = 0.2;
+/// Dolomite, kg/m^3 (IV-A).
+pub const DENSITY: f64 = 2300.0;
+
+/// One true stone: the ground truth the server never sees.
+#[derive(Debug, Clone)]
+pub struct TrueStone {
+    /// The robot's handle for it.
+    pub handle: String,
+    /// Which mesh file it came from.
+    pub source: String,
+    /// The mesh as it lies in the quarry: on z = 0, centred over the
+    /// origin of its quarry spot, m.
+    pub mesh: TriMesh,
+    /// kg.
+    pub mass: f64,
+    /// Extents along x, y, z as it lies, m.
+    pub extents: Vector3<f64>,
+}
+
+impl TrueStone {
+    /// Longest over shortest horizontal extent.
+    pub fn elongation(&self) -> f64 {
+        let (a, b) = (self.extents.x.max(self.extents.y), self.extents.x.min(self.extents.y));
+        if b > 0.0 { a / b } else { 1.0 }
+    }
+}
+
+/// An endless supply of stones from a folder of meshes.
+#[derive(Debug)]
+pub struct Quarry {
+    meshes: Vec<(String, TriMesh)>,
+    rng: ChaCha8Rng,
+    drawn: usize,
+    scale: f64,
+}
+
+impl Quarry {
+    /// The stones of `dir` (at least one mesh), drawn with `seed`.
+    pub fn open(dir: &Path, seed: u64) -> Result<Self> {
+        let files = real::list(dir).with_context(|| format!("listing stone meshes in {}", dir.display()))?;
+        anyhow::ensure!(!files.is_empty(), "no .obj or .ply stone meshes in {}", dir.display());
+        let mut meshes = Vec::with_capacity(files.len());
+        for f in files {
+            let mesh = real::load_rested(&f, real::DATASET_UNIT_M).with_context(|| format!("loading {}", f.display()))?;
+            let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            meshes.push((name, mesh));
+        }
+        Ok(Self { meshes, rng: ChaCha8Rng::seed_from_u64(seed), drawn: 0, scale: 1.0 })
+    }
+
+    /// Scales every stone by `s` (1 for the paper's sizes): small test
+    /// scenarios use smaller stones.
+    pub fn with_scale(mut self, s: f64) -> Self {
+        self.scale = s;
+        self
+    }
+
+    /// The shipped stones of `data/stones`.
+    pub fn shipped(seed: u64) -> Result<Self> {
+        Self::open(&real::shipped_dir(), seed)
+    }
+
+    /// Stones drawn so far.
+    pub fn drawn(&self) -> usize {
+        self.drawn
+    }
+
+    /// The next stone.
+    pub fn draw(&mut self) -> TrueStone {
+        let rng = &mut self.rng;
+        let (source, rested) = &self.meshes[rng.random_range(0..self.meshes.len())];
+        let size = self.scale * LogNormal::new(0.0, 0.2).expect("finite").sample(rng);
+        let axis = LogNormal::new(0.0, 0.1).expect("finite");
+        let e = rested.extents();
+        let s = Vector3::new(
+            PAPER_MEAN_EXTENTS[0] * size * axis.sample(rng) / e.x,
+            PAPER_MEAN_EXTENTS[1] * size * axis.sample(rng) / e.y,
+            PAPER_MEAN_EXTENTS[2] * size * axis.sample(rng) / e.z,
+        );
+        let flip = rng.random_bool(0.5);
+        let yaw = rng.random_range(0.0..std::f64::consts::TAU);
+        let rot = Rotation3::from_axis_angle(&Vector3::z_axis(), yaw)
+            * if flip { Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI) } else { Rotation3::identity() };
+        let mut mesh = TriMesh {
+            vertices: rested.vertices.iter().map(|p| Point3::from(rot * p.coords.component_mul(&s))).collect(),
+            triangles: rested.triangles.clone(),
+        };
+        let props = mesh.mass_properties(DENSITY);
+        if props.mass > PAYLOAD_KG {
+            let k = (PAYLOAD_KG * 0.98 / props.mass).cbrt();
+            mesh = mesh.scaled(k);
+        }
+        // Let it fall onto flat ground and come to rest, as a stone in
+        // the quarry lies: the flipped or rescaled shape may not be stable
+        // as it is.
+        let mesh = settle_on_flat_ground(&mesh);
+        let props = mesh.mass_properties(DENSITY);
+        // On the ground, centred over the spot.
+        let (lo, _) = mesh.aabb();
+        let c = props.center_of_mass;
+        let mesh = mesh.translated(Vector3::new(-c.x, -c.y, -lo.z));
+        self.drawn += 1;
+        TrueStone { handle: format!("q{:04}-{source}", self.drawn), source: source.clone(), extents: mesh.extents(), mass: props.mass, mesh }
+    }
+}
+
+/// The mesh as it comes to rest when dropped (from 5 mm up) onto flat
+/// ground in the true world.
+fn settle_on_flat_ground(mesh: &TriMesh) -> TriMesh {
+    let (lo, _) = mesh.aabb();
+    let c = mesh.mass_properties(DENSITY).center_of_mass;
+    let start = Isometry3::translation(0.15 - c.x, 0.15 - c.y, 0.005 - lo.z);
+    let mut world = World::new(HeightMap::flat(30, 30, 0.01, 0.0));
+    let rest = world.release("q", mesh, DENSITY, &start).rest.unwrap_or(start);
+    TriMesh { vertices: mesh.vertices.iter().map(|p| rest * p).collect(), triangles: mesh.triangles.clone() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stones_match_the_papers_sizes_within_the_payload() {
+        let mut q = Quarry::shipped(5).unwrap();
+        let stones: Vec<TrueStone> = (0..200).map(|_| q.draw()).collect();
+        let mut sorted = [0.0; 3];
+        for s in &stones {
+            assert!(s.mass <= PAYLOAD_KG, "{} kg", s.mass);
+            assert!(s.mesh.validate_closed().is_ok());
+            let (lo, _) = s.mesh.aabb();
+            assert!(lo.z.abs() < 1e-9);
+            // Longest, middle, shortest, as the paper measures them.
+            let mut e = [s.extents.x, s.extents.y, s.extents.z];
+            e.sort_by(|a, b| b.total_cmp(a));
+            for k in 0..3 {
+                sorted[k] += e[k] / stones.len() as f64;
+            }
+        }
+        // The paper's L >= W, H sorted: 3.6, 3.1, 2.8 cm; within 15 %.
+        let mut paper = PAPER_MEAN_EXTENTS;
+        paper.sort_by(|a, b| b.total_cmp(a));
+        for k in 0..3 {
+            assert!((sorted[k] / paper[k] - 1.0).abs() < 0.15, "axis {k}: {} vs {}", sorted[k], paper[k]);
+        }
+        let handles: std::collections::HashSet<_> = stones.iter().map(|s| s.handle.clone()).collect();
+        assert_eq!(handles.len(), stones.len());
+    }
+
+    #[test]
+    fn deterministic_under_the_seed() {
+        let a = Quarry::shipped(9).unwrap().draw();
+        let b = Quarry::shipped(9).unwrap().draw();
+        assert_eq!(a.mesh.vertices, b.mesh.vertices);
+    }
+}

@@ -1,0 +1,254 @@
+//! Initial terrains for the paper's five experiment kinds (Table I, IV-C).
+//!
+//! Every terrain is a 1.0 x 0.5 m area on 1 cm cells: the robot starts on
+//! the ground at x = 0.15 m facing +x, and the target area is on top of a
+//! raised platform that begins near x = 0.70 m. The platform's front face
+//! is a vertical step of the target height, which the robot cannot climb;
+//! the robot has to build a ramp up to it. The kinds differ in what lies in
+//! between and beside:
+//!
+//! 1. [`Kind::Unstructured`]: smooth random bumps (about +-1.5 cm) with
+//!    millimetre roughness and a ragged platform edge; target 13 cm.
+//! 2. [`Kind::UnstructuredOther`]: another draw of the same, with larger
+//!    bumps and a few embedded rocks; target 13 cm.
+//! 3. [`Kind::RampAndPit`]: a small natural ramp up to 6 cm, then a pit
+//!    4 cm deep in front of a platform at 18 cm.
+//! 4. [`Kind::FlatNoSupport`]: flat ground, nothing beside the ramp to hold
+//!    stones in; target 13 cm.
+//! 5. [`Kind::UnevenWithSupports`]: rougher ground with a wall on either
+//!    side of the approach, 30 cm apart, that stones can lean on; 13 cm.
+//!
+//! The terrain is deterministic under its seed.
+
+use cairn_server::geom::HeightMap;
+use cairn_server::model::Pose2D;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+
+/// One of the paper's experiment kinds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kind {
+    /// Experiment 1: unstructured ground, target 13 cm.
+    Unstructured,
+    /// Experiment 2: another unstructured ground, target 13 cm.
+    UnstructuredOther,
+    /// Experiment 3: a small ramp, then a pit, target 18 cm.
+    RampAndPit,
+    /// Experiment 4: flat ground without side support, target 13 cm.
+    FlatNoSupport,
+    /// Experiment 5: uneven ground with side supports, target 13 cm.
+    UnevenWithSupports,
+}
+
+impl Kind {
+    /// All five, in the paper's order.
+    pub const ALL: [Kind; 5] = [Kind::Unstructured, Kind::UnstructuredOther, Kind::RampAndPit, Kind::FlatNoSupport, Kind::UnevenWithSupports];
+
+    /// The paper's experiment number, 1 to 5.
+    pub fn number(self) -> u32 {
+        Self::ALL.iter().position(|k| *k == self).map(|i| i as u32 + 1).unwrap_or(0)
+    }
+
+    /// The kind of experiment `n` (1 to 5).
+    pub fn from_number(n: u32) -> Option<Kind> {
+        Self::ALL.get((n as usize).checked_sub(1)?).copied()
+    }
+
+    /// The target's height above the ground plane, m.
+    pub fn target_height(self) -> f64 {
+        match self {
+            Kind::RampAndPit => 0.18,
+            _ => 0.13,
+        }
+    }
+
+    /// A short description.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Kind::Unstructured => "unstructured ground",
+            Kind::UnstructuredOther => "another unstructured ground",
+            Kind::RampAndPit => "a small ramp followed by a pit, higher target",
+            Kind::FlatNoSupport => "flat ground, no side support",
+            Kind::UnevenWithSupports => "uneven ground with side supports",
+        }
+    }
+}
+
+/// An initial terrain with the robot's start and the target area.
+#[derive(Debug, Clone)]
+pub struct Terrain {
+    /// Which experiment.
+    pub kind: Kind,
+    /// The true ground, 1 cm cells.
+    pub ground: HeightMap,
+    /// The robot's start on the ground.
+    pub start: Pose2D,
+    /// The target area, an axis-aligned rectangle (x0, y0, x1, y1), m.
+    pub target: (f64, f64, f64, f64),
+    /// The target's height, m.
+    pub target_height: f64,
+}
+
+/// Map size: 100 x 50 cells of 1 cm.
+pub const NX: usize = 100;
+/// Cells along y.
+pub const NY: usize = 50;
+/// Cell edge, m.
+pub const CELL: f64 = 0.01;
+/// Where the platform's front face is (before the ragged edge), m.
+pub const PLATFORM_X: f64 = 0.70;
+
+/// A sum of Gaussian bumps: (x, y, amplitude, radius).
+fn bumps(rng: &mut ChaCha8Rng, count: usize, amplitude: f64, radius: (f64, f64)) -> Vec<(f64, f64, f64, f64)> {
+    (0..count)
+        .map(|_| {
+            let x = rng.random_range(0.0..PLATFORM_X);
+            let y = rng.random_range(0.0..NY as f64 * CELL);
+            let a = rng.random_range(-amplitude..amplitude);
+            let r = rng.random_range(radius.0..radius.1);
+            (x, y, a, r)
+        })
+        .collect()
+}
+
+fn bump_height(b: &[(f64, f64, f64, f64)], x: f64, y: f64) -> f64 {
+    b.iter().map(|&(bx, by, a, r)| a * (-((x - bx).powi(2) + (y - by).powi(2)) / (2.0 * r * r)).exp()).sum()
+}
+
+/// The terrain of `kind` drawn with `seed`.
+pub fn generate(kind: Kind, seed: u64) -> Terrain {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (kind.number() as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+    let h = kind.target_height();
+    let rough: f64 = match kind {
+        Kind::FlatNoSupport => 0.0,
+        Kind::UnevenWithSupports => 0.002,
+        _ => 0.001,
+    };
+    let noise = Normal::new(0.0, rough.max(1e-12)).expect("finite sigma");
+    let (count, amplitude): (usize, f64) = match kind {
+        Kind::Unstructured => (14, 0.015),
+        Kind::UnstructuredOther => (20, 0.02),
+        Kind::RampAndPit => (8, 0.01),
+        Kind::FlatNoSupport => (0, 0.0),
+        Kind::UnevenWithSupports => (30, 0.025),
+    };
+    let b = bumps(&mut rng, count, amplitude.max(1e-9), (0.03, 0.08));
+    // Embedded rocks: flat-topped discs (experiment 2).
+    let rocks: Vec<(f64, f64, f64, f64)> = if kind == Kind::UnstructuredOther {
+        (0..4)
+            .map(|_| (rng.random_range(0.30..0.65), rng.random_range(0.05..0.45), rng.random_range(0.015..0.03), rng.random_range(0.02..0.04)))
+            .collect()
+    } else {
+        Vec::new()
+    };
+    // The platform edge: x of the face as a function of y.
+    let ragged = !matches!(kind, Kind::FlatNoSupport);
+    let edge_phase = rng.random_range(0.0..std::f64::consts::TAU);
+    let edge = |y: f64| if ragged { PLATFORM_X + 0.015 * (y * 17.0 + edge_phase).sin() + 0.008 * (y * 41.0).cos() } else { PLATFORM_X };
+    let mut ground = HeightMap::flat(NX, NY, CELL, 0.0);
+    for iy in 0..NY {
+        for ix in 0..NX {
+            let (x, y) = ground.cell_center(ix, iy);
+            let mut z = if x >= edge(y) {
+                h
+            } else {
+                let mut z = bump_height(&b, x, y);
+                for &(rx, ry, rh, rr) in &rocks {
+                    if (x - rx).hypot(y - ry) < rr {
+                        z = z.max(rh);
+                    }
+                }
+                match kind {
+                    // A natural ramp rising to 6 cm over x 0.32..0.47, then
+                    // a pit 4 cm deep up to the platform.
+                    Kind::RampAndPit => {
+                        if (0.32..0.47).contains(&x) {
+                            z += 0.06 * (x - 0.32) / 0.15;
+                        } else if (0.47..0.52).contains(&x) {
+                            z += 0.06;
+                        } else if x >= 0.52 {
+                            z -= 0.04;
+                        }
+                    }
+                    Kind::UnevenWithSupports => {
+                        // Walls either side of the approach, from x = 0.35.
+                        if x >= 0.35 && !(0.10..=0.40).contains(&y) {
+                            z = z.max(h + 0.02);
+                        }
+                    }
+                    _ => {}
+                }
+                z
+            };
+            z += noise.sample(&mut rng) * if rough > 0.0 { 1.0 } else { 0.0 };
+            ground.heights[iy * NX + ix] = z;
+        }
+    }
+    // Keep the start area level so the robot stands at the start.
+    let start = Pose2D { x: 0.15, y: 0.25, yaw: 0.0 };
+    Terrain { kind, ground, start, target: (0.80, 0.18, 0.92, 0.32), target_height: h }
+}
+
+/// The flat indices of the cells of `map` whose centres lie in the target.
+pub fn target_cells(map: &HeightMap, target: (f64, f64, f64, f64)) -> Vec<usize> {
+    (0..map.len())
+        .filter(|&i| {
+            let (ix, iy) = map.coords(i);
+            let (x, y) = map.cell_center(ix, iy);
+            x >= target.0 && x <= target.2 && y >= target.1 && y <= target.3
+        })
+        .collect()
+}
+
+/// A small test terrain: a 0.6 x 0.3 m flat area with a platform of
+/// `height` from x = 0.40 m and the target on it.
+pub fn small(height: f64) -> Terrain {
+    let ground = HeightMap::from_fn(60, 30, CELL, |x, _| if x >= 0.40 { height } else { 0.0 });
+    Terrain {
+        kind: Kind::FlatNoSupport,
+        ground,
+        start: Pose2D { x: 0.12, y: 0.15, yaw: 0.0 },
+        target: (0.46, 0.10, 0.54, 0.20),
+        target_height: height,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_kind_has_its_target_height_and_a_level_start() {
+        for kind in Kind::ALL {
+            let t = generate(kind, 7);
+            let cells = target_cells(&t.ground, t.target);
+            assert!(!cells.is_empty());
+            for &c in &cells {
+                assert!((t.ground.heights[c] - t.target_height).abs() < 0.01, "{kind:?}: {}", t.ground.heights[c]);
+            }
+            let (ix, iy) = t.ground.cell_of(t.start.x, t.start.y).unwrap();
+            assert!(t.ground.at(ix, iy).abs() < 0.05, "{kind:?}");
+            assert_eq!(Kind::from_number(kind.number()), Some(kind));
+        }
+    }
+
+    #[test]
+    fn deterministic_under_the_seed_and_different_across_seeds() {
+        let a = generate(Kind::Unstructured, 1);
+        let b = generate(Kind::Unstructured, 1);
+        let c = generate(Kind::Unstructured, 2);
+        assert_eq!(a.ground.heights, b.ground.heights);
+        assert_ne!(a.ground.heights, c.ground.heights);
+        assert_ne!(generate(Kind::Unstructured, 1).ground.heights, generate(Kind::UnstructuredOther, 1).ground.heights);
+    }
+
+    #[test]
+    fn side_supports_stand_beside_the_approach_only() {
+        let t = generate(Kind::UnevenWithSupports, 3);
+        let (ix, _) = t.ground.cell_of(0.5, 0.25).unwrap();
+        assert!(t.ground.at(ix, 2) > 0.14);
+        assert!(t.ground.at(ix, 25) < 0.06);
+    }
+
+}

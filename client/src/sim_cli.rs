@@ -1,0 +1,281 @@
+//! `cairn demo` and `cairn experiments`: the simulated robot building ramps.
+
+use cairn_client::construct::Budget;
+use cairn_client::sim::experiment::{self, Outcome, Progress, Spec, median};
+use cairn_client::sim::terrain::Kind;
+use cairn_client::sim::EmbeddedServer;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Options of `cairn demo`.
+#[derive(Args)]
+pub struct DemoArgs {
+    /// Experiment kind, 1 to 5 (paper Table I).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=5))]
+    pub experiment: u32,
+    /// Seed of the terrain, the quarry and the robot's noise.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Report folder (summary.md and PNGs). A rerun with the same folder,
+    /// server and site name carries on where a stopped run left off.
+    #[arg(long, default_value = "cairn-demo")]
+    pub out: PathBuf,
+    /// SQLite file of the embedded server (used when --server is not given).
+    #[arg(long, default_value = "cairn.db")]
+    pub database: PathBuf,
+    /// Folder of stone meshes for the quarry (default: the shipped stones).
+    #[arg(long)]
+    pub stones: Option<PathBuf>,
+    /// Most placement attempts.
+    #[arg(long, default_value_t = 200)]
+    pub max_steps: u32,
+    /// Start afresh: forget a saved run in the report folder.
+    #[arg(long)]
+    pub fresh: bool,
+    /// Small test scenario: a 0.6 x 0.3 m map with a platform this high
+    /// (m) instead of an experiment terrain.
+    #[arg(long)]
+    pub small: Option<f64>,
+    /// Stone size relative to the paper's stones.
+    #[arg(long, default_value_t = 1.0)]
+    pub stone_scale: f64,
+    /// Site name (default from the experiment and the seed).
+    #[arg(long)]
+    pub site_name: Option<String>,
+    /// Skip the picture of every placement.
+    #[arg(long)]
+    pub no_step_pictures: bool,
+}
+
+/// Options of `cairn experiments`.
+#[derive(Args)]
+pub struct ExperimentsArgs {
+    /// Runs of each kind (seeds 1..=N).
+    #[arg(long, default_value_t = 1)]
+    pub runs: u32,
+    /// Only these kinds (repeat the flag), default all five.
+    #[arg(long = "kind")]
+    pub kinds: Vec<u32>,
+    /// Where the table goes.
+    #[arg(long, default_value = "docs/EXPERIMENTS.md")]
+    pub out: PathBuf,
+    /// Report folders of the runs.
+    #[arg(long, default_value = "target/experiments")]
+    pub reports: PathBuf,
+    /// SQLite file of the embedded server (used when --server is not given).
+    #[arg(long, default_value = "target/experiments/experiments.db")]
+    pub database: PathBuf,
+    /// Folder of stone meshes for the quarry (default: the shipped stones).
+    #[arg(long)]
+    pub stones: Option<PathBuf>,
+    /// Most placement attempts per run.
+    #[arg(long, default_value_t = 200)]
+    pub max_steps: u32,
+}
+
+struct Server {
+    addr: String,
+    embedded: Option<EmbeddedServer>,
+}
+
+async fn server(addr: Option<String>, database: &Path) -> anyhow::Result<Server> {
+    match addr {
+        Some(addr) => Ok(Server { addr, embedded: None }),
+        None => {
+            if let Some(dir) = database.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(dir)?;
+            }
+            let e = EmbeddedServer::start(database.to_path_buf()).await?;
+            Ok(Server { addr: e.addr.clone(), embedded: Some(e) })
+        }
+    }
+}
+
+fn bar(label: &str) -> ProgressBar {
+    let pb = ProgressBar::new(1000);
+    pb.set_style(
+        ProgressStyle::with_template("{prefix} [{elapsed_precise}] {bar:30} {percent:>3}% of the gap  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb.set_prefix(label.to_string());
+    pb.enable_steady_tick(Duration::from_millis(500));
+    pb
+}
+
+fn update(pb: &ProgressBar, p: &Progress) {
+    let filled = if p.initial_gap_litres > 0.0 { (1.0 - p.gap_litres / p.initial_gap_litres).clamp(0.0, 1.0) } else { 1.0 };
+    pb.set_position((filled * 1000.0) as u64);
+    pb.set_message(format!("{} steps, last plan {:.1} s, {}", p.steps, p.last_plan_ms / 1e3, p.message));
+}
+
+/// `cairn demo`.
+pub async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
+    let kind = Kind::from_number(a.experiment).ok_or_else(|| anyhow::anyhow!("--experiment must be 1 to 5"))?;
+    let mut spec = Spec::experiment(kind, a.seed);
+    if let Some(h) = a.small {
+        anyhow::ensure!(h > 0.0 && h <= 0.1, "--small must be a platform height in (0, 0.1] m, got {h}");
+        spec.terrain = cairn_client::sim::terrain::small(h);
+        spec.site_name = format!("small-{:.0}mm-seed-{}", h * 1e3, a.seed);
+    }
+    if let Some(n) = a.site_name {
+        spec.site_name = n;
+    }
+    spec.sim.quarry_dir = a.stones;
+    anyhow::ensure!(a.stone_scale > 0.2 && a.stone_scale <= 2.0, "--stone-scale must be in (0.2, 2], got {}", a.stone_scale);
+    spec.sim.stone_scale = a.stone_scale;
+    spec.budget = Budget { max_steps: a.max_steps, ..spec.budget };
+    spec.report_dir = Some(a.out.clone());
+    spec.placement_pictures = !a.no_step_pictures;
+    if a.fresh {
+        let _ = std::fs::remove_file(a.out.join("robot-state.json"));
+    }
+    let srv = server(addr, &a.database).await?;
+    let mut c = cairn_client::connect(&srv.addr).await?;
+    println!(
+        "Cairn demo: experiment {} ({}), target {:.0} cm, server {}{}",
+        kind.number(),
+        kind.describe(),
+        spec.terrain.target_height * 100.0,
+        srv.addr,
+        if srv.embedded.is_some() { format!(" (embedded, {})", a.database.display()) } else { String::new() }
+    );
+    let pb = bar(&format!("experiment {}", kind.number()));
+    let result = experiment::run(&mut c, &spec, &mut |p| update(&pb, p)).await;
+    pb.finish_and_clear();
+    if let Some(e) = srv.embedded {
+        e.stop().await?;
+    }
+    let o = result?;
+    println!("{}", one_line(&o));
+    println!("report: {}", a.out.join("summary.md").display());
+    Ok(())
+}
+
+fn one_line(o: &Outcome) -> String {
+    format!(
+        "experiment {} seed {}: {} ({}); {} depositions, {:.3} kg, {} failed pickups, {} failed depositions; lower bound {:.1} stones (ratio {:.2}); median plan {:.1} s; {:.0} s",
+        o.experiment,
+        o.seed,
+        if o.goal_reached { "goal reached" } else { "goal NOT reached" },
+        o.stop,
+        o.depositions,
+        o.total_weight,
+        o.failed_pickups,
+        o.failed_depositions,
+        o.stone_lower_bound,
+        o.ratio(),
+        o.plan_ms_median / 1e3,
+        o.wall_s
+    )
+}
+
+/// The paper's Table I: (depositions, kg, failed pickups, failed
+/// depositions, target cm, goal reached).
+const PAPER: [(u32, f64, u32, u32, u32, &str); 5] =
+    [(72, 7.0, 2, 2, 13, "Yes"), (44, 4.37, 1, 4, 13, "Yes"), (74, 7.2, 1, 6, 18, "No"), (45, 4.028, 2, 2, 13, "Yes"), (21, 1.691, 3, 2, 13, "Yes")];
+
+/// `cairn experiments`.
+pub async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
+    let kinds: Vec<Kind> = if a.kinds.is_empty() {
+        Kind::ALL.to_vec()
+    } else {
+        a.kinds.iter().map(|&n| Kind::from_number(n).ok_or_else(|| anyhow::anyhow!("--kind must be 1 to 5, got {n}"))).collect::<anyhow::Result<_>>()?
+    };
+    anyhow::ensure!(a.runs >= 1, "--runs must be at least 1");
+    let srv = server(addr, &a.database).await?;
+    let mut c = cairn_client::connect(&srv.addr).await?;
+    let t0 = std::time::Instant::now();
+    let mut outcomes = Vec::new();
+    for kind in &kinds {
+        for seed in 1..=a.runs as u64 {
+            let mut spec = Spec::experiment(*kind, seed);
+            spec.sim.quarry_dir = a.stones.clone();
+            spec.budget = Budget { max_steps: a.max_steps, ..spec.budget };
+            let dir = a.reports.join(format!("experiment-{}-seed-{seed}", kind.number()));
+            let _ = std::fs::remove_file(dir.join("robot-state.json"));
+            spec.report_dir = Some(dir);
+            let pb = bar(&format!("experiment {} seed {seed}", kind.number()));
+            let o = experiment::run(&mut c, &spec, &mut |p| update(&pb, p)).await;
+            pb.finish_and_clear();
+            let o = o?;
+            println!("{}", one_line(&o));
+            outcomes.push(o);
+        }
+    }
+    if let Some(e) = srv.embedded {
+        e.stop().await?;
+    }
+    if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&a.out, table(&outcomes, a.runs, &command_line, t0.elapsed().as_secs_f64()))?;
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
+fn table(outcomes: &[Outcome], runs: u32, command_line: &str, wall_s: f64) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "# Experiments: the simulated Table I\n");
+    let _ = writeln!(
+        s,
+        "Produced by `{command_line}` ({runs} run(s) per kind, seeds 1..={runs}; {:.0} min in all) on {}. \
+         Each run is a fresh site with the simulated robot of `client/src/sim` (see docs/ARCHITECTURE.md): \
+         real stone meshes from `data/stones` scaled to the paper's sizes, scanned by the virtual camera, \
+         placed with gripper noise into a rapier world at 10 ms steps, rescanned with 1 mm noise. \
+         The planner uses the sites' stored fast settings (`point_stride` 2 cm, 2 pose inits, 4 level-5 samples).\n",
+        wall_s / 60.0,
+        machine()
+    );
+    let _ = writeln!(s, "## Cairn (simulated)\n");
+    let _ = writeln!(
+        s,
+        "| exp | seed | depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached | plan time per step, median (s) | MARS lower bound (stones) | depositions / bound | stop |"
+    );
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for o in outcomes {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.3} | {} | {} | {:.0} | {} | {:.2} | {:.1} | {:.2} | {} |",
+            o.experiment,
+            o.seed,
+            o.depositions,
+            o.total_weight,
+            o.failed_pickups,
+            o.failed_depositions,
+            o.target_height * 100.0,
+            if o.goal_reached { "Yes" } else { "No" },
+            o.plan_ms_median / 1e3,
+            o.stone_lower_bound,
+            o.ratio(),
+            o.stop
+        );
+    }
+    let reached = outcomes.iter().filter(|o| o.goal_reached).count();
+    let deps: u32 = outcomes.iter().map(|o| o.depositions).sum();
+    let failed: u32 = outcomes.iter().map(|o| o.failed_depositions).sum();
+    let ratios: Vec<f64> = outcomes.iter().map(|o| o.ratio()).collect();
+    let _ = writeln!(s, "\n## Against the goals\n");
+    let _ = writeln!(s, "| goal | measured |\n|---|---|");
+    let _ = writeln!(s, "| every kind reaches the goal | {reached} of {} runs |", outcomes.len());
+    let _ = writeln!(s, "| stones used at most 1.5 x the MARS-gap lower bound | median ratio {:.2}, worst {:.2} |", median(&ratios), ratios.iter().copied().fold(f64::NAN, f64::max));
+    let _ = writeln!(
+        s,
+        "| failed depositions under 10 % | {failed} of {deps} = {:.1} % |",
+        if deps > 0 { 100.0 * failed as f64 / deps as f64 } else { 0.0 }
+    );
+    let _ = writeln!(s, "\n## The paper's Table I\n");
+    let _ = writeln!(s, "| exp | depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached |");
+    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
+    for (i, (n, kg, fp, fd, h, g)) in PAPER.iter().enumerate() {
+        let _ = writeln!(s, "| {} | {n} | {kg} | {fp} | {fd} | {h} | {g} |", i + 1);
+    }
+    s
+}
+
+fn machine() -> String {
+    let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    format!("a {cores}-core machine")
+}
