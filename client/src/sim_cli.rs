@@ -134,10 +134,9 @@ pub async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
     }
     let srv = server(addr, &a.database).await?;
     let mut c = cairn_client::connect(&srv.addr).await?;
+    let what = if a.small.is_some() { "the small test scenario".to_string() } else { format!("experiment {} ({})", kind.number(), kind.describe()) };
     println!(
-        "Cairn demo: experiment {} ({}), target {:.0} cm, server {}{}",
-        kind.number(),
-        kind.describe(),
+        "Cairn demo: {what}, target {:.0} cm, server {}{}",
         spec.terrain.target_height * 100.0,
         srv.addr,
         if srv.embedded.is_some() { format!(" (embedded, {})", a.database.display()) } else { String::new() }

@@ -40,12 +40,14 @@ pub struct Spec {
 
 /// The planner settings the demo and the experiments store on their sites:
 /// a 2 cm terrain stride, 2 pose inits, 4 release-noise samples at level 5
-/// (the IV-A defaults of 1 cm, 3 and 8 cost about 6x more per plan).
+/// (the IV-A defaults of 1 cm, 3 and 8 cost about 6x more per plan), a
+/// corridor 1 cm wider than the rover on each side (default 2 cm), and
+/// [`RISE_TOLERANCE`].
 pub fn fast_parameters() -> pb::Parameters {
     pb::Parameters {
         search: Some(pb::SearchParameters { point_stride: Some(0.02), pose_inits: Some(2), ..Default::default() }),
         filter: Some(pb::FilterParameters { dyn_samples: Some(4), ..Default::default() }),
-        mars: Some(pb::MarsParameters { rise_tolerance: Some(RISE_TOLERANCE), ..Default::default() }),
+        mars: Some(pb::MarsParameters { rise_tolerance: Some(RISE_TOLERANCE), corridor_margin: Some(0.01), ..Default::default() }),
         ..Default::default()
     }
 }
@@ -56,15 +58,15 @@ pub const RISE_TOLERANCE: f64 = 0.012;
 
 /// The simulated rover: the default body and arm, on wheels with
 /// suspension (the paper's rover has it, III): 3 cm steps, 3 cm of
-/// clearance, 25 deg of pitch and 20 deg of roll, and ramps planned at
-/// 18 deg so that a stony surface has a margin under the pitch limit.
+/// clearance, 30 deg of pitch and 20 deg of roll, and ramps planned at
+/// 24 deg so that a stony surface keeps a margin under the pitch limit.
 pub fn sim_rover() -> RobotModel {
     RobotModel {
         max_step_height: 0.03,
         ground_clearance: 0.03,
-        max_pitch: 25f64.to_radians(),
+        max_pitch: 30f64.to_radians(),
         max_roll: 20f64.to_radians(),
-        max_slope: 18f64.to_radians().tan(),
+        max_slope: 24f64.to_radians().tan(),
         ..RobotModel::default()
     }
 }
@@ -386,6 +388,16 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
     let _ = writeln!(s, "After (as scanned, with the final gap and the path):\n\n![after](after.png)\n");
     let _ = writeln!(s, "The true surface before and after, with the path driven:\n\n![before](before-true.png) ![after](after-true.png)\n");
     let _ = writeln!(s, "## Steps\n");
+    let col = |k: usize| median(&o.steps.iter().map(|r| r.wall_ms[k]).collect::<Vec<_>>());
+    let _ = writeln!(
+        s,
+        "Median wall-clock time of a step's parts, ms: gap and navigability {:.0}, registering stones {:.0}, planning {:.0}, robot (pick, place, physics, rescan) {:.0}, report {:.0}.\n",
+        col(0),
+        col(1),
+        col(2),
+        col(3),
+        col(4)
+    );
     let _ = writeln!(s, "| step | stone | mass (g) | outcome | plan (ms) | gap before (l) | level-5 success |{}", if pictures { " picture |" } else { "" });
     let _ = writeln!(s, "|---|---|---|---|---|---|---|{}", if pictures { "---|" } else { "" });
     for r in &o.steps {

@@ -189,6 +189,30 @@ pub enum Outcome {
     Stopped,
 }
 
+/// Margin around the robot's start footprint kept free of stones, m:
+/// more than a stone's half-length, so a stone resting just outside the
+/// cleared cells does not reach under the robot.
+pub const START_CLEARANCE: f64 = 0.03;
+
+/// The corridor without the cells under the robot at `start` (its
+/// footprint grown by `margin` on every side): a stone there would lie
+/// under the robot before it moves, and the ramp could never be driven.
+pub fn clear_of_start(corridor: &[bool], h: &HeightMap, robot: &crate::model::RobotModel, start: &crate::model::Pose2D, margin: f64) -> Vec<bool> {
+    let (hl, hw) = (0.5 * robot.length + margin, 0.5 * robot.width + margin);
+    let (s, c) = start.yaw.sin_cos();
+    corridor
+        .iter()
+        .enumerate()
+        .map(|(k, &inside)| {
+            let (ix, iy) = h.coords(k);
+            let (x, y) = h.cell_center(ix, iy);
+            let (dx, dy) = (x - start.x, y - start.y);
+            let (fx, fy) = (c * dx + s * dy, -s * dx + c * dy);
+            inside && !(fx.abs() <= hl && fy.abs() <= hw)
+        })
+        .collect()
+}
+
 /// A terrain sample point t of the grid sampling inside the target volume.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SamplePoint {
@@ -449,6 +473,30 @@ mod tests {
             assert!(s.corridor[s.h.index(ix, iy)]);
             assert!(v.mars_clearance >= -MARS_TOLERANCE);
         }
+    }
+
+    /// The cells under the start footprint (grown by the margin) leave the
+    /// corridor, and only those: checked cell by cell against the rotated
+    /// rectangle, at a 90 degree start where length and width swap.
+    #[test]
+    fn clear_of_start_removes_exactly_the_footprint() {
+        let h = HeightMap::flat(60, 60, 0.01, 0.0);
+        let robot = crate::model::RobotModel::default();
+        let start = crate::model::Pose2D { x: 0.3, y: 0.3, yaw: std::f64::consts::FRAC_PI_2 };
+        let all = vec![true; h.len()];
+        let m = clear_of_start(&all, &h, &robot, &start, 0.03);
+        for (k, &keep) in m.iter().enumerate() {
+            let (x, y) = h.cell_center(h.coords(k).0, h.coords(k).1);
+            // Rotated by 90 degrees: the length runs along y.
+            let (ex, ey) = ((x - 0.3).abs() - 0.11, (y - 0.3).abs() - 0.15);
+            if ex.abs() < 1e-6 || ey.abs() < 1e-6 {
+                continue; // on the edge: either answer is right
+            }
+            assert_eq!(keep, !(ex < 0.0 && ey < 0.0), "cell at ({x}, {y})");
+        }
+        // Cells already outside the corridor stay outside.
+        let none = vec![false; h.len()];
+        assert!(clear_of_start(&none, &h, &robot, &start, 0.03).iter().all(|k| !k));
     }
 
     /// `mars.rise_tolerance` moves the bound exactly: with u a few

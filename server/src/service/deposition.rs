@@ -196,7 +196,15 @@ pub async fn plan_deposition(
 
     let g = planning::gap(store, pool, &st).await?;
     let mars_ms = g.elapsed_ms;
-    let points = search::vps::sample_points(&st.map, &g.selection.u, &g.selection.corridor.mask, sp.point_stride, st.params.mars.gap_tolerance).len();
+    // Stones go in the corridor, but never under the robot's start nor on
+    // the target area: the ramp leads to the target, and a stone on it
+    // would raise the goal itself.
+    let mut search_corridor = search::vps::clear_of_start(&g.selection.corridor.mask, &st.map, &st.robot, &st.start, search::vps::START_CLEARANCE);
+    for &k in &st.targets {
+        search_corridor[k] = false;
+    }
+    let search_corridor = Arc::new(search_corridor);
+    let points = search::vps::sample_points(&st.map, &g.selection.u, &search_corridor, sp.point_stride, st.params.mars.gap_tolerance).len();
     let candidates = points * sp.pose_inits as usize * sp.mesh_samples as usize;
     if candidates > MAX_CANDIDATES {
         return Err(ServiceError::ResourceExhausted(format!(
@@ -228,7 +236,7 @@ pub async fn plan_deposition(
             continue;
         }
         let shapes = stone_shapes(stone)?;
-        let (st2, sel2, pool2, token2) = (st.clone(), sel.clone(), run_pool.clone(), token.clone());
+        let (st2, sel2, pool2, token2, corridor2) = (st.clone(), sel.clone(), run_pool.clone(), token.clone(), search_corridor.clone());
         let (seed, max_results) = (*seed, max_results as usize);
         let out = compute::on_pool(pool, move || {
             let checker = PoseChecker::new(&st2.robot, st2.map.cell);
@@ -237,7 +245,7 @@ pub async fn plan_deposition(
             let input = PlanInput {
                 h: &st2.map,
                 u: &sel2.u,
-                corridor: &sel2.corridor.mask,
+                corridor: &corridor2,
                 centerline: &sel2.corridor.centerline,
                 target: sel2.target,
                 stone: &shapes,

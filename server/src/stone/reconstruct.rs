@@ -61,9 +61,17 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     // Bucket the points on a coarse grid for the neighbour search.
     let bucket = (params.radius_cells * cell).max(cell);
     let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|k| ((p[k] - origin[k]) / bucket).floor() as i64) };
-    let mut buckets: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+    // A dense grid of buckets over the padded box (a hash map here cost
+    // most of the reconstruction's time in its lookups).
+    let bdims: [i64; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / bucket).ceil() as i64 + 1);
+    let slot = |c: [i64; 3]| -> Option<usize> {
+        (0..3).all(|k| (0..bdims[k]).contains(&c[k])).then(|| ((c[2] * bdims[1] + c[1]) * bdims[0] + c[0]) as usize)
+    };
+    let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (bdims[0] * bdims[1] * bdims[2]) as usize];
     for (i, p) in points.iter().enumerate() {
-        buckets.entry(key(p)).or_default().push(i);
+        if let Some(b) = slot(key(p)) {
+            buckets[b].push(i);
+        }
     }
     let k_near = params.neighbours.max(1);
     let value = |x: &Point3<f64>| -> f64 {
@@ -75,7 +83,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
             for dx in -ring..=ring {
                 for dy in -ring..=ring {
                     for dz in -ring..=ring {
-                        if let Some(v) = buckets.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
+                        if let Some(v) = slot([c[0] + dx, c[1] + dy, c[2] + dz]).map(|b| &buckets[b]) {
                             near.extend(v.iter().map(|&i| ((points[i] - x).norm_squared(), i)));
                         }
                     }
@@ -406,22 +414,29 @@ pub fn collision_kind(concavity: f64) -> CollisionKind {
 
 /// The convex parts to simulate a mesh with: its hull, or the parts of a
 /// VHACD decomposition (parry, voxel resolution 32, concavity 0.01),
-/// falling back to the hull if the decomposition yields nothing.
+/// falling back to the hull if the decomposition yields nothing or fails.
+/// parry 0.25's exact part hulls unwrap its convex hull, which panics on
+/// some degenerate parts (seen once in 750 registrations); that panic is
+/// caught here and the stone gets its single hull.
 pub fn collision_parts(mesh: &TriMesh, kind: CollisionKind) -> Vec<TriMesh> {
     if kind == CollisionKind::ConvexDecomposition {
         use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
-        let params = VHACDParameters { resolution: 32, concavity: 0.01, ..Default::default() };
-        let vhacd = VHACD::decompose(&params, &mesh.vertices, &mesh.triangles, true);
-        let parts: Vec<TriMesh> = vhacd
-            .compute_exact_convex_hulls(&mesh.vertices, &mesh.triangles)
-            .into_iter()
-            .filter_map(|(vertices, triangles)| {
-                let m = TriMesh { vertices, triangles };
-                m.validate_closed().ok().map(|_| m)
-            })
-            .collect();
-        if !parts.is_empty() {
-            return parts;
+        let decompose = || {
+            let params = VHACDParameters { resolution: 32, concavity: 0.01, ..Default::default() };
+            let vhacd = VHACD::decompose(&params, &mesh.vertices, &mesh.triangles, true);
+            vhacd
+                .compute_exact_convex_hulls(&mesh.vertices, &mesh.triangles)
+                .into_iter()
+                .filter_map(|(vertices, triangles)| {
+                    let m = TriMesh { vertices, triangles };
+                    m.validate_closed().ok().map(|_| m)
+                })
+                .collect::<Vec<TriMesh>>()
+        };
+        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(decompose)) {
+            Ok(parts) if !parts.is_empty() => return parts,
+            Ok(_) => {}
+            Err(_) => tracing::warn!("VHACD failed on a stone mesh; using its convex hull"),
         }
     }
     convex_hull(&mesh.vertices).into_iter().collect()
