@@ -109,11 +109,14 @@ pub struct Budget {
     pub max_pickup_failures: u32,
     /// Stone candidates sent per plan, largest first.
     pub candidates_per_plan: usize,
+    /// Plans in a row that find no pose (each followed by asking for more
+    /// stones) before the run stops with [`Stop::NoPose`].
+    pub max_fruitless_plans: u32,
 }
 
 impl Default for Budget {
     fn default() -> Self {
-        Self { max_steps: 200, max_time: Duration::from_secs(3600), max_pickup_failures: 2, candidates_per_plan: 4 }
+        Self { max_steps: 200, max_time: Duration::from_secs(3600), max_pickup_failures: 2, candidates_per_plan: 4, max_fruitless_plans: 3 }
     }
 }
 
@@ -126,7 +129,8 @@ pub enum Stop {
     DriveFailed,
     /// The MARS gap is empty but the target is still not reachable.
     GapFilledButUnreachable(String),
-    /// No stone had a valid pose and no more stones came.
+    /// No stone had a valid pose, and no more stones came or the plans in
+    /// a row without a pose reached the budget.
     NoPose,
     /// The quarry is empty.
     OutOfStones,
@@ -238,6 +242,7 @@ pub async fn build_observed(
     robot.resume(&placements(c, site).await?, &crate::list_stones(c, site, false).await?)?;
     let mut steps = Vec::new();
     let mut initial_stone_lower_bound = None;
+    let mut fruitless = 0u32;
     let stop = loop {
         let mut wall = StepWall::default();
         let mut mark = Instant::now();
@@ -318,6 +323,10 @@ pub async fn build_observed(
             .into_inner();
         wall.plan = lap();
         let Some(best) = plan.poses.first() else {
+            fruitless += 1;
+            if fruitless >= budget.max_fruitless_plans.max(1) {
+                break Stop::NoPose;
+            }
             let more = robot.more_stones()?;
             let n = register(c, site, &stones, more, seed).await?;
             observe(Event::MoreStones(n));
@@ -326,6 +335,7 @@ pub async fn build_observed(
             }
             continue;
         };
+        fruitless = 0;
         let intended = best.pose.context("a ranked pose without a pose")?;
         let stone = stones.iter().find(|s| s.id == plan.stone_id).context("the plan's stone is not in the site")?;
         let (outcome, observed, structure) = match robot.pick(&stone.name)? {

@@ -66,6 +66,8 @@ pub struct RobotModel {
     pub max_slope: f64,
     /// The arm.
     pub arm: ArmModel,
+    /// Wheel radius, m; 0 for point contacts (see [`crate::nav::wheel_surface`]).
+    pub wheel_radius: f64,
 }
 
 impl Default for RobotModel {
@@ -90,6 +92,7 @@ impl Default for RobotModel {
             mass: 2.0,
             max_slope: max_pitch.tan(),
             arm: ArmModel::default(),
+            wheel_radius: 0.0,
         }
     }
 }

@@ -56,13 +56,15 @@ pub fn fast_parameters() -> pb::Parameters {
 /// stone's height, so the last stones can fill a gap thinner than a stone.
 pub const RISE_TOLERANCE: f64 = 0.012;
 
-/// The simulated rover: the default body and arm, on wheels with
-/// suspension (the paper's rover has it, III): 3 cm steps, 3 cm of
-/// clearance, 30 deg of pitch and 20 deg of roll, and ramps planned at
-/// 24 deg so that a stony surface keeps a margin under the pitch limit.
+/// The simulated rover: the default body and arm, on wheels of 4 cm
+/// radius with suspension (the paper's rover has it, III): 2.5 cm steps on
+/// the wheel surface (about a 4 cm step on the terrain), 3 cm of
+/// clearance, 30 deg of pitch and 20 deg of roll, and ramps planned at 24
+/// deg so that a stony surface keeps a margin under the pitch limit.
 pub fn sim_rover() -> RobotModel {
     RobotModel {
-        max_step_height: 0.03,
+        wheel_radius: 0.04,
+        max_step_height: 0.025,
         ground_clearance: 0.03,
         max_pitch: 30f64.to_radians(),
         max_roll: 20f64.to_radians(),

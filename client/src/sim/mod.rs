@@ -346,7 +346,7 @@ impl SimRobot {
     /// stands, no wheel faces a step over the limit between poses, and the
     /// last pose is over the target area.
     pub fn drivable(&self, path: &[Pose2D]) -> bool {
-        let surface = self.true_surface();
+        let surface = cairn_server::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
         let Some(last) = path.last() else { return false };
         let (x0, y0, x1, y1) = self.terrain.target;

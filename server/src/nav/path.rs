@@ -294,6 +294,14 @@ impl<'a> Lattice<'a> {
 /// `goal_cells` (flat indices; with a stride over 1 only cells on the
 /// lattice count). See the module docs.
 pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &[usize], opts: &NavOptions) -> NavResult {
+    // With wheels of a radius, everything below runs on the wheel surface.
+    let surface;
+    let h = if robot.wheel_radius > 0.0 {
+        surface = super::wheel_surface(h, robot.wheel_radius);
+        &surface
+    } else {
+        h
+    };
     if h.is_empty() {
         return NavResult {
             reachable: false,

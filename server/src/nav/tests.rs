@@ -315,3 +315,42 @@ fn a_one_cell_trench_cannot_be_hopped() {
     assert!(r.reason.contains("highest step 0.100 m"), "{}", r.reason);
     assert_valid_path(&h, &r);
 }
+
+/// The wheel surface against its definition and its properties: w >= h,
+/// w = h on flat ground, a slot narrower than the wheel is bridged (the
+/// surface over it stays within the cap's sag of the sides), and a wheel
+/// of radius 0 sees the terrain itself.
+#[test]
+fn wheel_surface_bridges_narrow_slots() {
+    use super::wheel_surface;
+    let r = 0.04;
+    // Flat at 5 cm with a slot 2 cells wide, 5 cm deep, at x = 0.30.
+    let h = HeightMap::from_fn(60, 20, 0.01, |x, _| if (0.295..0.315).contains(&x) { 0.0 } else { 0.05 });
+    let w = wheel_surface(&h, r);
+    for i in 0..h.len() {
+        assert!(w.heights[i] >= h.heights[i] - 1e-12);
+    }
+    // Brute force at one cell in the slot.
+    let (ix, iy) = h.cell_of(0.30, 0.10).unwrap();
+    let mut brute = f64::NEG_INFINITY;
+    for j in 0..h.len() {
+        let (jx, jy) = h.coords(j);
+        let d = ((jx as f64 - ix as f64).hypot(jy as f64 - iy as f64)) * h.cell;
+        if d <= r {
+            brute = brute.max(h.heights[j] + (r * r - d * d).sqrt() - r);
+        }
+    }
+    assert!((w.at(ix, iy) - brute).abs() < 1e-12);
+    // One cell from each side: the sag of a 4 cm cap at 1 cm is 1.3 mm.
+    assert!(w.at(ix, iy) > 0.05 - 0.0015, "{}", w.at(ix, iy));
+    // Far from the slot, flat: unchanged.
+    assert_eq!(w.at(10, 10), 0.05);
+    assert_eq!(wheel_surface(&h, 0.0).heights, h.heights);
+    // The robot crosses the slot on wheels, not on points.
+    let mut robot = RobotModel::default();
+    let start = Pose2D { x: 0.14, y: 0.10, yaw: 0.0 };
+    let goal: Vec<usize> = (0..h.len()).filter(|&i| (40..=45).contains(&h.coords(i).0) && h.coords(i).1 == 10).collect();
+    assert!(!find_path(&h, &robot, start, &goal, &NavOptions::default()).reachable);
+    robot.wheel_radius = r;
+    assert!(find_path(&h, &robot, start, &goal, &NavOptions::default()).reachable);
+}

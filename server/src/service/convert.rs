@@ -8,7 +8,7 @@ use cairn_proto::v1 as pb;
 
 /// The robot model as a message, every field set.
 pub fn robot_to_pb(r: &RobotModel) -> pb::RobotModel {
-    let RobotModel { length, width, wheel_contacts, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm } = r;
+    let RobotModel { length, width, wheel_contacts, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius } = r;
     let ArmModel { mount, min_reach, max_reach, min_height, max_height, max_payload } = arm;
     pb::RobotModel {
         length: *length,
@@ -20,6 +20,7 @@ pub fn robot_to_pb(r: &RobotModel) -> pb::RobotModel {
         max_step_height: *max_step_height,
         mass: *mass,
         max_slope: Some(*max_slope),
+        wheel_radius: Some(*wheel_radius),
         arm: Some(pb::ArmModel {
             mount: Some(pb::Vec3 { x: mount[0], y: mount[1], z: mount[2] }),
             min_reach: *min_reach,

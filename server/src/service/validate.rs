@@ -178,6 +178,7 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
         mass,
         max_slope,
         arm,
+        wheel_radius,
     } = r;
     let f = |k: &str| format!("{field}.{k}");
     let length = positive(&f("length"), *length, 10.0)?;
@@ -223,6 +224,10 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
         Some(s) => positive(&f("max_slope"), *s, 100.0)?,
         None => max_pitch.tan(),
     };
+    let wheel_radius = match wheel_radius {
+        Some(w) => in_range(&f("wheel_radius"), *w, 0.0, 0.5)?,
+        None => 0.0,
+    };
     let arm = match arm {
         None => ArmModel::default(),
         Some(a) => {
@@ -250,7 +255,7 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
             ArmModel { mount, min_reach, max_reach, min_height, max_height, max_payload }
         }
     };
-    let model = RobotModel { length, width, wheel_contacts: wheels, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm };
+    let model = RobotModel { length, width, wheel_contacts: wheels, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius };
     Ok((crate::service::convert::robot_to_pb(&model), model))
 }
 
