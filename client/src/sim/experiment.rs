@@ -26,8 +26,10 @@ pub struct Spec {
     pub site_name: String,
     /// The simulated robot.
     pub sim: SimConfig,
-    /// The rover.
+    /// The rover as the site describes it to the planner.
     pub rover: RobotModel,
+    /// What the simulated rover can really do when it drives.
+    pub true_rover: RobotModel,
     /// The planner parameters stored as the site's defaults.
     pub parameters: pb::Parameters,
     /// Limits.
@@ -56,6 +58,21 @@ pub fn fast_parameters() -> pb::Parameters {
 /// stone's height, so the last stones can fill a gap thinner than a stone.
 pub const RISE_TOLERANCE: f64 = 0.012;
 
+/// What the simulated rover can really do, a margin beyond the limits its
+/// sites give the planner ([`sim_rover`]): 3 cm steps on the wheel
+/// surface, 33 deg pitch, 23 deg roll, 2.7 cm clearance. The planner plans
+/// on a scan with 1 mm noise; without the margin a path found on the scan
+/// can fail on the true surface by a fraction of a millimetre.
+pub fn sim_rover_capability() -> RobotModel {
+    RobotModel {
+        max_step_height: 0.03,
+        max_pitch: 33f64.to_radians(),
+        max_roll: 23f64.to_radians(),
+        ground_clearance: 0.027,
+        ..sim_rover()
+    }
+}
+
 /// The simulated rover: the default body and arm, on wheels of 4 cm
 /// radius with suspension (the paper's rover has it, III): 2.5 cm steps on
 /// the wheel surface (about a 4 cm step on the terrain), 3 cm of
@@ -81,6 +98,7 @@ impl Spec {
             site_name: format!("experiment-{}-seed-{seed}", kind.number()),
             sim: SimConfig { seed, ..SimConfig::default() },
             rover: sim_rover(),
+            true_rover: sim_rover_capability(),
             parameters: fast_parameters(),
             budget: Budget { max_steps: 200, max_time: Duration::from_secs(1800), ..Budget::default() },
             report_dir: None,
@@ -203,7 +221,7 @@ pub struct Progress {
 /// every event.
 pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dyn FnMut(&Progress) + Send)) -> Result<Outcome> {
     let t0 = Instant::now();
-    let mut robot = SimRobot::new(spec.terrain.clone(), spec.rover.clone(), spec.sim.clone())?;
+    let mut robot = SimRobot::new(spec.terrain.clone(), spec.true_rover.clone(), spec.sim.clone())?;
     let (x0, y0, x1, y1) = spec.terrain.target;
     let target = pb::TargetArea {
         area: Some(pb::target_area::Area::Polygon(pb::Polygon {
