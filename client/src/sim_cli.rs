@@ -149,6 +149,9 @@ pub async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
     }
     let o = result?;
     println!("{}", one_line(&o));
+    if let Some(why) = &o.drive_failure {
+        println!("the drive failed on the true surface: {why}");
+    }
     println!("report: {}", a.out.join("summary.md").display());
     Ok(())
 }

@@ -60,7 +60,7 @@ pub const RISE_TOLERANCE: f64 = 0.012;
 
 /// What the simulated rover can really do, a margin beyond the limits its
 /// sites give the planner ([`sim_rover`]): 3 cm steps on the wheel
-/// surface, 33 deg pitch, 23 deg roll, 2.7 cm clearance. The planner plans
+/// surface, 33 deg pitch, 23 deg roll, 3.3 cm clearance. The planner plans
 /// on a scan with 1 mm noise; without the margin a path found on the scan
 /// can fail on the true surface by a fraction of a millimetre.
 pub fn sim_rover_capability() -> RobotModel {
@@ -68,7 +68,7 @@ pub fn sim_rover_capability() -> RobotModel {
         max_step_height: 0.03,
         max_pitch: 33f64.to_radians(),
         max_roll: 23f64.to_radians(),
-        ground_clearance: 0.027,
+        ground_clearance: 0.033,
         ..sim_rover()
     }
 }
@@ -146,6 +146,8 @@ pub struct Outcome {
     pub stop: String,
     /// True when the robot drove over the target on the true surface.
     pub goal_reached: bool,
+    /// Why the drive failed on the true surface, when it did.
+    pub drive_failure: Option<String>,
     /// Depositions (placed or failed, pickups excluded).
     pub depositions: u32,
     /// Their mass, kg.
@@ -336,6 +338,7 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         site_id: site.id.clone(),
         stop: format!("{:?}", report.stop),
         goal_reached,
+        drive_failure: robot.drive_failure.clone(),
         depositions: stats.placed + stats.failed_depositions,
         total_weight: stats.deposited_mass,
         failed_pickups: stats.failed_pickups,
@@ -376,6 +379,9 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
     let k = spec.terrain.kind;
     let _ = writeln!(s, "# Cairn: experiment {} ({}), seed {}\n", o.experiment, k.describe(), o.seed);
     let _ = writeln!(s, "Site `{}`. Stopped: **{}**. Goal reached: **{}**.\n", o.site_id, o.stop, if o.goal_reached { "yes" } else { "no" });
+    if let Some(why) = &o.drive_failure {
+        let _ = writeln!(s, "The path the planner found failed on the true surface: {why}.\n");
+    }
     let _ = writeln!(s, "| depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached |");
     let _ = writeln!(s, "|---|---|---|---|---|---|");
     let _ = writeln!(

@@ -151,6 +151,8 @@ pub struct SimRobot {
     /// Drawn and not deposited, in draw order.
     in_quarry: Vec<String>,
     held: Option<String>,
+    /// Why the last drive failed.
+    pub drive_failure: Option<String>,
     /// Quarry scans each stone has been in view for.
     passed: HashMap<String, u32>,
     stats: SimStats,
@@ -220,6 +222,7 @@ impl SimRobot {
             stones: HashMap::new(),
             in_quarry: Vec::new(),
             held: None,
+            drive_failure: None,
             passed: HashMap::new(),
             stats: SimStats::default(),
             rng,
@@ -346,13 +349,30 @@ impl SimRobot {
     /// stands, no wheel faces a step over the limit between poses, and the
     /// last pose is over the target area.
     pub fn drivable(&self, path: &[Pose2D]) -> bool {
+        self.why_not_drivable(path).is_none()
+    }
+
+    /// Why the robot cannot drive `path` on the true surface; `None` when
+    /// it can.
+    pub fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
         let surface = cairn_server::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
-        let Some(last) = path.last() else { return false };
+        let Some(last) = path.last() else { return Some("an empty path".into()) };
         let (x0, y0, x1, y1) = self.terrain.target;
-        let over = last.x >= x0 - 0.5 * surface.cell && last.x <= x1 + 0.5 * surface.cell && last.y >= y0 - 0.5 * surface.cell && last.y <= y1 + 0.5 * surface.cell;
-        over && path.iter().all(|p| checker.check(&surface, p).navigable)
-            && path.windows(2).all(|w| wheel_step(&surface, &self.rover, &w[0], &w[1]).0 <= self.rover.max_step_height)
+        let half = 0.5 * surface.cell + 1e-9;
+        if !(last.x >= x0 - half && last.x <= x1 + half && last.y >= y0 - half && last.y <= y1 + half) {
+            return Some(format!("the path ends at ({:.3}, {:.3}), not over the target", last.x, last.y));
+        }
+        if let Some((p, c)) = path.iter().map(|p| (p, checker.check(&surface, p))).find(|(_, c)| !c.navigable) {
+            return Some(format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason));
+        }
+        for w in path.windows(2) {
+            let (step, at) = wheel_step(&surface, &self.rover, &w[0], &w[1]);
+            if step > self.rover.max_step_height + 1e-12 {
+                return Some(format!("a wheel faces a {:.1} mm step at ({:.3}, {:.3})", step * 1e3, at.0, at.1));
+            }
+        }
+        None
     }
 }
 
@@ -442,7 +462,14 @@ impl Robot for SimRobot {
 
     fn drive(&mut self, path: &pb::Path) -> Result<bool> {
         let poses: Vec<Pose2D> = path.poses.iter().map(|p| Pose2D { x: p.x, y: p.y, yaw: p.yaw }).collect();
-        Ok(self.drivable(&poses))
+        match self.why_not_drivable(&poses) {
+            None => Ok(true),
+            Some(why) => {
+                tracing::warn!(%why, "the drive failed on the true surface");
+                self.drive_failure = Some(why);
+                Ok(false)
+            }
+        }
     }
 
     fn reported(&mut self, report: &pb::PlacementReport) -> Result<()> {
