@@ -103,7 +103,7 @@ LEDGE_HEIGHT = 0.04
 # The default rover is 24 x 16 cm: the start and the target area leave room
 # for its footprint on the map.
 TARGET = [[0.40, 0.18], [0.48, 0.18], [0.48, 0.30], [0.40, 0.30]]
-START = (0.14, 0.24, 0.0)
+START = (0.125, 0.24, 0.0)
 
 
 def ledge_terrain(height: float = LEDGE_HEIGHT) -> np.ndarray:
