@@ -268,6 +268,19 @@ fn table(outcomes: &[Outcome], runs: u32, command_line: &str, wall_s: f64) -> St
         "| failed depositions under 10 % | {failed} of {deps} = {:.1} % |",
         if deps > 0 { 100.0 * failed as f64 / deps as f64 } else { 0.0 }
     );
+    let _ = writeln!(s, "\n## Reading the table\n");
+    let _ = writeln!(
+        s,
+        "- A deposition is a stone put on the structure; a **failed deposition** is one that came to rest more than 2 cm \
+         from its intended pose (or off the map) in the true physics. Failed pickups are not depositions.\n\
+         - **MARS lower bound** is the server's `stone_lower_bound` for the initial structure: the gap volume over \
+         (mean registered stone volume x packing 0.6). The robot picks the largest stones in view (largest first, as \
+         in the paper), which are several times the mean, and the target becomes reachable before the gap is filled to u, \
+         so the ratio is well under 1: the bound is an estimate of the material for a full MARS, not a bound on what \
+         this loop uses.\n\
+         - Planning time is the server's PlanDeposition total per step (median); the per-step wall-clock split is in \
+         each run's `summary.md` under the report folder."
+    );
     let _ = writeln!(s, "\n## The paper's Table I\n");
     let _ = writeln!(s, "| exp | depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached |");
     let _ = writeln!(s, "|---|---|---|---|---|---|---|");
