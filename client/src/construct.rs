@@ -223,6 +223,22 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
     Ok(n)
 }
 
+/// Asks the robot for more stones and registers them; tells `observe`
+/// how many came.
+async fn ask_for_more(
+    c: &mut PlannerClient<Channel>,
+    site: &str,
+    robot: &mut dyn Robot,
+    known: &[pb::Stone],
+    seed: u64,
+    observe: &mut (dyn FnMut(Event) + Send),
+) -> Result<usize> {
+    let more = robot.more_stones()?;
+    let n = register(c, site, known, more, seed).await?;
+    observe(Event::MoreStones(n));
+    Ok(n)
+}
+
 /// Runs Algorithm 2 on `site` with `robot` until the goal is reached or a
 /// budget or the quarry runs out. Resumes where an earlier run stopped.
 pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn Robot, budget: &Budget, seed: u64) -> Result<Report> {
@@ -274,7 +290,7 @@ pub async fn build_observed(
         let known = crate::list_stones(c, site, false).await?;
         let view = robot.scan_quarry()?;
         let in_view: HashSet<String> = view.iter().map(|s| s.handle.clone()).collect();
-        register(c, site, &known, view, seed).await?;
+        let registered = register(c, site, &known, view, seed).await?;
         wall.register = lap();
         // Largest first among the stones in view, skipping stones that keep
         // slipping out of the gripper and stones already deposited (a failed
@@ -288,7 +304,7 @@ pub async fn build_observed(
                 deposited.insert(p.stone_id.as_str());
             }
         }
-        let stones = crate::list_stones(c, site, false).await?;
+        let stones = if registered > 0 { crate::list_stones(c, site, false).await? } else { known };
         let mut candidates: Vec<&pb::Stone> = stones
             .iter()
             .filter(|s| {
@@ -301,10 +317,7 @@ pub async fn build_observed(
         candidates.sort_by(|a, b| b.mass.total_cmp(&a.mass).then(a.id.cmp(&b.id)));
         candidates.truncate(budget.candidates_per_plan.max(1));
         if candidates.is_empty() {
-            let more = robot.more_stones()?;
-            let n = register(c, site, &stones, more, seed).await?;
-            observe(Event::MoreStones(n));
-            if n == 0 {
+            if ask_for_more(c, site, robot, &stones, seed, observe).await? == 0 {
                 break Stop::OutOfStones;
             }
             continue;
@@ -327,10 +340,7 @@ pub async fn build_observed(
             if fruitless >= budget.max_fruitless_plans.max(1) {
                 break Stop::NoPose;
             }
-            let more = robot.more_stones()?;
-            let n = register(c, site, &stones, more, seed).await?;
-            observe(Event::MoreStones(n));
-            if n == 0 {
+            if ask_for_more(c, site, robot, &stones, seed, observe).await? == 0 {
                 break Stop::NoPose;
             }
             continue;

@@ -155,6 +155,9 @@ pub struct SimRobot {
     pub drive_failure: Option<String>,
     /// Quarry scans each stone has been in view for.
     passed: HashMap<String, u32>,
+    /// Each stone's partial scan, taken once: a stone in the quarry does not
+    /// move, and its scan is seeded by its handle.
+    scans: HashMap<String, QuarryStone>,
     stats: SimStats,
     rng: ChaCha8Rng,
     step: u64,
@@ -224,6 +227,7 @@ impl SimRobot {
             held: None,
             drive_failure: None,
             passed: HashMap::new(),
+            scans: HashMap::new(),
             stats: SimStats::default(),
             rng,
             step: 0,
@@ -319,9 +323,20 @@ impl SimRobot {
         Some(h)
     }
 
+    /// The stone's partial scan (see [`Self::take_scan`]), taken the first
+    /// time it is asked for.
+    fn scan_stone(&mut self, handle: &str) -> QuarryStone {
+        if let Some(s) = self.scans.get(handle) {
+            return s.clone();
+        }
+        let s = self.take_scan(handle);
+        self.scans.insert(handle.to_string(), s.clone());
+        s
+    }
+
     /// A partial scan of a quarry stone from the paper's overhead camera,
     /// from a side that depends on the stone.
-    fn scan_stone(&self, handle: &str) -> QuarryStone {
+    fn take_scan(&self, handle: &str) -> QuarryStone {
         let s = &self.stones[handle];
         let salt = handle.bytes().fold(self.cfg.seed, |a, b| a.wrapping_mul(31).wrapping_add(b as u64));
         let azimuth = (salt % 360) as f64 * std::f64::consts::PI / 180.0;
@@ -391,7 +406,8 @@ impl Robot for SimRobot {
                 break;
             }
         }
-        Ok(self.in_quarry.iter().map(|h| self.scan_stone(h)).collect())
+        let view = self.in_quarry.clone();
+        Ok(view.iter().map(|h| self.scan_stone(h)).collect())
     }
 
     fn more_stones(&mut self) -> Result<Vec<QuarryStone>> {
