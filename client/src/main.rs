@@ -292,13 +292,13 @@ fn show_stone(s: &pb::Stone) {
 /// `cairn stone scan`: a virtual scan of a mesh at rest on the ground.
 #[cfg(feature = "sim")]
 fn virtual_scan(mesh: &std::path::Path, length: f64, noise: f64, azimuth_deg: f64, seed: u64, out: &std::path::Path, json: bool) -> anyhow::Result<()> {
-    use cairn_server::stone::{real, scanner};
+    use cairn_core::stone::{real, scanner};
     let m = real::load_scaled(mesh, length).map_err(|e| anyhow::anyhow!("{e}"))?;
     let ext = m.extents();
     let target = nalgebra::Point3::new(0.0, 0.0, ext.z * 0.5);
     let camera = scanner::Camera::paper(target, azimuth_deg.to_radians());
     let scan = scanner::scan(&m, &camera, noise, seed);
-    std::fs::write(out, cairn_server::geom::mesh_io::write_ply_points(&scan.points)).with_context(|| format!("writing {}", out.display()))?;
+    std::fs::write(out, cairn_core::geom::mesh_io::write_ply_points(&scan.points)).with_context(|| format!("writing {}", out.display()))?;
     let o = camera.position;
     if json {
         print_json(&serde_json::json!({ "points": scan.points.len(), "out": out, "sensor_origin": [o.x, o.y, o.z], "extents": [ext.x, ext.y, ext.z] }))?;

@@ -65,13 +65,33 @@ mod tests {
     use super::*;
     use clap::Parser;
 
+    /// Set in the child process the test below starts.
+    const CHILD: &str = "CAIRN_CONFIG_TEST_CHILD_ENV";
+
+    /// Runs this test binary again on one test, with every `CAIRN_*`
+    /// variable removed and `extra` set, and asserts that it passed.
+    fn run_child(test: &str, extra: &[(&str, &str)]) {
+        let mut cmd = std::process::Command::new(std::env::current_exe().expect("test binary"));
+        cmd.args(["--exact", test, "--nocapture", "--test-threads", "1"]);
+        for (k, _) in std::env::vars().filter(|(k, _)| k.starts_with("CAIRN_")) {
+            cmd.env_remove(k);
+        }
+        cmd.env(CHILD, "1").envs(extra.iter().copied());
+        let out = cmd.output().expect("run the test binary");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(out.status.success(), "{test} failed in a clean environment:\n{stdout}\n{}", String::from_utf8_lossy(&out.stderr));
+        assert!(stdout.contains("1 passed"), "{test} did not run:\n{stdout}");
+    }
+
+    /// Parsing no flags with no `CAIRN_*` in the environment gives the
+    /// documented defaults. Whatever the environment the tests run in, the
+    /// check runs in a child process whose environment has none of them.
     #[test]
     fn flag_defaults_match_documented_defaults() {
-        // Without CAIRN_* in the environment, parsing no flags gives the
-        // documented defaults.
-        if std::env::vars().any(|(k, _)| k.starts_with("CAIRN_")) {
-            return;
+        if std::env::var_os(CHILD).is_none() {
+            return run_child("config::tests::flag_defaults_match_documented_defaults", &[]);
         }
+        assert!(std::env::vars().all(|(k, _)| !k.starts_with("CAIRN_") || k == CHILD));
         let parsed = Config::parse_from(["cairn-server"]);
         let d = Config::defaults();
         assert_eq!(parsed.listen, d.listen);
@@ -79,7 +99,29 @@ mod tests {
         assert_eq!(parsed.max_message_bytes, d.max_message_bytes);
         assert!(!parsed.log_json);
         assert_eq!(parsed.shutdown_grace, d.shutdown_grace);
+        assert_eq!(parsed.planner_threads, d.planner_threads);
+        assert_eq!(parsed.log, d.log);
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
         assert!(parse_duration("ten").is_err());
+    }
+
+    /// Each `CAIRN_*` variable sets its flag (so the defaults above come
+    /// from the flags, not from an empty environment by luck).
+    #[test]
+    fn environment_variables_set_the_flags() {
+        if std::env::var_os(CHILD).is_none() {
+            return run_child(
+                "config::tests::environment_variables_set_the_flags",
+                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3")],
+            );
+        }
+        let parsed = Config::parse_from(["cairn-server"]);
+        assert_eq!(parsed.listen, "127.0.0.1:6000".parse().unwrap());
+        assert_eq!(parsed.database, PathBuf::from("/tmp/x.db"));
+        assert_eq!(parsed.shutdown_grace, Duration::from_millis(250));
+        assert_eq!(parsed.planner_threads, 3);
+        // A flag beats its variable.
+        let flagged = Config::parse_from(["cairn-server", "--listen", "127.0.0.1:7000"]);
+        assert_eq!(flagged.listen, "127.0.0.1:7000".parse().unwrap());
     }
 }

@@ -1,12 +1,17 @@
-//! The service layer's error, and its mapping onto gRPC status codes.
+//! The service layer's error, and its mapping onto gRPC status codes: the
+//! one place where errors of the store, the planner core and validation
+//! become a `tonic::Status`.
 
 use crate::store::StoreError;
+use cairn_core::planner::PlannerError;
+use cairn_core::search::Cancelled;
+use cairn_core::stone::StoneError;
 use tonic::{Code, Status};
 
 /// Everything an RPC can fail with.
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
-    /// A request field is missing or wrong; the message names the field.
+    /// A request field is missing or wrong.
     #[error("{field}: {problem}")]
     InvalidArgument {
         /// Path of the field, e.g. `height_map.cell`.
@@ -23,9 +28,6 @@ pub enum ServiceError {
     /// The request asks for more than the server allows.
     #[error("{0}")]
     ResourceExhausted(String),
-    /// The RPC is not built yet.
-    #[error("{0}")]
-    Unimplemented(String),
     /// The client went away or cancelled.
     #[error("request cancelled")]
     Cancelled,
@@ -43,6 +45,21 @@ impl ServiceError {
     pub fn invalid(field: impl Into<String>, problem: impl Into<String>) -> Self {
         Self::InvalidArgument { field: field.into(), problem: problem.into() }
     }
+
+    /// The same error for a field nested under `prefix` (`robot` +
+    /// `arm.max_reach` is `robot.arm.max_reach`); other errors unchanged.
+    pub fn under(self, prefix: &str) -> Self {
+        match self {
+            Self::InvalidArgument { field, problem } => Self::InvalidArgument { field: format!("{prefix}.{field}"), problem },
+            other => other,
+        }
+    }
+
+    /// An error in data the server stored itself, which validated when it
+    /// was written: a fault of the server, not of the request.
+    pub fn stored(what: &str, e: ServiceError) -> Self {
+        Self::Internal(format!("stored {what} does not validate: {e}"))
+    }
 }
 
 impl From<StoreError> for ServiceError {
@@ -57,6 +74,34 @@ impl From<StoreError> for ServiceError {
     }
 }
 
+impl From<Cancelled> for ServiceError {
+    fn from(c: Cancelled) -> Self {
+        match c {
+            Cancelled::Cancelled => Self::Cancelled,
+            Cancelled::DeadlineExceeded => Self::DeadlineExceeded,
+        }
+    }
+}
+
+impl From<PlannerError> for ServiceError {
+    fn from(e: PlannerError) -> Self {
+        match e {
+            PlannerError::TooMuchWork(msg) => Self::ResourceExhausted(msg),
+            PlannerError::Unplannable(msg) => Self::FailedPrecondition(msg),
+            PlannerError::Cancelled(c) => c.into(),
+            PlannerError::Inconsistent(msg) => Self::Internal(format!("planner input: {msg}")),
+        }
+    }
+}
+
+impl From<StoneError> for ServiceError {
+    /// A stone that cannot be registered is the request's fault: the error
+    /// names the field.
+    fn from(e: StoneError) -> Self {
+        Self::invalid(e.field(), e.problem())
+    }
+}
+
 impl From<ServiceError> for Status {
     fn from(e: ServiceError) -> Self {
         let code = match &e {
@@ -64,7 +109,6 @@ impl From<ServiceError> for Status {
             ServiceError::NotFound(_) => Code::NotFound,
             ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
             ServiceError::ResourceExhausted(_) => Code::ResourceExhausted,
-            ServiceError::Unimplemented(_) => Code::Unimplemented,
             ServiceError::Cancelled => Code::Cancelled,
             ServiceError::DeadlineExceeded => Code::DeadlineExceeded,
             ServiceError::Internal(detail) => {

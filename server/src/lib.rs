@@ -1,14 +1,9 @@
-//! Cairn's server library: the planner core, the SQLite store and the gRPC
-//! service around them.
+//! Cairn's server library: the gRPC service and the SQLite store around
+//! the planner core (crate `cairn_core`).
 //!
-//! - Planner core (plain types and functions, no tokio, no SQL): [`geom`],
-//!   [`model`], [`mars`] (MARS, corridors, target selection), [`nav`]
-//!   (navigability and paths), [`physics`] (one candidate's rapier world),
-//!   [`search`] (Valid Pose Search, the plan), [`filter`] (levels 1-5),
-//!   [`stone`] (scans to shape distributions, the virtual scanner,
-//!   morphology).
-//! - Service layer: [`service`] (tonic handlers, validation, conversions),
-//!   [`error`], [`limits`], [`config`].
+//! - Service layer: [`service`] (tonic handlers, validated requests,
+//!   conversions), [`error`] (the one mapping onto gRPC codes), [`limits`],
+//!   [`config`].
 //! - State: [`store`] (sqlx on SQLite).
 //!
 //! [`run`] serves the API on a listener that is already bound, so tests can
@@ -18,16 +13,8 @@
 
 pub mod config;
 pub mod error;
-pub mod geom;
 pub mod limits;
-pub mod mars;
-pub mod model;
-pub mod filter;
-pub mod nav;
-pub mod physics;
-pub mod search;
 pub mod service;
-pub mod stone;
 pub mod store;
 
 pub use config::Config;
@@ -47,7 +34,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             .await
             .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
     );
-    let pool = Arc::new(search::planner_pool(config.planner_threads)?);
+    let pool = Arc::new(cairn_core::planner::planner_pool(config.planner_threads)?);
     let service = service::PlannerService::new(store.clone(), pool);
     let planner = PlannerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)

@@ -17,13 +17,13 @@ pub const MAX_ID_BYTES: usize = 128;
 /// Most vertices in a registered mesh.
 pub const MAX_MESH_VERTICES: usize = 100_000;
 /// Most triangles in a registered mesh.
-pub const MAX_MESH_TRIANGLES: usize = crate::stone::limits::MAX_MESH_TRIANGLES;
+pub const MAX_MESH_TRIANGLES: usize = cairn_core::stone::limits::MAX_MESH_TRIANGLES;
 /// Largest stone extent along any axis, metres (0.3 m): the paper's stones
 /// are 3-4 cm and the arm carries 200 g, so anything past 30 cm is a unit
 /// mistake.
-pub const MAX_STONE_EXTENT: f64 = crate::stone::limits::MAX_STONE_SIZE_M;
+pub const MAX_STONE_EXTENT: f64 = cairn_core::stone::limits::MAX_STONE_SIZE_M;
 /// Smallest stone extent along any axis, metres (1 mm).
-pub const MIN_STONE_EXTENT: f64 = crate::stone::limits::MIN_STONE_SIZE_M;
+pub const MIN_STONE_EXTENT: f64 = cairn_core::stone::limits::MIN_STONE_SIZE_M;
 /// Density range, kg/m^3.
 pub const MIN_DENSITY: f64 = 100.0;
 /// kg/m^3.
@@ -33,4 +33,4 @@ pub const DEFAULT_PAGE: u32 = 100;
 /// Largest page.
 pub const MAX_PAGE: u32 = 1000;
 /// Most mesh samples per stone.
-pub const MAX_MESH_SAMPLES: u32 = crate::stone::limits::MAX_MESH_SAMPLES as u32;
+pub const MAX_MESH_SAMPLES: u32 = cairn_core::stone::limits::MAX_MESH_SAMPLES as u32;

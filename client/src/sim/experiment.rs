@@ -9,7 +9,7 @@ use crate::render::{Overlays, site_picture};
 use anyhow::{Context, Result};
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use cairn_server::model::RobotModel;
+use cairn_core::model::RobotModel;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -246,7 +246,7 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
             c.create_site(pb::CreateSiteRequest {
                 name: spec.site_name.clone(),
                 height_map: Some(scan),
-                robot: Some(cairn_server::service::convert::robot_to_pb(&spec.rover)),
+                robot: Some(cairn_proto::v1::RobotModel::from(&spec.rover)),
                 start: Some(pb::Pose2D { x: s.x, y: s.y, yaw: s.yaw }),
                 target: Some(target),
                 parameters: Some(spec.parameters.clone()),

@@ -25,10 +25,10 @@ pub mod world;
 use crate::construct::{Deposition, Pickup, QuarryStone, Robot};
 use anyhow::{Context, Result};
 use cairn_proto::v1 as pb;
-use cairn_server::geom::HeightMap;
-use cairn_server::model::{Pose2D, RobotModel};
-use cairn_server::nav::{PoseChecker, wheel_step};
-use cairn_server::stone::scanner;
+use cairn_core::geom::HeightMap;
+use cairn_core::model::{Pose2D, RobotModel};
+use cairn_core::nav::{PoseChecker, wheel_step};
+use cairn_core::stone::scanner;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
 use quarry::{DENSITY, Quarry, TrueStone};
 use rand::{Rng, SeedableRng};
@@ -97,7 +97,7 @@ impl Default for SimConfig {
 /// pickups in 21 to 74 depositions with its largest-first stones.)
 pub fn pickup_failure_probability(stone: &TrueStone) -> f64 {
     let length = stone.extents.x.max(stone.extents.y).max(stone.extents.z);
-    let over = (length / quarry::PAPER_MEAN_EXTENTS[0] - 1.0).max(0.0);
+    let over = (length / cairn_core::model::PAPER_MEAN_STONE_EXTENTS[0] - 1.0).max(0.0);
     (0.01 + 0.1 * over + 0.05 * (stone.elongation() - 1.5).max(0.0)).min(0.5)
 }
 
@@ -197,7 +197,7 @@ pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
 
 /// A height map as a message.
 pub fn height_map_to_pb(m: &HeightMap) -> pb::HeightMap {
-    cairn_server::service::convert::height_map_to_pb(m)
+    pb::HeightMap::from(m)
 }
 
 /// The registered stone's centre of mass (its body frame's origin in the
@@ -370,7 +370,7 @@ impl SimRobot {
     /// Why the robot cannot drive `path` on the true surface; `None` when
     /// it can.
     pub fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
-        let surface = cairn_server::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
+        let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
         let Some(last) = path.last() else { return Some("an empty path".into()) };
         let (x0, y0, x1, y1) = self.terrain.target;

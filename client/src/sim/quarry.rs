@@ -13,16 +13,15 @@
 
 use anyhow::{Context, Result};
 use super::world::World;
-use cairn_server::geom::{HeightMap, TriMesh};
-use cairn_server::stone::real;
+use cairn_core::geom::{HeightMap, TriMesh};
+use cairn_core::stone::real;
 use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal};
 use std::path::Path;
+use cairn_core::model::PAPER_MEAN_STONE_EXTENTS;
 
-/// The paper's mean stone extents, m (III-A).
-pub const PAPER_MEAN_EXTENTS: [f64; 3] = [0.03628, 0.02764, 0.031];
 /// The arm's safe payload, kg (IV-A).
 pub const PAYLOAD_KG: f64 = 0.2;
 /// Dolomite, kg/m^3 (IV-A).
@@ -100,9 +99,9 @@ impl Quarry {
         let axis = LogNormal::new(0.0, 0.1).expect("finite");
         let e = rested.extents();
         let s = Vector3::new(
-            PAPER_MEAN_EXTENTS[0] * size * axis.sample(rng) / e.x,
-            PAPER_MEAN_EXTENTS[1] * size * axis.sample(rng) / e.y,
-            PAPER_MEAN_EXTENTS[2] * size * axis.sample(rng) / e.z,
+            PAPER_MEAN_STONE_EXTENTS[0] * size * axis.sample(rng) / e.x,
+            PAPER_MEAN_STONE_EXTENTS[1] * size * axis.sample(rng) / e.y,
+            PAPER_MEAN_STONE_EXTENTS[2] * size * axis.sample(rng) / e.z,
         );
         let flip = rng.random_bool(0.5);
         let yaw = rng.random_range(0.0..std::f64::consts::TAU);
@@ -164,7 +163,7 @@ mod tests {
             }
         }
         // The paper's L >= W, H sorted: 3.6, 3.1, 2.8 cm; within 15 %.
-        let mut paper = PAPER_MEAN_EXTENTS;
+        let mut paper = PAPER_MEAN_STONE_EXTENTS;
         paper.sort_by(|a, b| b.total_cmp(a));
         for k in 0..3 {
             assert!((sorted[k] / paper[k] - 1.0).abs() < 0.15, "axis {k}: {} vs {}", sorted[k], paper[k]);

@@ -20,8 +20,8 @@
 //!
 //! The terrain is deterministic under its seed.
 
-use cairn_server::geom::HeightMap;
-use cairn_server::model::Pose2D;
+use cairn_core::geom::HeightMap;
+use cairn_core::model::Pose2D;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};

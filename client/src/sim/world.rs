@@ -7,8 +7,8 @@
 //! convex hull of its true mesh (the meshes are only mildly concave; see
 //! `docs/ARCHITECTURE.md`). A stone that falls off the map is taken out.
 
-use cairn_server::geom::{HeightMap, TriMesh};
-use cairn_server::physics::frame::TerrainPatch;
+use cairn_core::geom::{HeightMap, TriMesh};
+use cairn_core::physics::frame::TerrainPatch;
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::query::{self, Ray, ShapeCastOptions};
 use parry3d_f64::shape::SharedShape;

@@ -1,225 +1,224 @@
-//! Conversions between `cairn.v1` messages and the planner's domain types.
-//! Each destructures its message, so a new proto field breaks the build
-//! here instead of being silently ignored.
+//! The planner core's answers as `cairn.v1` messages. Each destructures
+//! its domain value, so a new field on either side is seen here. (The
+//! plain geometry conversions are `cairn_proto::domain`'s; the parameters
+//! are `super::params`'.)
 
-use crate::geom::HeightMap;
-use crate::model::{ArmModel, FilterParams, MarsParams, Params, PlacementNoise, Pose2D, RobotModel, SearchParams};
+use super::params;
+use cairn_core::geom::HeightMap;
+use cairn_core::nav::NavResult;
+use cairn_core::planner::{AttemptOutcome, Deposition, FilterCounts, Gap, PhaseTimings, SiteState, StoneAttempt};
+use cairn_core::search::{RankedPose, SearchCounts, ValidPose};
+use cairn_core::stone::{CollisionKind, Morphology, StoneModel};
+use cairn_proto::domain::pose_to_pb;
 use cairn_proto::v1 as pb;
-
-/// The robot model as a message, every field set.
-pub fn robot_to_pb(r: &RobotModel) -> pb::RobotModel {
-    let RobotModel { length, width, wheel_contacts, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius } = r;
-    let ArmModel { mount, min_reach, max_reach, min_height, max_height, max_payload } = arm;
-    pb::RobotModel {
-        length: *length,
-        width: *width,
-        wheel_contacts: wheel_contacts.iter().map(|w| pb::Vec2 { x: w.x, y: w.y }).collect(),
-        ground_clearance: *ground_clearance,
-        max_pitch: *max_pitch,
-        max_roll: *max_roll,
-        max_step_height: *max_step_height,
-        mass: *mass,
-        max_slope: Some(*max_slope),
-        wheel_radius: Some(*wheel_radius),
-        arm: Some(pb::ArmModel {
-            mount: Some(pb::Vec3 { x: mount[0], y: mount[1], z: mount[2] }),
-            min_reach: *min_reach,
-            max_reach: *max_reach,
-            min_height: *min_height,
-            max_height: *max_height,
-            max_payload: *max_payload,
-        }),
-    }
-}
-
-/// A height map as a message.
-pub fn height_map_to_pb(m: &HeightMap) -> pb::HeightMap {
-    let HeightMap { nx, ny, cell, origin_x, origin_y, heights } = m;
-    pb::HeightMap { nx: *nx as u32, ny: *ny as u32, cell: *cell, origin_x: *origin_x, origin_y: *origin_y, heights: heights.clone() }
-}
 
 /// A grid of values on a site's grid, as a height-map message.
 pub fn grid_to_pb(like: &HeightMap, values: Vec<f64>) -> pb::HeightMap {
     pb::HeightMap { nx: like.nx as u32, ny: like.ny as u32, cell: like.cell, origin_x: like.origin_x, origin_y: like.origin_y, heights: values }
 }
 
-/// A planar pose from a message (already validated).
-pub fn pose2d(p: &pb::Pose2D) -> Pose2D {
-    let pb::Pose2D { x, y, yaw } = *p;
-    Pose2D { x, y, yaw }
-}
-
-/// A planar pose as a message.
-pub fn pose2d_to_pb(p: &Pose2D) -> pb::Pose2D {
-    pb::Pose2D { x: p.x, y: p.y, yaw: p.yaw }
-}
-
-/// The domain parameters as a message with every field set.
-pub fn params_to_pb(p: &Params) -> pb::Parameters {
-    let Params { search, filter, mars, noise } = p;
-    let SearchParams {
-        sim_time_step,
-        sim_iters,
-        max_faces,
-        pose_inits,
-        mesh_samples,
-        point_stride,
-        init_offset,
-        solver_iterations,
-        settle_linear_speed,
-        settle_angular_speed,
-        settle_steps,
-        friction,
-        restitution,
-        angular_damping,
-        linear_damping,
-        threads,
-    } = search;
-    let FilterParams { keep_kinematics, keep_distance, keep_functionality, keep_mars, size_threshold, dyn_samples, dyn_tolerance } = filter;
-    let MarsParams { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = mars;
-    let PlacementNoise { position_sigma, height_sigma, orientation_sigma } = noise;
-    pb::Parameters {
-        search: Some(pb::SearchParameters {
-            sim_time_step: Some(*sim_time_step),
-            sim_iters: Some(*sim_iters),
-            max_faces: Some(*max_faces),
-            pose_inits: Some(*pose_inits),
-            mesh_samples: Some(*mesh_samples),
-            point_stride: Some(*point_stride),
-            init_offset: Some(*init_offset),
-            solver_iterations: Some(*solver_iterations),
-            settle_linear_speed: Some(*settle_linear_speed),
-            settle_angular_speed: Some(*settle_angular_speed),
-            settle_steps: Some(*settle_steps),
-            friction: Some(*friction),
-            restitution: Some(*restitution),
-            angular_damping: Some(*angular_damping),
-            linear_damping: Some(*linear_damping),
-            threads: Some(*threads),
+/// A stone message from a reconstructed stone model (meshes in the body
+/// frame, origin at the centre of mass); id, time and `placed` are the
+/// store's.
+pub fn stone_to_pb(site_id: &str, name: &str, density: f64, source: pb::StoneSource, m: &StoneModel) -> pb::Stone {
+    let StoneModel { seed_mesh, samples, collision_parts: _, props, extents, collision, concavity: _, hull_fallback, notes, morphology } = m;
+    let Morphology {
+        elongation,
+        riley_sphericity,
+        wadell_roundness,
+        true_sphericity,
+        zingg_intermediate_long,
+        zingg_short_intermediate,
+        inscribed_diameter,
+        circumscribed_diameter,
+        corner_radius,
+    } = *morphology;
+    pb::Stone {
+        id: String::new(),
+        site_id: site_id.to_string(),
+        name: name.to_string(),
+        source: source as i32,
+        density,
+        volume: props.volume,
+        mass: props.mass,
+        center_of_mass: Some(props.center_of_mass.coords.into()),
+        extents: Some((*extents).into()),
+        inertia: props.inertia.transpose().iter().copied().collect(),
+        mesh: Some(seed_mesh.into()),
+        samples: samples.iter().map(pb::Mesh::from).collect(),
+        morphology: Some(pb::Morphology {
+            elongation,
+            riley_sphericity,
+            wadell_roundness,
+            true_sphericity,
+            zingg_intermediate_long,
+            zingg_short_intermediate,
+            inscribed_diameter,
+            circumscribed_diameter,
+            corner_radius,
         }),
-        filter: Some(pb::FilterParameters {
-            keep_kinematics: Some(*keep_kinematics),
-            keep_distance: Some(*keep_distance),
-            keep_functionality: Some(*keep_functionality),
-            keep_mars: Some(*keep_mars),
-            size_threshold: Some(*size_threshold),
-            dyn_samples: Some(*dyn_samples),
-            dyn_tolerance: Some(*dyn_tolerance),
-        }),
-        mars: Some(pb::MarsParameters {
-            corridor_margin: Some(*corridor_margin),
-            packing_density: Some(*packing_density),
-            mean_stone_volume: *mean_stone_volume,
-            gap_tolerance: Some(*gap_tolerance),
-            rise_tolerance: Some(*rise_tolerance),
-        }),
-        noise: Some(pb::PlacementNoise {
-            position_sigma: Some(*position_sigma),
-            height_sigma: Some(*height_sigma),
-            orientation_sigma: Some(*orientation_sigma),
-        }),
+        collision: match collision {
+            CollisionKind::ConvexHull => pb::CollisionKind::ConvexHull,
+            CollisionKind::ConvexDecomposition => pb::CollisionKind::ConvexDecomposition,
+        } as i32,
+        hull_fallback: *hull_fallback,
+        notes: notes.clone(),
+        created_at_unix_ms: 0,
+        placed: false,
     }
 }
 
-/// A site's stored parameters, resolved over Cairn's defaults.
-pub fn site_params(site: &pb::Site) -> Params {
-    apply_overrides(&Params::default(), site.parameters.as_ref().unwrap_or(&pb::Parameters::default()))
+/// The MARS gap of a site state as a message.
+pub fn gap_to_pb(st: &SiteState, g: &Gap) -> pb::MarsGap {
+    let Gap { selection: s, mean_stone_volume, stone_lower_bound, empty, elapsed_ms } = g;
+    pb::MarsGap {
+        site_id: st.site_id.clone(),
+        structure_version: st.version,
+        target: Some(pb::Vec2 { x: s.target.0, y: s.target.1 }),
+        target_cell: s.target_cell as u32,
+        corridor: Some(pb::Corridor {
+            centerline: s.corridor.centerline.iter().map(|&(x, y)| pb::Vec2 { x, y }).collect(),
+            half_width: s.corridor.half_width,
+            cells: s.corridor.cells.clone(),
+        }),
+        mars: Some(grid_to_pb(&st.map, s.u.clone())),
+        gap: Some(grid_to_pb(&st.map, s.gap.clone())),
+        gap_volume: s.gap_volume,
+        stone_lower_bound: *stone_lower_bound,
+        mean_stone_volume: *mean_stone_volume,
+        packing_density: st.params.mars.packing_density,
+        slope: st.robot.max_slope,
+        empty: *empty,
+        targets_evaluated: s.evaluated as u32,
+        targets_pruned: s.pruned as u32,
+        elapsed_ms: *elapsed_ms,
+        parameters: params::to_pb(&st.params).mars,
+    }
 }
 
-/// Domain parameters: each field from `over` where set, else from `base`.
-pub fn apply_overrides(base: &Params, over: &pb::Parameters) -> Params {
-    let pb::Parameters { search, filter, mars, noise } = over;
-    let mut p = base.clone();
-    if let Some(s) = search {
-        let pb::SearchParameters {
-            sim_time_step,
-            sim_iters,
-            max_faces,
-            pose_inits,
-            mesh_samples,
-            point_stride,
-            init_offset,
-            solver_iterations,
-            settle_linear_speed,
-            settle_angular_speed,
-            settle_steps,
-            friction,
-            restitution,
-            angular_damping,
-            linear_damping,
-            threads,
-        } = s;
-        let t = &mut p.search;
-        t.sim_time_step = sim_time_step.unwrap_or(t.sim_time_step);
-        t.sim_iters = sim_iters.unwrap_or(t.sim_iters);
-        t.max_faces = max_faces.unwrap_or(t.max_faces);
-        t.pose_inits = pose_inits.unwrap_or(t.pose_inits);
-        t.mesh_samples = mesh_samples.unwrap_or(t.mesh_samples);
-        t.point_stride = point_stride.unwrap_or(t.point_stride);
-        t.init_offset = init_offset.unwrap_or(t.init_offset);
-        t.solver_iterations = solver_iterations.unwrap_or(t.solver_iterations);
-        t.settle_linear_speed = settle_linear_speed.unwrap_or(t.settle_linear_speed);
-        t.settle_angular_speed = settle_angular_speed.unwrap_or(t.settle_angular_speed);
-        t.settle_steps = settle_steps.unwrap_or(t.settle_steps);
-        t.friction = friction.unwrap_or(t.friction);
-        t.restitution = restitution.unwrap_or(t.restitution);
-        t.angular_damping = angular_damping.unwrap_or(t.angular_damping);
-        t.linear_damping = linear_damping.unwrap_or(t.linear_damping);
-        t.threads = threads.unwrap_or(t.threads);
+/// A navigability answer as a message.
+pub fn navigability_to_pb(st: &SiteState, r: &NavResult, elapsed_ms: f64) -> pb::Navigability {
+    let NavResult { reachable, path, length, reason, highest_step, blocked_at, navigable_poses, checked_poses: _, lattice_poses, headings, expanded: _ } = r;
+    pb::Navigability {
+        site_id: st.site_id.clone(),
+        structure_version: st.version,
+        reachable: *reachable,
+        path: Some(pb::Path { poses: path.iter().map(pb::Pose2D::from).collect(), length: *length }),
+        reason: reason.clone(),
+        highest_step: *highest_step,
+        blocked_at: Some(pb::Vec2 { x: blocked_at.0, y: blocked_at.1 }),
+        navigable_poses: *navigable_poses as u32,
+        lattice_poses: *lattice_poses as u32,
+        elapsed_ms,
+        headings: *headings as u32,
     }
-    if let Some(f) = filter {
-        let pb::FilterParameters { keep_kinematics, keep_distance, keep_functionality, keep_mars, size_threshold, dyn_samples, dyn_tolerance } = f;
-        let t = &mut p.filter;
-        t.keep_kinematics = keep_kinematics.unwrap_or(t.keep_kinematics);
-        t.keep_distance = keep_distance.unwrap_or(t.keep_distance);
-        t.keep_functionality = keep_functionality.unwrap_or(t.keep_functionality);
-        t.keep_mars = keep_mars.unwrap_or(t.keep_mars);
-        t.size_threshold = size_threshold.unwrap_or(t.size_threshold);
-        t.dyn_samples = dyn_samples.unwrap_or(t.dyn_samples);
-        t.dyn_tolerance = dyn_tolerance.unwrap_or(t.dyn_tolerance);
-    }
-    if let Some(m) = mars {
-        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = m;
-        let t = &mut p.mars;
-        t.corridor_margin = corridor_margin.unwrap_or(t.corridor_margin);
-        t.packing_density = packing_density.unwrap_or(t.packing_density);
-        t.mean_stone_volume = mean_stone_volume.or(t.mean_stone_volume);
-        t.gap_tolerance = gap_tolerance.unwrap_or(t.gap_tolerance);
-        t.rise_tolerance = rise_tolerance.unwrap_or(t.rise_tolerance);
-    }
-    if let Some(n) = noise {
-        let pb::PlacementNoise { position_sigma, height_sigma, orientation_sigma } = n;
-        let t = &mut p.noise;
-        t.position_sigma = position_sigma.unwrap_or(t.position_sigma);
-        t.height_sigma = height_sigma.unwrap_or(t.height_sigma);
-        t.orientation_sigma = orientation_sigma.unwrap_or(t.orientation_sigma);
-    }
-    p
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn resolved_parameters_round_trip() {
-        let d = Params::default();
-        assert_eq!(apply_overrides(&Params::default(), &params_to_pb(&d)), d);
-        let mut changed = d.clone();
-        changed.search.sim_iters = 42;
-        changed.mars.mean_stone_volume = Some(1e-5);
-        assert_eq!(apply_overrides(&Params::default(), &params_to_pb(&changed)), changed);
+fn ranked_pose_to_pb(p: &RankedPose) -> pb::RankedPose {
+    let RankedPose { rank, pose, score, success_probability, mean_error, mean_rotation_error } = p;
+    let ValidPose {
+        index: _,
+        sample_point,
+        point_index: _,
+        init_index,
+        mesh_sample,
+        position,
+        rotation,
+        mars_clearance,
+        distance_to_target,
+        distance_to_centerline,
+        robot_pose,
+    } = pose;
+    pb::RankedPose {
+        rank: *rank,
+        pose: Some(pose_to_pb(position, rotation)),
+        score: *score,
+        success_probability: *success_probability,
+        mean_error: Some((*mean_error).into()),
+        mars_clearance: *mars_clearance,
+        distance_to_target: *distance_to_target,
+        distance_to_centerline: *distance_to_centerline,
+        robot_pose: robot_pose.as_ref().map(pb::Pose2D::from),
+        sample_point: Some(pb::Vec2 { x: sample_point.0, y: sample_point.1 }),
+        init_index: *init_index,
+        mesh_sample: *mesh_sample,
+        mean_rotation_error: *mean_rotation_error,
     }
+}
 
-    #[test]
-    fn unset_override_fields_keep_the_base() {
-        let over = pb::Parameters {
-            search: Some(pb::SearchParameters { pose_inits: Some(5), ..Default::default() }),
-            ..Default::default()
-        };
-        let p = apply_overrides(&Params::default(), &over);
-        assert_eq!(p.search.pose_inits, 5);
-        assert_eq!(p.search.sim_iters, SearchParams::default().sim_iters);
-        assert_eq!(p.filter, FilterParams::default());
+fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
+    let SearchCounts {
+        sample_points,
+        candidates,
+        settled,
+        valid,
+        rejected_above_mars,
+        rejected_outside_corridor,
+        rejected_off_map,
+        rejected_unsettled,
+        rejected_fell_through,
+        rejected_no_contact,
+        physics_steps,
+    } = *c;
+    pb::SearchCounts {
+        sample_points,
+        candidates,
+        settled,
+        valid,
+        rejected_above_mars,
+        rejected_outside_corridor,
+        rejected_off_map,
+        rejected_unsettled,
+        rejected_fell_through,
+        rejected_no_contact,
+        physics_steps,
+    }
+}
+
+fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations } = *c;
+    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations }
+}
+
+fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
+    let PhaseTimings { mars_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
+    pb::PhaseTimings { mars_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
+}
+
+fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
+    let StoneAttempt { stone_id, outcome } = a;
+    let (search, filter, outcome) = match outcome {
+        AttemptOutcome::OverPayload { mass, payload } => {
+            (None, None, format!("{:.0} g is over the arm's {:.0} g payload", mass * 1e3, payload * 1e3))
+        }
+        AttemptOutcome::Searched { search, filter, found } => (
+            Some(search_counts_to_pb(search)),
+            Some(filter_counts_to_pb(filter)),
+            if *found { String::new() } else { "no valid deposition pose".into() },
+        ),
+    };
+    pb::StoneAttempt { stone_id: stone_id.clone(), search, filter, outcome }
+}
+
+/// A deposition plan as a message (id and time are the store's).
+pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPlan {
+    let Deposition { stone_id, plan, attempts, gap, timings, threads } = d;
+    let sel = &gap.selection;
+    pb::DepositionPlan {
+        id: String::new(),
+        site_id: st.site_id.clone(),
+        structure_version: st.version,
+        stone_id: stone_id.clone().unwrap_or_default(),
+        poses: plan.as_ref().map(|o| o.poses.iter().map(ranked_pose_to_pb).collect()).unwrap_or_default(),
+        search: plan.as_ref().map(|o| search_counts_to_pb(&o.search)),
+        filter: plan.as_ref().map(|o| filter_counts_to_pb(&o.filter)),
+        timings: Some(timings_to_pb(timings)),
+        seed,
+        parameters: Some(params::to_pb(&st.params)),
+        attempts: attempts.iter().map(attempt_to_pb).collect(),
+        target: Some(pb::Vec2 { x: sel.target.0, y: sel.target.1 }),
+        gap_volume: sel.gap_volume,
+        created_at_unix_ms: 0,
+        threads: *threads as u32,
     }
 }

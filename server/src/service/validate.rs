@@ -2,9 +2,10 @@
 //! each failure names the field and the problem.
 
 use crate::error::ServiceError;
-use crate::geom::{HeightMap, TriMesh};
+use cairn_core::geom::{HeightMap, TriMesh};
 use crate::limits::*;
-use crate::model::{ArmModel, Pose2D, RobotModel};
+use cairn_core::params::Bounds;
+use cairn_core::model::{ArmModel, Pose2D, RobotModel};
 use cairn_proto::v1 as pb;
 use nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
 
@@ -21,27 +22,19 @@ pub fn finite(field: &str, v: f64) -> Result<f64> {
 
 /// `v` is finite and in `[lo, hi]`.
 pub fn in_range(field: &str, v: f64, lo: f64, hi: f64) -> Result<f64> {
-    finite(field, v)?;
-    if v < lo || v > hi {
-        return Err(bad(field, format!("must be in [{lo}, {hi}], got {v}")));
-    }
+    Bounds::Range(lo, hi).check(v).map_err(|p| bad(field, p))?;
     Ok(v)
 }
 
 /// `v` is finite, > 0 and <= `hi`.
 pub fn positive(field: &str, v: f64, hi: f64) -> Result<f64> {
-    finite(field, v)?;
-    if v <= 0.0 || v > hi {
-        return Err(bad(field, format!("must be > 0 and <= {hi}, got {v}")));
-    }
+    Bounds::Positive(hi).check(v).map_err(|p| bad(field, p))?;
     Ok(v)
 }
 
 /// An integer in `[lo, hi]`.
 pub fn count(field: &str, v: u32, lo: u32, hi: u32) -> Result<u32> {
-    if v < lo || v > hi {
-        return Err(bad(field, format!("must be in [{lo}, {hi}], got {v}")));
-    }
+    Bounds::Count(lo, hi).check(v as f64).map_err(|p| bad(field, p))?;
     Ok(v)
 }
 
@@ -165,7 +158,7 @@ pub fn pose(field: &str, p: &pb::Pose) -> Result<(Vector3<f64>, UnitQuaternion<f
 pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel, RobotModel)> {
     let Some(r) = r else {
         let m = RobotModel::default();
-        return Ok((crate::service::convert::robot_to_pb(&m), m));
+        return Ok((pb::RobotModel::from(&m), m));
     };
     let pb::RobotModel {
         length,
@@ -256,7 +249,7 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
         }
     };
     let model = RobotModel { length, width, wheel_contacts: wheels, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius };
-    Ok((crate::service::convert::robot_to_pb(&model), model))
+    Ok((pb::RobotModel::from(&model), model))
 }
 
 fn point_in_polygon(x: f64, y: f64, poly: &[(f64, f64)]) -> bool {
@@ -326,144 +319,6 @@ pub fn target_cells(field: &str, t: Option<&pb::TargetArea>, map: &HeightMap) ->
             Ok((0..map.len()).filter(|&i| seen[i]).collect())
         }
     }
-}
-
-/// Checks every set field of a parameter message.
-pub fn parameters(field: &str, p: &pb::Parameters) -> Result<()> {
-    let pb::Parameters { search, filter, mars, noise } = p;
-    if let Some(s) = search {
-        let pb::SearchParameters {
-            sim_time_step,
-            sim_iters,
-            max_faces,
-            pose_inits,
-            mesh_samples,
-            point_stride,
-            init_offset,
-            solver_iterations,
-            settle_linear_speed,
-            settle_angular_speed,
-            settle_steps,
-            friction,
-            restitution,
-            angular_damping,
-            linear_damping,
-            threads,
-        } = s;
-        let f = |k: &str| format!("{field}.search.{k}");
-        if let Some(v) = sim_time_step {
-            positive(&f("sim_time_step"), *v, 1.0)?;
-        }
-        if let Some(v) = sim_iters {
-            count(&f("sim_iters"), *v, 1, 100_000)?;
-        }
-        if let Some(v) = max_faces {
-            count(&f("max_faces"), *v, 8, 100_000)?;
-        }
-        if let Some(v) = pose_inits {
-            count(&f("pose_inits"), *v, 1, 64)?;
-        }
-        if let Some(v) = mesh_samples {
-            count(&f("mesh_samples"), *v, 1, MAX_MESH_SAMPLES)?;
-        }
-        if let Some(v) = point_stride {
-            positive(&f("point_stride"), *v, 10.0)?;
-        }
-        if let Some(v) = init_offset {
-            in_range(&f("init_offset"), *v, 0.0, 1.0)?;
-        }
-        if let Some(v) = solver_iterations {
-            count(&f("solver_iterations"), *v, 1, 256)?;
-        }
-        if let Some(v) = settle_linear_speed {
-            positive(&f("settle_linear_speed"), *v, 10.0)?;
-        }
-        if let Some(v) = settle_angular_speed {
-            positive(&f("settle_angular_speed"), *v, 100.0)?;
-        }
-        if let Some(v) = settle_steps {
-            count(&f("settle_steps"), *v, 1, 10_000)?;
-        }
-        if let Some(v) = friction {
-            in_range(&f("friction"), *v, 0.0, 10.0)?;
-        }
-        if let Some(v) = restitution {
-            in_range(&f("restitution"), *v, 0.0, 1.0)?;
-        }
-        if let Some(v) = angular_damping {
-            in_range(&f("angular_damping"), *v, 0.0, 100.0)?;
-        }
-        if let Some(v) = linear_damping {
-            in_range(&f("linear_damping"), *v, 0.0, 100.0)?;
-        }
-        if let Some(v) = threads {
-            count(&f("threads"), *v, 0, 1024)?;
-        }
-    }
-    if let Some(fl) = filter {
-        let pb::FilterParameters {
-            keep_kinematics,
-            keep_distance,
-            keep_functionality,
-            keep_mars,
-            size_threshold,
-            dyn_samples,
-            dyn_tolerance,
-        } = fl;
-        let f = |k: &str| format!("{field}.filter.{k}");
-        for (k, v) in [
-            ("keep_kinematics", keep_kinematics),
-            ("keep_distance", keep_distance),
-            ("keep_functionality", keep_functionality),
-            ("keep_mars", keep_mars),
-        ] {
-            if let Some(v) = v {
-                positive(&f(k), *v, 1.0)?;
-            }
-        }
-        if let Some(v) = size_threshold {
-            positive(&f("size_threshold"), *v, 1.0e4)?;
-        }
-        if let Some(v) = dyn_samples {
-            count(&f("dyn_samples"), *v, 1, 1024)?;
-        }
-        if let Some(v) = dyn_tolerance {
-            positive(&f("dyn_tolerance"), *v, 10.0)?;
-        }
-    }
-    if let Some(m) = mars {
-        let pb::MarsParameters { corridor_margin, packing_density, mean_stone_volume, gap_tolerance, rise_tolerance } = m;
-        let f = |k: &str| format!("{field}.mars.{k}");
-        if let Some(v) = corridor_margin {
-            in_range(&f("corridor_margin"), *v, 0.0, 100.0)?;
-        }
-        if let Some(v) = packing_density {
-            positive(&f("packing_density"), *v, 1.0)?;
-        }
-        if let Some(v) = mean_stone_volume {
-            positive(&f("mean_stone_volume"), *v, 1.0)?;
-        }
-        if let Some(v) = gap_tolerance {
-            in_range(&f("gap_tolerance"), *v, 0.0, 10.0)?;
-        }
-        if let Some(v) = rise_tolerance {
-            in_range(&f("rise_tolerance"), *v, 0.0, 0.1)?;
-        }
-    }
-    if let Some(n) = noise {
-        let pb::PlacementNoise { position_sigma, height_sigma, orientation_sigma } = n;
-        let f = |k: &str| format!("{field}.noise.{k}");
-        if let Some(v) = position_sigma {
-            in_range(&f("position_sigma"), *v, 0.0, 1.0)?;
-        }
-        if let Some(v) = height_sigma {
-            in_range(&f("height_sigma"), *v, 0.0, 1.0)?;
-        }
-        if let Some(v) = orientation_sigma {
-            in_range(&f("orientation_sigma"), *v, 0.0, std::f64::consts::PI)?;
-        }
-    }
-    Ok(())
 }
 
 /// A mesh message within the size limits, as a closed solid.

@@ -1,0 +1,112 @@
+//! Reconstruction quality on real stones: every mesh of a folder is scaled
+//! (`stone::real::DATASET_UNIT_M`), laid at rest, scanned by the paper's
+//! virtual camera with 1 mm range noise, registered with `from_scan`, and
+//! compared with the truth; so is the naive baseline (the convex hull of
+//! the observed points extruded straight down).
+//!
+//! ```text
+//! cargo run --release -p cairn-core --example stone_quality -- [DIR] [--max-faces N]
+//! ```
+//! DIR defaults to the shipped `data/stones`. Prints one row per stone,
+//! then the medians and 90th percentiles.
+
+use cairn_core::stone::{compare, real};
+use std::path::PathBuf;
+
+fn quantile(values: &[f64], q: f64) -> f64 {
+    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    // Nearest rank.
+    let rank = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len());
+    v[rank - 1]
+}
+
+fn main() {
+    let mut dir = real::shipped_dir();
+    let mut max_faces = 250usize;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        if a == "--max-faces" {
+            max_faces = args.next().and_then(|s| s.parse().ok()).expect("--max-faces N");
+        } else {
+            dir = PathBuf::from(a);
+        }
+    }
+    let files = real::list(&dir).unwrap_or_else(|e| panic!("{e}"));
+    println!("stones in {}: {}, max_faces {max_faces}, noise 1 mm, scale {:.4e} m/unit", dir.display(), files.len(), real::DATASET_UNIT_M);
+    println!(
+        "{:<14} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} {:>7} | {:>6} notes",
+        "stone", "pts", "L cm", "vol", "ext", "haus", "mean", "b.vol", "b.ext", "b.haus", "b.mean", "ms"
+    );
+    let mut full: Vec<compare::Comparison> = Vec::new();
+    let mut base: Vec<compare::Comparison> = Vec::new();
+    let (mut lengths, mut points, mut times) = (Vec::new(), Vec::new(), Vec::new());
+    let mut fallbacks = 0;
+    let mut failures = Vec::new();
+    for (i, f) in files.iter().enumerate() {
+        let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let truth = match real::load_rested(f, real::DATASET_UNIT_M) {
+            Ok(t) => t,
+            Err(e) => {
+                failures.push(format!("{name}: {e}"));
+                continue;
+            }
+        };
+        match compare::evaluate(&truth, 0.001, max_faces, i as u64) {
+            Ok(ev) => {
+                let (a, b) = (ev.full, ev.baseline);
+                println!(
+                    "{:<14} {:>5} {:>6.2} | {:>7.3} {:>7.3} {:>7.3} {:>7.3} | {:>7.3} {:>7.3} {:>7.3} {:>7.3} | {:>6.0} {}",
+                    name,
+                    ev.points,
+                    truth.extents().x * 100.0,
+                    a.volume_error,
+                    a.extents_error,
+                    a.hausdorff,
+                    a.mean_distance,
+                    b.volume_error,
+                    b.extents_error,
+                    b.hausdorff,
+                    b.mean_distance,
+                    ev.seconds * 1e3,
+                    if ev.hull_fallback { ev.model.notes.join("; ") } else { String::new() }
+                );
+                fallbacks += ev.hull_fallback as usize;
+                lengths.push(truth.extents().x);
+                points.push(ev.points as f64);
+                times.push(ev.seconds * 1e3);
+                full.push(a);
+                base.push(b);
+            }
+            Err(e) => failures.push(format!("{name}: {e}")),
+        }
+    }
+    let n = full.len();
+    println!();
+    println!("evaluated {n}, hull fallbacks {fallbacks}, failures {}", failures.len());
+    for f in &failures {
+        println!("  failed: {f}");
+    }
+    let mean_len = lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
+    println!("mean longest extent {:.3} cm; points per scan median {:.0}, p90 {:.0}, max {:.0}", mean_len * 100.0, quantile(&points, 0.5), quantile(&points, 0.9), quantile(&points, 1.0));
+    println!("from_scan time per stone (1 sample): median {:.0} ms, p90 {:.0} ms", quantile(&times, 0.5), quantile(&times, 0.9));
+    println!();
+    println!("{:<28} {:>10} {:>10} {:>10} {:>10}", "metric", "full p50", "full p90", "naive p50", "naive p90");
+    type Metric = (&'static str, fn(&compare::Comparison) -> f64);
+    let metrics: [Metric; 4] = [
+        ("volume error", |c| c.volume_error),
+        ("extents error", |c| c.extents_error),
+        ("Hausdorff / L", |c| c.hausdorff),
+        ("mean surface distance / L", |c| c.mean_distance),
+    ];
+    for (label, get) in metrics {
+        let a: Vec<f64> = full.iter().map(get).collect();
+        let b: Vec<f64> = base.iter().map(get).collect();
+        println!("{:<28} {:>10.3} {:>10.3} {:>10.3} {:>10.3}", label, quantile(&a, 0.5), quantile(&a, 0.9), quantile(&b, 0.5), quantile(&b, 0.9));
+    }
+    let wins = full.iter().zip(&base).filter(|(a, b)| a.mean_distance < b.mean_distance).count();
+    println!("full method beats the baseline on mean surface distance for {wins} of {n} stones");
+}

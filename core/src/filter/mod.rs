@@ -1,0 +1,476 @@
+//! Hierarchical filtering of the valid poses (paper II-C, DESIGN.md), levels
+//! 1-5 in order. Each level keeps the share of its input most compliant
+//! with its consideration ([`keep_count`]); the sorts break ties by the
+//! candidate index, so the result never depends on scheduling.
+//!
+//! 1. Kinematics: the robot can stand somewhere the arm reaches the pose.
+//! 2. Distance to target: nearest t* first.
+//! 3. Stone functionality: heavy stones far from the centre line, light
+//!    ones near it.
+//! 4. MARS proximity: most clearance under u first.
+//! 5. System dynamics: Monte Carlo release noise, scored by the L2 norm of
+//!    the mean placement error.
+
+use std::cmp::Ordering;
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use rand_distr::{Distribution, Normal};
+use rayon::prelude::*;
+
+use crate::model::{Pose2D, RobotModel};
+use crate::params::{FilterParams, PlacementNoise};
+use crate::physics::frame::isometry;
+use crate::search::cancel::{CancelToken, Cancelled};
+use crate::search::candidate::{RankedPose, ValidPose};
+use crate::rng::{rng_for, stream};
+use crate::search::vps::{Outcome, SearchContext};
+
+/// How many of `n` poses a level with keep-share `share` keeps:
+/// `ceil(share * n)`, at least one of a non-empty input, at most `n`.
+pub fn keep_count(n: usize, share: f64) -> usize {
+    if n == 0 {
+        return 0;
+    }
+    let share = if share.is_finite() { share.clamp(0.0, 1.0) } else { 1.0 };
+    ((share * n as f64).ceil() as usize).clamp(1, n)
+}
+
+/// Sort by `key` (ascending, total order) with the candidate index as the
+/// tie-break, and keep the share.
+fn sort_keep(mut poses: Vec<ValidPose>, share: f64, key: impl Fn(&ValidPose) -> f64) -> Vec<ValidPose> {
+    poses.sort_by(|a, b| key(a).total_cmp(&key(b)).then(a.index.cmp(&b.index)));
+    let k = keep_count(poses.len(), share);
+    poses.truncate(k);
+    poses
+}
+
+/// Stand-pose radii tried in the arm's reach ring (as fractions of the way
+/// from `min_reach` to `max_reach`), middle first.
+pub const STAND_RADII: [f64; 3] = [0.5, 0.25, 0.75];
+
+/// Stand-pose directions tried around the deposition point: 12, every 30
+/// degrees, starting from the direction of the corridor's start and
+/// alternating either side of it. 3 x 12 = 36 stand poses at most per
+/// deposition pose, first feasible wins.
+pub const STAND_HEADINGS: usize = 12;
+
+/// The gripper's fingers need this much room beyond the stone's horizontal
+/// extent, m: under each finger pad the terrain must lie below the stone's
+/// top for a top-down approach.
+pub const GRIPPER_CLEARANCE: f64 = 0.01;
+
+/// Half the width of a finger pad across the closing direction, m (the
+/// paper's gripper has two fingers of five 1-DOF sub-fingers each).
+pub const FINGER_HALF_WIDTH: f64 = 0.01;
+
+/// Closing directions tried for a top-down approach, over half a turn.
+pub const GRASP_DIRECTIONS: usize = 12;
+
+/// Robot stand poses around a deposition point at `(x, y)`, in the order
+/// level 1 tries them: the arm mount at distance r from the point, the robot
+/// facing it.
+pub fn stand_poses(robot: &RobotModel, x: f64, y: f64, towards: f64) -> Vec<Pose2D> {
+    let arm = &robot.arm;
+    let mut out = Vec::with_capacity(STAND_RADII.len() * STAND_HEADINGS);
+    let step = std::f64::consts::TAU / STAND_HEADINGS as f64;
+    for &f in &STAND_RADII {
+        let r = arm.min_reach + f * (arm.max_reach - arm.min_reach);
+        for k in 0..STAND_HEADINGS {
+            // 0, +1, -1, +2, -2, ... steps either side of `towards`.
+            let s = k.div_ceil(2) as f64 * if k % 2 == 1 { 1.0 } else { -1.0 };
+            let phi = towards + s * step;
+            let (mx, my) = (x + r * phi.cos(), y + r * phi.sin());
+            let yaw = phi + std::f64::consts::PI;
+            let (c, sn) = (yaw.cos(), yaw.sin());
+            let (ox, oy) = (arm.mount[0], arm.mount[1]);
+            out.push(Pose2D { x: mx - (c * ox - sn * oy), y: my - (sn * ox + c * oy), yaw });
+        }
+    }
+    out
+}
+
+/// Level 1, kinematics: keep the poses for which the robot can stand
+/// (`stand_ok`) at one of [`stand_poses`] with the deposition height (the
+/// stone's centre of mass above the ground under the robot) inside the
+/// arm's height range, the stone within the arm's payload, and room for a
+/// top-down approach ([`GRIPPER_CLEARANCE`]). Records the stand pose; keeps
+/// the share in search order.
+pub fn level1_kinematics(
+    poses: Vec<ValidPose>,
+    ctx: &SearchContext,
+    robot: &RobotModel,
+    stone_mass: f64,
+    centerline: &[(f64, f64)],
+    stand_ok: &(dyn Fn(&Pose2D) -> bool + Sync),
+    share: f64,
+) -> Vec<ValidPose> {
+    if stone_mass > robot.arm.max_payload {
+        return Vec::new();
+    }
+    let start = centerline.first().copied();
+    let mut kept: Vec<ValidPose> = poses
+        .into_iter()
+        .filter_map(|mut v| {
+            let (x, y, z) = (v.position.x, v.position.y, v.position.z);
+            if !approach_clear(ctx, &v) {
+                return None;
+            }
+            let towards = start.map_or(std::f64::consts::PI, |s| (s.1 - y).atan2(s.0 - x));
+            let stand = stand_poses(robot, x, y, towards).into_iter().find(|r| {
+                let dz = z - ctx.h.sample(r.x, r.y);
+                dz >= robot.arm.min_height && dz <= robot.arm.max_height && stand_ok(r)
+            })?;
+            v.robot_pose = Some(stand);
+            Some(v)
+        })
+        .collect();
+    kept.truncate(keep_count(kept.len(), share));
+    kept
+}
+
+/// Top-down approach of the two-finger pinch gripper (paper III-C): for
+/// one of [`GRASP_DIRECTIONS`] closing directions through the stone's
+/// centre, the terrain under both finger pads lies below the stone's top.
+/// A pad spans [`GRIPPER_CLEARANCE`] beyond the stone's horizontal radius
+/// along the closing direction and [`FINGER_HALF_WIDTH`] either side of
+/// it. So a stone may be set against a ledge: the fingers close along it.
+/// Off the map counts as free.
+fn approach_clear(ctx: &SearchContext, v: &ValidPose) -> bool {
+    let stone = &ctx.stones[v.mesh_sample as usize];
+    let pose = isometry(v.position, v.rotation);
+    let mut top = f64::NEG_INFINITY;
+    let mut reach: f64 = 0.0;
+    for w in stone.world_vertices(&pose) {
+        top = top.max(w.z);
+        reach = reach.max((w.x - v.position.x).hypot(w.y - v.position.y));
+    }
+    let h = ctx.h;
+    let step = h.cell * 0.5;
+    let along = (GRIPPER_CLEARANCE / step).ceil() as usize;
+    let across = (FINGER_HALF_WIDTH / step).ceil() as i64;
+    let pad_clear = |ux: f64, uy: f64| {
+        (0..=along).all(|i| {
+            let d = reach + i as f64 * step;
+            (-across..=across).all(|j| {
+                let l = j as f64 * step;
+                let (x, y) = (v.position.x + d * ux - l * uy, v.position.y + d * uy + l * ux);
+                h.cell_of(x, y).is_none_or(|(ix, iy)| h.at(ix, iy) <= top)
+            })
+        })
+    };
+    (0..GRASP_DIRECTIONS).any(|k| {
+        let theta = std::f64::consts::PI * k as f64 / GRASP_DIRECTIONS as f64;
+        let (uy, ux) = theta.sin_cos();
+        pad_clear(ux, uy) && pad_clear(-ux, -uy)
+    })
+}
+
+/// Level 2, distance to target: nearest t* first, keep the share.
+pub fn level2_distance(poses: Vec<ValidPose>, share: f64) -> Vec<ValidPose> {
+    sort_keep(poses, share, |v| v.distance_to_target)
+}
+
+/// Level 3, stone functionality: a stone heavier than `size_threshold` kg
+/// keeps the share farthest from the centre line (it retains the sides);
+/// a lighter one the share nearest it.
+pub fn level3_functionality(poses: Vec<ValidPose>, stone_mass: f64, size_threshold: f64, share: f64) -> Vec<ValidPose> {
+    let heavy = stone_mass > size_threshold;
+    sort_keep(poses, share, |v| if heavy { -v.distance_to_centerline } else { v.distance_to_centerline })
+}
+
+/// Level 4, MARS proximity: drop the poses with least clearance under u;
+/// keep the share with most.
+pub fn level4_mars(poses: Vec<ValidPose>, share: f64) -> Vec<ValidPose> {
+    sort_keep(poses, share, |v| -v.mars_clearance)
+}
+
+/// Level 5's result: every input pose scored and sorted, and the number of
+/// simulations run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Level5 {
+    /// Scored poses, best first (ranks not yet assigned: 0).
+    pub poses: Vec<RankedPose>,
+    /// Noise samples simulated.
+    pub simulations: u32,
+}
+
+/// One noisy release of a pose, simulated to rest.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReleaseSample {
+    /// Settled minus nominal position, m (`None` when the stone found no
+    /// contact).
+    pub error: Option<Vector3<f64>>,
+    /// Rotation between settled and nominal orientation, rad.
+    pub rotation_error: f64,
+    /// Valid: under u, in the corridor, settled, and within `dyn_tolerance`
+    /// of the nominal position.
+    pub valid: bool,
+    /// Physics steps.
+    pub steps: u32,
+}
+
+/// The release state for noise sample `k` of pose `v`: the nominal pose
+/// moved horizontally by N(0, position_sigma) per axis and turned by a
+/// rotation vector of N(0, orientation_sigma) per axis; then lowered
+/// straight down to contact and lifted by |N(0, height_sigma)|, since the
+/// gripper cannot push a stone into the ground, only let go of it early.
+pub fn release_sample(
+    ctx: &SearchContext,
+    v: &ValidPose,
+    noise: &PlacementNoise,
+    seed: u64,
+    k: u32,
+    tolerance: f64,
+    cancel: &CancelToken,
+) -> ReleaseSample {
+    let mut rng = rng_for(seed, stream::RELEASE_NOISE, &[v.index as u64, k as u64]);
+    let mut gauss = |sigma: f64| if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(&mut rng)) } else { 0.0 };
+    let (dx, dy) = (gauss(noise.position_sigma), gauss(noise.position_sigma));
+    let dz = gauss(noise.height_sigma).abs();
+    let w = Vector3::new(gauss(noise.orientation_sigma), gauss(noise.orientation_sigma), gauss(noise.orientation_sigma));
+    let stone = &ctx.stones[v.mesh_sample as usize];
+    let rotation = UnitQuaternion::from_scaled_axis(w) * v.rotation;
+    let lift = 2.0 * stone.radius;
+    let above = isometry(v.position + Vector3::new(dx, dy, lift), rotation);
+    let nominal = isometry(v.position, v.rotation);
+    let down = -Vector3::z_axis();
+    let r = ctx.settle(stone, &above, &down, lift + 2.0 * stone.radius, dz, (v.position.x, v.position.y), cancel);
+    match r.pose {
+        Some(p) => {
+            let error = p.translation.vector - nominal.translation.vector;
+            ReleaseSample {
+                error: Some(error),
+                rotation_error: p.rotation.angle_to(&nominal.rotation),
+                valid: matches!(r.outcome, Outcome::Valid { .. }) && error.norm() <= tolerance,
+                steps: r.steps,
+            }
+        }
+        None => ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: r.steps },
+    }
+}
+
+/// Level 5, system dynamics: `dyn_samples` noisy releases per pose
+/// ([`release_sample`]), all run in parallel on the current pool (call
+/// inside `pool.install`). score = |mean error| over the samples that found
+/// contact (infinity if none did); success = valid samples / dyn_samples.
+/// Sorted by score, then success (higher first), then candidate index.
+/// With `dyn_samples = 0` level 5 is off: score 0, success 1 for all.
+pub fn level5_dynamics(
+    ctx: &SearchContext,
+    poses: Vec<ValidPose>,
+    noise: &PlacementNoise,
+    fp: &FilterParams,
+    seed: u64,
+    cancel: &CancelToken,
+) -> Result<Level5, Cancelled> {
+    let n = fp.dyn_samples as usize;
+    let samples: Vec<ReleaseSample> = (0..poses.len() * n)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|i| {
+            cancel.check()?;
+            Ok(release_sample(ctx, &poses[i / n.max(1)], noise, seed, (i % n.max(1)) as u32, fp.dyn_tolerance, cancel))
+        })
+        .collect::<Result<_, Cancelled>>()?;
+    cancel.check()?;
+    let mut out: Vec<RankedPose> = poses
+        .into_iter()
+        .enumerate()
+        .map(|(i, pose)| {
+            if n == 0 {
+                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0 };
+            }
+            let mine = &samples[i * n..(i + 1) * n];
+            let hit: Vec<&ReleaseSample> = mine.iter().filter(|s| s.error.is_some()).collect();
+            let (mean_error, mean_rot, score) = if hit.is_empty() {
+                (Vector3::zeros(), 0.0, f64::INFINITY)
+            } else {
+                let m = hit.iter().filter_map(|s| s.error).sum::<Vector3<f64>>() / hit.len() as f64;
+                let r = hit.iter().map(|s| s.rotation_error).sum::<f64>() / hit.len() as f64;
+                (m, r, m.norm())
+            };
+            let success = mine.iter().filter(|s| s.valid).count() as f64 / n as f64;
+            RankedPose { rank: 0, pose, score, success_probability: success, mean_error, mean_rotation_error: mean_rot }
+        })
+        .collect();
+    out.sort_by(|a, b| {
+        a.score
+            .total_cmp(&b.score)
+            .then(b.success_probability.partial_cmp(&a.success_probability).unwrap_or(Ordering::Equal))
+            .then(a.pose.index.cmp(&b.pose.index))
+    });
+    Ok(Level5 { poses: out, simulations: samples.len() as u32 })
+}
+
+/// The nominal pose of a valid pose as an isometry.
+pub fn pose_isometry(v: &ValidPose) -> Isometry3<f64> {
+    isometry(v.position, v.rotation)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geom::heightmap::HeightMap;
+    use crate::search::scenario::{open_ground, stand_anywhere};
+    use nalgebra::{Point3, Unit};
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    fn synthetic(n: usize) -> Vec<ValidPose> {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        (0..n)
+            .map(|i| ValidPose {
+                index: i as u32,
+                sample_point: (0.0, 0.0),
+                point_index: i as u32,
+                init_index: 0,
+                mesh_sample: 0,
+                position: Vector3::new(rng.random(), rng.random(), 0.0),
+                rotation: UnitQuaternion::identity(),
+                // Rounded values force ties, which the index must break.
+                mars_clearance: (rng.random::<f64>() * 10.0).round() / 100.0,
+                distance_to_target: (rng.random::<f64>() * 10.0).round() / 10.0,
+                distance_to_centerline: rng.random(),
+                robot_pose: None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn keep_count_rounds_up_and_keeps_one() {
+        assert_eq!(keep_count(0, 0.5), 0);
+        assert_eq!(keep_count(10, 0.5), 5);
+        assert_eq!(keep_count(11, 0.5), 6);
+        assert_eq!(keep_count(10, 0.0), 1);
+        assert_eq!(keep_count(10, 2.0), 10);
+        assert_eq!(keep_count(7, f64::NAN), 7);
+    }
+
+    /// Levels 2-4 keep exactly the k best by their key, ties by index.
+    #[test]
+    fn levels_two_to_four_keep_the_best_share() {
+        let poses = synthetic(41);
+        let check = |kept: Vec<ValidPose>, key: &dyn Fn(&ValidPose) -> f64| {
+            assert_eq!(kept.len(), 21);
+            let worst_kept = kept.iter().map(|v| (key(v), v.index)).fold((f64::NEG_INFINITY, 0), |a, b| if (b.0, b.1) > a { b } else { a });
+            for v in &poses {
+                let in_kept = kept.iter().any(|k| k.index == v.index);
+                let better = (key(v), v.index) <= worst_kept;
+                assert_eq!(in_kept, better, "pose {}", v.index);
+            }
+        };
+        check(level2_distance(poses.clone(), 0.5), &|v| v.distance_to_target);
+        check(level4_mars(poses.clone(), 0.5), &|v| -v.mars_clearance);
+        check(level3_functionality(poses.clone(), 0.15, 0.1, 0.5), &|v| -v.distance_to_centerline);
+        check(level3_functionality(poses.clone(), 0.05, 0.1, 0.5), &|v| v.distance_to_centerline);
+    }
+
+    #[test]
+    fn stand_poses_put_the_arm_in_its_reach_ring() {
+        let robot = RobotModel::default();
+        let poses = stand_poses(&robot, 0.3, 0.1, 1.0);
+        assert_eq!(poses.len(), 36);
+        for (k, p) in poses.iter().enumerate() {
+            let (c, s) = (p.yaw.cos(), p.yaw.sin());
+            let (mx, my) = (p.x + c * robot.arm.mount[0] - s * robot.arm.mount[1], p.y + s * robot.arm.mount[0] + c * robot.arm.mount[1]);
+            let r = (mx - 0.3).hypot(my - 0.1);
+            assert!(r >= robot.arm.min_reach - 1e-9 && r <= robot.arm.max_reach + 1e-9);
+            // Facing the point.
+            let dir = (0.1 - my).atan2(0.3 - mx);
+            assert!(((dir - p.yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).abs() < 1e-9, "{k}");
+        }
+        // The first one lies towards the given direction.
+        let (c, s) = (poses[0].yaw.cos(), poses[0].yaw.sin());
+        let mx = poses[0].x + c * robot.arm.mount[0] - s * robot.arm.mount[1];
+        let my = poses[0].y + s * robot.arm.mount[0] + c * robot.arm.mount[1];
+        assert!(((my - 0.1).atan2(mx - 0.3) - 1.0).abs() < 1e-9);
+    }
+
+    /// Level 1 on flat ground: keeps a pose only when some stand pose passes
+    /// `stand_ok` and the height range, records that stand pose, and drops
+    /// everything for a stone over the arm's payload or in a narrow pit;
+    /// keeps a stone set against a ledge.
+    #[test]
+    fn level_one_needs_a_stand_pose_the_arm_reaches() {
+        let h = HeightMap::flat(80, 80, 0.005, 0.0);
+        let s = open_ground(h, 0.05);
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
+        let z = 0.012;
+        let mut poses = synthetic(6);
+        for (i, v) in poses.iter_mut().enumerate() {
+            v.position = Vector3::new(0.1 + 0.04 * i as f64, 0.2, z);
+        }
+        let robot = RobotModel::default();
+        let line = [(0.0, 0.2), (0.4, 0.2)];
+        let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0);
+        assert_eq!(all.len(), 6);
+        // The first stand pose tried lies towards the corridor's start (-x).
+        assert!(all.iter().all(|v| v.robot_pose.unwrap().x < v.position.x));
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D| false, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, 1.0).is_empty());
+        // Only stand poses with y > 0.3 allowed: found, and recorded.
+        let north = |p: &Pose2D| p.y > 0.3;
+        let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, 1.0);
+        assert_eq!(kept.len(), 6);
+        assert!(kept.iter().all(|v| v.robot_pose.unwrap().y > 0.3));
+        // Out of the arm's height range: a deposition 0.5 m up.
+        let mut high = poses.clone();
+        high.iter_mut().for_each(|v| v.position.z = 0.5);
+        assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
+        // A stone at the bottom of a narrow shaft: no room for the fingers.
+        let shaft = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).hypot(y - 0.2) < 0.025 { 0.0 } else { 0.1 });
+        let s2 = open_ground(shaft, 0.05);
+        let ctx2 = SearchContext::new(&s2.h, &s2.u, &s2.corridor, &s2.stone, &s2.params).unwrap();
+        let mut deep = poses[..1].to_vec();
+        deep[0].position = Vector3::new(0.2, 0.2, z);
+        assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
+        assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // Against a ledge (higher than the stone, right beside it on +x):
+        // the fingers close along the ledge, so the pose is kept.
+        let ledge = HeightMap::from_fn(80, 80, 0.005, |x, _| if x > 0.222 { 0.1 } else { 0.0 });
+        let s3 = open_ground(ledge, 0.05);
+        let ctx3 = SearchContext::new(&s3.h, &s3.u, &s3.corridor, &s3.stone, &s3.params).unwrap();
+        assert_eq!(level1_kinematics(deep.clone(), &ctx3, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // In a trench as narrow as the shaft across x but long along y: the
+        // fingers close along the trench.
+        let slot = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).abs() < 0.025 && (y - 0.2).abs() < 0.1 { 0.0 } else { 0.1 });
+        let s4 = open_ground(slot, 0.05);
+        let ctx4 = SearchContext::new(&s4.h, &s4.u, &s4.corridor, &s4.stone, &s4.params).unwrap();
+        assert_eq!(level1_kinematics(deep, &ctx4, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        // The share applies after the check.
+        assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, 0.5).len(), 3);
+    }
+
+    /// A V-shaped valley (slopes 0.4) and a ridge (a 2 cm wide crest, less
+    /// than the stone's length, with flanks of slope 0.8), with a stone
+    /// settled at the bottom of one and on the crest of the other, and a
+    /// 1 cm release noise: level 5 ranks the valley pose first.
+    #[test]
+    fn level_five_ranks_a_valley_above_a_ridge() {
+        let (xv, xr) = (0.08, 0.22);
+        let h = HeightMap::from_fn(60, 40, 0.005, |x, _| {
+            if x < 0.15 { 0.4 * (x - xv).abs() } else { (0.04 - 0.8 * ((x - xr).abs() - 0.01).max(0.0)).max(0.0) }
+        });
+        let mut s = open_ground(h, 0.2);
+        s.params.filter.dyn_samples = 16;
+        s.params.noise.position_sigma = 0.01;
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
+        let stone = &ctx.stones[0];
+        let n = Unit::new_normalize(Vector3::z());
+        let settle_at = |x: f64, index: u32| {
+            let t = crate::search::vps::SamplePoint { t: Point3::new(x, 0.1, s.h.sample(x, 0.1)), normal: n };
+            let start = crate::search::vps::initial_pose(&t, UnitQuaternion::identity(), stone.radius, 0.0);
+            let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (x, 0.1), &CancelToken::new());
+            let Outcome::Valid { pose, clearance } = r.outcome else { panic!("{:?} at {x}: {:?} {} steps, low {}", r.outcome, r.pose, r.steps, r.pose.map_or(0.0, |p| stone.lowest_z(&p))) };
+            ValidPose::settled(index, (index, 0, 0), (x, 0.1), &pose, clearance)
+        };
+        // The ridge pose first, so that the index tie-break cannot help the valley.
+        let poses = vec![settle_at(xr, 0), settle_at(xv, 1)];
+        let out = level5_dynamics(&ctx, poses, &s.params.noise, &s.params.filter, 11, &CancelToken::new()).unwrap();
+        assert_eq!(out.simulations, 32);
+        let (best, worst) = (&out.poses[0], &out.poses[1]);
+        assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
+        assert!(best.score < worst.score);
+        assert!(best.success_probability >= worst.success_probability);
+    }
+}

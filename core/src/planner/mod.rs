@@ -1,0 +1,307 @@
+//! The plan of a deposition, from a site's state: the MARS gap, the search
+//! corridor, the bounds on the work, then Valid Pose Search and the
+//! filters for each candidate stone in turn until one has poses.
+//!
+//! - [`SiteState`]: a site at one structure version, in domain types.
+//! - [`gap`]: t*, the corridor, u and the gap (GetMarsGap, and the first
+//!   step of a plan).
+//! - [`plan_deposition`]: PlanDeposition's work.
+//! - [`stone`]: one stone's plan (search, then levels 1-5).
+//! - [`corridor`]: where stones may go.
+//!
+//! Run it on the planner's pool ([`planner_pool`]); it checks the
+//! [`CancelToken`] before every stone, every candidate and every few
+//! physics steps.
+
+pub mod corridor;
+pub mod stone;
+
+use std::time::Instant;
+
+use crate::geom::HeightMap;
+use crate::mars::{self, TargetSelection};
+use crate::model::{PAPER_MEAN_STONE_VOLUME, Pose2D, RobotModel};
+use crate::nav::PoseChecker;
+use crate::params::Params;
+use crate::search::candidate::{SearchCounts, StoneShapes};
+use crate::search::vps::sample_points;
+use crate::search::{CancelToken, Cancelled};
+pub use stone::{FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, plan, plan_on, planner_pool};
+
+/// Most stone candidates in one request.
+pub const MAX_STONE_CANDIDATES: usize = 32;
+/// Most candidates (sample points x pose inits x mesh samples) one stone's
+/// search may simulate; more is refused before any work.
+pub const MAX_CANDIDATES: usize = 200_000;
+/// Most terrain sample grid points scanned (map area / stride^2).
+pub const MAX_SAMPLE_GRID: f64 = 4.0e6;
+/// Most poses returned.
+pub const MAX_RESULTS: u32 = 100;
+
+/// Why a plan or a gap could not be made.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum PlannerError {
+    /// The request asks for more work than the planner allows; the message
+    /// names the parameter to change.
+    #[error("{0}")]
+    TooMuchWork(String),
+    /// The site's state does not allow it (no target cell can be reached).
+    #[error("{0}")]
+    Unplannable(String),
+    /// The token fired: the client went away or the deadline passed.
+    #[error(transparent)]
+    Cancelled(#[from] Cancelled),
+    /// The input is inconsistent (a stored stone without a valid hull,
+    /// say): a fault of the caller's data, not of the request.
+    #[error("{0}")]
+    Inconsistent(String),
+}
+
+impl From<PlanError> for PlannerError {
+    fn from(e: PlanError) -> Self {
+        match e {
+            PlanError::Cancelled(c) => Self::Cancelled(c),
+            PlanError::Invalid(why) => Self::Inconsistent(why.to_string()),
+        }
+    }
+}
+
+/// A site's state at one structure version, in domain types.
+#[derive(Debug, Clone)]
+pub struct SiteState {
+    /// The site's id.
+    pub site_id: String,
+    /// The structure version.
+    pub version: u64,
+    /// Its height map.
+    pub map: HeightMap,
+    /// The robot.
+    pub robot: RobotModel,
+    /// The start pose.
+    pub start: Pose2D,
+    /// Target area cells, ascending.
+    pub targets: Vec<usize>,
+    /// The site's parameters with the request's overrides.
+    pub params: Params,
+    /// Mean volume of the site's registered stones, m^3 (`None` when it
+    /// has none).
+    pub stones_mean_volume: Option<f64>,
+}
+
+impl SiteState {
+    /// The corridor's half-width: the robot's half-width plus the margin.
+    pub fn half_width(&self) -> f64 {
+        self.robot.half_width() + self.params.mars.corridor_margin
+    }
+
+    /// The mean stone volume for the lower bound, m^3: the parameter if
+    /// set, else the mean of the site's stones, else the paper's mean
+    /// stone.
+    pub fn mean_stone_volume(&self) -> f64 {
+        match self.params.mars.mean_stone_volume {
+            Some(v) => v,
+            None => self.stones_mean_volume.filter(|v| *v > 0.0).unwrap_or(PAPER_MEAN_STONE_VOLUME),
+        }
+    }
+}
+
+/// The MARS gap of a site state.
+#[derive(Debug, Clone)]
+pub struct Gap {
+    /// t*, the corridor, u, the gap and its volume.
+    pub selection: TargetSelection,
+    /// Mean stone volume used for the bound, m^3.
+    pub mean_stone_volume: f64,
+    /// The stone lower bound.
+    pub stone_lower_bound: f64,
+    /// True when no cell's gap exceeds the tolerance.
+    pub empty: bool,
+    /// Wall time, ms.
+    pub elapsed_ms: f64,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// The MARS gap: t* over the site's target cells, its corridor, u, the gap
+/// and the stone lower bound. Runs on the current rayon pool.
+pub fn gap(st: &SiteState) -> Result<Gap, PlannerError> {
+    let t0 = Instant::now();
+    let selection = mars::select_target(&st.map, (st.start.x, st.start.y), &st.targets, st.half_width(), st.robot.max_slope, None)
+        .ok_or_else(|| PlannerError::Unplannable("no target cell of the site can be evaluated".into()))?;
+    let tol = st.params.mars.gap_tolerance;
+    let empty = selection.gap.iter().all(|&g| g <= tol);
+    let mean_stone_volume = st.mean_stone_volume();
+    let stone_lower_bound = selection.stone_lower_bound(mean_stone_volume, st.params.mars.packing_density);
+    Ok(Gap { selection, mean_stone_volume, stone_lower_bound, empty, elapsed_ms: ms(t0) })
+}
+
+/// A stone the request offers, as the planner simulates it.
+#[derive(Debug, Clone)]
+pub struct StoneCandidate {
+    /// Its id, reported back.
+    pub id: String,
+    /// Its mesh samples, mass and inertia.
+    pub shapes: StoneShapes,
+}
+
+/// What PlanDeposition asks for.
+#[derive(Debug, Clone)]
+pub struct DepositionRequest {
+    /// Candidates in order: the first with a pose is planned.
+    pub stones: Vec<StoneCandidate>,
+    /// The Monte Carlo seed.
+    pub seed: u64,
+    /// Most poses returned.
+    pub max_results: usize,
+}
+
+/// How one candidate stone fared.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AttemptOutcome {
+    /// Heavier than the arm's payload: not searched.
+    OverPayload {
+        /// The stone, kg.
+        mass: f64,
+        /// The arm's payload, kg.
+        payload: f64,
+    },
+    /// Searched and filtered.
+    Searched {
+        /// The search's counts.
+        search: SearchCounts,
+        /// The filters' counts.
+        filter: FilterCounts,
+        /// At least one ranked pose.
+        found: bool,
+    },
+}
+
+/// One candidate stone's attempt.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoneAttempt {
+    /// The stone's id.
+    pub stone_id: String,
+    /// How it fared.
+    pub outcome: AttemptOutcome,
+}
+
+/// A deposition plan.
+#[derive(Debug, Clone)]
+pub struct Deposition {
+    /// The stone the poses are for; `None` when no candidate had one.
+    pub stone_id: Option<String>,
+    /// The chosen stone's plan, or the last searched stone's (no poses),
+    /// or `None` when no stone was searched.
+    pub plan: Option<PlanOutput>,
+    /// One per stone tried, in order.
+    pub attempts: Vec<StoneAttempt>,
+    /// The MARS gap the plan was made for.
+    pub gap: Gap,
+    /// MARS, the chosen (or last) stone's phases, and the whole plan's
+    /// total, ms.
+    pub timings: PhaseTimings,
+    /// Threads of the pool that ran the search.
+    pub threads: usize,
+}
+
+/// The bound on the sample grid, checked before MARS.
+fn check_sample_grid(map: &HeightMap, stride: f64) -> Result<(), PlannerError> {
+    let (x0, y0, x1, y1) = map.bounds();
+    let grid = ((x1 - x0) / stride) * ((y1 - y0) / stride);
+    if grid > MAX_SAMPLE_GRID {
+        return Err(PlannerError::TooMuchWork(format!(
+            "parameters.search.point_stride {stride} m over this {:.2} x {:.2} m map scans {grid:.0} grid points; the limit is {MAX_SAMPLE_GRID}",
+            x1 - x0,
+            y1 - y0
+        )));
+    }
+    Ok(())
+}
+
+/// Plans a deposition on the current rayon pool (`pool`, or a pool of
+/// `params.search.threads` threads when that differs): the MARS gap; the
+/// search corridor ([`corridor::search_corridor`]); the bounds on the work
+/// ([`MAX_SAMPLE_GRID`] grid points, [`MAX_CANDIDATES`] candidates per
+/// stone), refused before any search; then for each candidate in order
+/// the stone's plan ([`stone::plan_on`], level 1 standing the robot where
+/// [`PoseChecker`] says it can), until one has poses. A stone over the
+/// arm's payload is skipped. Deterministic for a state, request and seed,
+/// whatever the pool's size.
+pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<Deposition, PlannerError> {
+    let t0 = Instant::now();
+    let sp = &st.params.search;
+    check_sample_grid(&st.map, sp.point_stride)?;
+    let gap = pool.install(|| gap(st))?;
+    let sel = &gap.selection;
+    let search_corridor = corridor::search_corridor(&sel.corridor.mask, &st.map, &st.robot, &st.start, &st.targets);
+    let points = sample_points(&st.map, &sel.u, &search_corridor, sp.point_stride, st.params.mars.gap_tolerance);
+    let candidates = points.len() * sp.pose_inits.max(1) as usize * sp.mesh_samples.max(1) as usize;
+    if candidates > MAX_CANDIDATES {
+        return Err(PlannerError::TooMuchWork(format!(
+            "{} sample points x {} pose inits x {} mesh samples = {candidates} candidates; the limit is {MAX_CANDIDATES} (raise parameters.search.point_stride)",
+            points.len(),
+            sp.pose_inits,
+            sp.mesh_samples
+        )));
+    }
+    let own_pool;
+    let run_pool = match sp.threads as usize {
+        0 => pool,
+        n if n == pool.current_num_threads() => pool,
+        n => {
+            own_pool = planner_pool(n).map_err(|e| PlannerError::Inconsistent(format!("planner pool of {n} threads: {e}")))?;
+            &own_pool
+        }
+    };
+    let checker = PoseChecker::new(&st.robot, st.map.cell);
+    let stand_ok = |p: &Pose2D| checker.check(&st.map, p).navigable;
+
+    let mut attempts = Vec::with_capacity(req.stones.len());
+    let mut chosen = None;
+    let mut last = None;
+    for stone in &req.stones {
+        cancel.check()?;
+        let payload = st.robot.arm.max_payload;
+        if stone.shapes.mass > payload {
+            attempts.push(StoneAttempt { stone_id: stone.id.clone(), outcome: AttemptOutcome::OverPayload { mass: stone.shapes.mass, payload } });
+            continue;
+        }
+        let input = PlanInput {
+            h: &st.map,
+            u: &sel.u,
+            corridor: &search_corridor,
+            centerline: &sel.corridor.centerline,
+            target: sel.target,
+            stone: &stone.shapes,
+            robot: &st.robot,
+            stand_ok: &stand_ok,
+            params: &st.params,
+            seed: req.seed,
+            max_results: req.max_results,
+        };
+        let out = stone::plan_on(&input, &points, run_pool, cancel).map_err(|e| match e {
+            PlanError::Invalid(why) => PlannerError::Inconsistent(format!("stone '{}': {why}", stone.id)),
+            other => other.into(),
+        })?;
+        let found = !out.poses.is_empty();
+        attempts.push(StoneAttempt { stone_id: stone.id.clone(), outcome: AttemptOutcome::Searched { search: out.search, filter: out.filter, found } });
+        if found {
+            chosen = Some((stone.id.clone(), out));
+            break;
+        }
+        last = Some(out);
+    }
+    let (stone_id, plan) = match chosen {
+        Some((id, out)) => (Some(id), Some(out)),
+        None => (None, last),
+    };
+    let mut timings = plan.as_ref().map(|o| o.timings).unwrap_or_default();
+    timings.mars_ms = gap.elapsed_ms;
+    timings.total_ms = ms(t0);
+    Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads() })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,321 @@
+//! One stone's plan: Valid Pose Search on given sample points, then filter
+//! levels 1-5, with counts and timings that mirror
+//! `proto/cairn/v1/plan.proto` (`FilterCounts`, `PhaseTimings`).
+
+use std::time::Instant;
+
+use crate::filter;
+use crate::geom::heightmap::HeightMap;
+use crate::geom::polyline::distance_to_polyline;
+use crate::model::{Pose2D, RobotModel};
+use crate::params::Params;
+use crate::search::cancel::{CancelToken, Cancelled};
+use crate::search::candidate::{RankedPose, SearchCounts, StoneShapes};
+use crate::search::scenario::Scenario;
+use crate::search::vps::{SamplePoint, SearchContext, collect_valid, run_search, sample_points};
+
+/// One plan request, resolved.
+pub struct PlanInput<'a> {
+    /// The current structure h.
+    pub h: &'a HeightMap,
+    /// Restricted MARS u on h's grid (u = h outside the corridor).
+    pub u: &'a [f64],
+    /// Corridor C(start, t*) mask on h's grid.
+    pub corridor: &'a [bool],
+    /// Polyline from the start to t*, m.
+    pub centerline: &'a [(f64, f64)],
+    /// t*, m.
+    pub target: (f64, f64),
+    /// The stone.
+    pub stone: &'a StoneShapes,
+    /// The robot (its arm for level 1).
+    pub robot: &'a RobotModel,
+    /// "The robot can stand here": the navigability check.
+    pub stand_ok: &'a (dyn Fn(&Pose2D) -> bool + Sync),
+    /// Search, filter and noise parameters (`mars.gap_tolerance` decides
+    /// which cells are inside the target volume).
+    pub params: &'a Params,
+    /// Request seed.
+    pub seed: u64,
+    /// Most poses returned.
+    pub max_results: usize,
+}
+
+/// The plan input of a scenario.
+impl Scenario {
+    /// The plan input for this scenario.
+    pub fn input<'a>(&'a self, stand_ok: &'a (dyn Fn(&Pose2D) -> bool + Sync), max_results: usize) -> PlanInput<'a> {
+        PlanInput {
+            h: &self.h,
+            u: &self.u,
+            corridor: &self.corridor,
+            centerline: &self.centerline,
+            target: self.target,
+            stone: &self.stone,
+            robot: &self.robot,
+            stand_ok,
+            params: &self.params,
+            seed: self.seed,
+            max_results,
+        }
+    }
+}
+
+/// Poses left after each level (proto `FilterCounts`). `after_dynamics`
+/// counts the poses with at least one valid level-5 sample (success
+/// probability > 0); the others are dropped from the ranking.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[allow(missing_docs)]
+pub struct FilterCounts {
+    pub input: u32,
+    pub after_kinematics: u32,
+    pub after_distance: u32,
+    pub after_functionality: u32,
+    pub after_mars: u32,
+    pub after_dynamics: u32,
+    /// Level-5 simulations run.
+    pub dyn_simulations: u32,
+}
+
+/// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
+/// plan leaves `mars_ms` at 0; the deposition plan sets it.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[allow(missing_docs)]
+pub struct PhaseTimings {
+    pub mars_ms: f64,
+    pub search_ms: f64,
+    pub kinematics_ms: f64,
+    pub distance_ms: f64,
+    pub functionality_ms: f64,
+    pub mars_filter_ms: f64,
+    pub dynamics_ms: f64,
+    pub total_ms: f64,
+}
+
+/// A plan's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanOutput {
+    /// Ranked poses, best first, at most `max_results`.
+    pub poses: Vec<RankedPose>,
+    /// Search counts.
+    pub search: SearchCounts,
+    /// Filter counts.
+    pub filter: FilterCounts,
+    /// Phase timings.
+    pub timings: PhaseTimings,
+    /// The request seed.
+    pub seed: u64,
+    /// The parameters used.
+    pub params: Params,
+    /// Threads of the pool that ran it.
+    pub threads: usize,
+}
+
+/// Why a plan could not run.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PlanError {
+    /// Stopped by the token.
+    #[error(transparent)]
+    Cancelled(#[from] Cancelled),
+    /// Inconsistent input, naming the problem: grids of the wrong size, no
+    /// mesh samples, a degenerate hull.
+    #[error("invalid plan input: {0}")]
+    Invalid(&'static str),
+}
+
+/// The planner's own rayon pool, threads named `cairn-planner-{i}`; 0
+/// threads means one per available core. Never the global pool, so plans
+/// never compete with anything else on it and tokio's workers never run
+/// physics.
+pub fn planner_pool(threads: usize) -> Result<rayon::ThreadPool, rayon::ThreadPoolBuildError> {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).thread_name(|i| format!("cairn-planner-{i}")).build()
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// The terrain sample points of a plan input (the grid sampling of h
+/// inside the target volume).
+pub fn input_points(input: &PlanInput) -> Vec<SamplePoint> {
+    sample_points(input.h, input.u, input.corridor, input.params.search.point_stride, input.params.mars.gap_tolerance)
+}
+
+/// Plan one stone: Valid Pose Search, then filter levels 1-5, on `pool`.
+/// Deterministic for a given input and seed, whatever the pool's size.
+/// Returns `Err(Cancelled)` as soon as the token fires (every candidate and
+/// every few physics steps check it), and `Err(Invalid)` for inconsistent
+/// input rather than a panic. `pose_inits` and `mesh_samples` below 1
+/// count as 1.
+pub fn plan(input: &PlanInput, pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<PlanOutput, PlanError> {
+    plan_on(input, &input_points(input), pool, cancel)
+}
+
+/// [`plan`] on sample points the caller already has ([`input_points`]).
+pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<PlanOutput, PlanError> {
+    let total = Instant::now();
+    let p = input.params;
+    let ctx = SearchContext::new(input.h, input.u, input.corridor, input.stone, p)
+        .ok_or(PlanError::Invalid("grids must match h and the stone needs a valid hull"))?;
+    let mut timings = PhaseTimings::default();
+
+    let t = Instant::now();
+    let (inits, samples) = (p.search.pose_inits.max(1), p.search.mesh_samples.max(1));
+    let results = pool.install(|| run_search(&ctx, points, inits, samples, input.seed, cancel))?;
+    let (mut poses, search) = collect_valid(&results, points);
+    for v in &mut poses {
+        v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
+        v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
+    }
+    timings.search_ms = ms(t);
+
+    let mut fc = FilterCounts { input: poses.len() as u32, ..Default::default() };
+    let fp = &p.filter;
+
+    let t = Instant::now();
+    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand_ok, fp.keep_kinematics);
+    fc.after_kinematics = poses.len() as u32;
+    timings.kinematics_ms = ms(t);
+    cancel.check()?;
+
+    let t = Instant::now();
+    let poses = filter::level2_distance(poses, fp.keep_distance);
+    fc.after_distance = poses.len() as u32;
+    timings.distance_ms = ms(t);
+
+    let t = Instant::now();
+    let poses = filter::level3_functionality(poses, input.stone.mass, fp.size_threshold, fp.keep_functionality);
+    fc.after_functionality = poses.len() as u32;
+    timings.functionality_ms = ms(t);
+
+    let t = Instant::now();
+    let poses = filter::level4_mars(poses, fp.keep_mars);
+    fc.after_mars = poses.len() as u32;
+    timings.mars_filter_ms = ms(t);
+    cancel.check()?;
+
+    let t = Instant::now();
+    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.seed, cancel))?;
+    fc.dyn_simulations = scored.simulations;
+    let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(|r| r.success_probability > 0.0).collect();
+    fc.after_dynamics = ranked.len() as u32;
+    ranked.truncate(input.max_results);
+    for (i, r) in ranked.iter_mut().enumerate() {
+        r.rank = i as u32 + 1;
+    }
+    timings.dynamics_ms = ms(t);
+    timings.total_ms = ms(total);
+
+    Ok(PlanOutput {
+        poses: ranked,
+        search,
+        filter: fc,
+        timings,
+        seed: input.seed,
+        params: p.clone(),
+        threads: pool.current_num_threads(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::search::scenario::{self, stand_anywhere};
+    use std::time::Duration;
+
+    fn small() -> scenario::Scenario {
+        let mut s = scenario::benchmark();
+        s.params.search.point_stride = 0.04;
+        s.params.search.pose_inits = 2;
+        s.params.filter.dyn_samples = 4;
+        s
+    }
+
+    /// Everything but the timings and the thread count, bit for bit (Debug
+    /// prints f64 in shortest round-trip form).
+    fn fingerprint(o: &PlanOutput) -> String {
+        format!("{:?}|{:?}|{:?}|{}", o.poses, o.search, o.filter, o.seed)
+    }
+
+    #[test]
+    fn one_and_two_threads_give_the_same_plan() {
+        let s = small();
+        let input = s.input(&stand_anywhere, 10);
+        let a = plan(&input, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
+        let b = plan(&input, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+        assert!(!a.poses.is_empty(), "{:?} {:?}", a.search, a.filter);
+        assert_eq!((a.threads, b.threads), (1, 2));
+        assert_eq!(fingerprint(&a), fingerprint(&b));
+        // Ranks are 1.., scores ascending, and the counts chain down.
+        assert!(a.poses.iter().enumerate().all(|(i, p)| p.rank == i as u32 + 1));
+        assert!(a.poses.windows(2).all(|w| w[0].score <= w[1].score));
+        let f = a.filter;
+        assert_eq!(f.input, a.search.valid);
+        assert!(f.after_kinematics <= f.input && f.after_distance <= f.after_kinematics);
+        assert!(f.after_functionality <= f.after_distance && f.after_mars <= f.after_functionality);
+        assert!(f.after_dynamics <= f.after_mars);
+        assert_eq!(f.dyn_simulations, f.after_mars * 4);
+        // A different seed gives a different search.
+        let mut s2 = small();
+        s2.seed += 1;
+        let c = plan(&s2.input(&stand_anywhere, 10), &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+        assert_ne!(fingerprint(&a), fingerprint(&c));
+    }
+
+    #[test]
+    fn a_cancelled_search_stops_promptly() {
+        let mut s = scenario::benchmark();
+        s.params.search.point_stride = 0.004; // about 4000 points, 12000 candidates
+        let input = s.input(&stand_anywhere, 10);
+        let pool = planner_pool(2).unwrap();
+        let token = CancelToken::new();
+        let t2 = token.clone();
+        let canceller = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(100));
+            t2.cancel();
+        });
+        let start = Instant::now();
+        let r = plan(&input, &pool, &token);
+        canceller.join().unwrap();
+        assert_eq!(r.unwrap_err(), PlanError::Cancelled(Cancelled::Cancelled));
+        // The full search takes tens of seconds; a cancelled one returns
+        // within about one candidate per worker of the 100 ms mark.
+        assert!(start.elapsed() < Duration::from_secs(3), "took {:?}", start.elapsed());
+        // A deadline in the past cancels before any candidate runs.
+        let late = CancelToken::with_deadline(Instant::now());
+        assert_eq!(plan(&input, &pool, &late).unwrap_err(), PlanError::Cancelled(Cancelled::DeadlineExceeded));
+    }
+
+    #[test]
+    fn level_three_puts_heavy_stones_farther_from_the_centre_line() {
+        let mean_offset = |mass: f64| {
+            let mut s = small();
+            s.params.filter.keep_distance = 1.0;
+            s.params.filter.keep_mars = 1.0;
+            s.params.filter.dyn_samples = 0;
+            let k = mass / s.stone.mass;
+            s.stone.mass = mass;
+            s.stone.inertia *= k;
+            let out = plan(&s.input(&stand_anywhere, 1000), &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+            assert!(out.poses.len() > 3);
+            out.poses.iter().map(|p| p.pose.distance_to_centerline).sum::<f64>() / out.poses.len() as f64
+        };
+        let heavy = mean_offset(0.150);
+        let light = mean_offset(0.050);
+        assert!(heavy > light + 0.01, "150 g at {heavy} m, 50 g at {light} m from the centre line");
+    }
+
+    /// Inconsistent input is an error, not an empty plan: a broken stored
+    /// stone must not reach the client as "no valid pose".
+    #[test]
+    fn bad_input_is_an_error() {
+        let s = small();
+        let mut input = s.input(&stand_anywhere, 10);
+        let short = vec![0.0; 3];
+        input.u = &short;
+        assert!(matches!(plan(&input, &planner_pool(1).unwrap(), &CancelToken::new()), Err(PlanError::Invalid(_))));
+        let mut s = small();
+        s.stone.samples.clear();
+        assert!(matches!(plan(&s.input(&stand_anywhere, 10), &planner_pool(1).unwrap(), &CancelToken::new()), Err(PlanError::Invalid(_))));
+    }
+}

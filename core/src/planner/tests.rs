@@ -1,0 +1,147 @@
+//! The deposition plan on a small ledge site: the gap, the stone loop, the
+//! bounds on the work and the errors.
+
+use super::*;
+use crate::search::scenario;
+
+/// A 0.6 x 0.3 m site of 1 cm cells with a 4 cm platform from x = 0.45 m,
+/// the default rover at (0.15, 0.15) facing +x, and the target on the
+/// platform; a sparse search so that a plan takes well under a second.
+fn ledge() -> SiteState {
+    let map = HeightMap::from_fn(60, 30, 0.01, |x, _| if x >= 0.45 { 0.04 } else { 0.0 });
+    let targets = (0..map.len())
+        .filter(|&k| {
+            let (ix, iy) = map.coords(k);
+            let (x, y) = map.cell_center(ix, iy);
+            (0.5..=0.55).contains(&x) && (0.12..=0.18).contains(&y)
+        })
+        .collect();
+    let mut params = Params::default();
+    params.search.point_stride = 0.03;
+    params.search.pose_inits = 2;
+    params.filter.dyn_samples = 2;
+    SiteState {
+        site_id: "site-test".into(),
+        version: 1,
+        map,
+        robot: RobotModel::default(),
+        start: Pose2D { x: 0.15, y: 0.15, yaw: 0.0 },
+        targets,
+        params,
+        stones_mean_volume: None,
+    }
+}
+
+fn candidate(id: &str) -> StoneCandidate {
+    StoneCandidate { id: id.into(), shapes: scenario::stone(scenario::BENCHMARK_SEED, 80) }
+}
+
+fn request(stones: Vec<StoneCandidate>) -> DepositionRequest {
+    DepositionRequest { stones, seed: 7, max_results: 5 }
+}
+
+#[test]
+fn the_gap_of_a_ledge_is_not_empty_and_bounds_the_stones() {
+    let st = ledge();
+    let g = gap(&st).unwrap();
+    assert!(!g.empty && g.selection.gap_volume > 0.0);
+    assert!(g.selection.u.iter().zip(&st.map.heights).all(|(u, h)| u >= h));
+    assert!(st.targets.contains(&g.selection.target_cell));
+    // No stones registered and no parameter: the paper's mean stone.
+    assert_eq!(g.mean_stone_volume, PAPER_MEAN_STONE_VOLUME);
+    let bound = g.selection.gap_volume / (PAPER_MEAN_STONE_VOLUME * st.params.mars.packing_density);
+    assert!((g.stone_lower_bound - bound).abs() < 1e-9 * bound);
+}
+
+#[test]
+fn the_mean_stone_volume_is_the_parameter_then_the_sites_then_the_papers() {
+    let mut st = ledge();
+    assert_eq!(st.mean_stone_volume(), PAPER_MEAN_STONE_VOLUME);
+    st.stones_mean_volume = Some(2e-5);
+    assert_eq!(st.mean_stone_volume(), 2e-5);
+    st.stones_mean_volume = Some(0.0);
+    assert_eq!(st.mean_stone_volume(), PAPER_MEAN_STONE_VOLUME);
+    st.params.mars.mean_stone_volume = Some(3e-5);
+    assert_eq!(st.mean_stone_volume(), 3e-5);
+}
+
+#[test]
+fn a_target_nobody_can_evaluate_is_unplannable() {
+    let mut st = ledge();
+    st.targets = vec![st.map.len() + 5];
+    assert!(matches!(gap(&st), Err(PlannerError::Unplannable(_))));
+}
+
+/// A stone over the payload is skipped, the next one is planned; its
+/// poses lie in the search corridor (not under the start, not on the
+/// target) and each has a navigable stand pose; 1 and 2 threads agree.
+#[test]
+fn plans_the_first_stone_that_has_a_pose_and_skips_heavy_ones() {
+    let st = ledge();
+    let mut heavy = candidate("stone-heavy");
+    heavy.shapes.mass = 1.0;
+    let req = request(vec![heavy, candidate("stone-ok")]);
+    let one = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
+    assert_eq!(one.stone_id.as_deref(), Some("stone-ok"));
+    assert_eq!(one.attempts.len(), 2);
+    assert!(matches!(one.attempts[0].outcome, AttemptOutcome::OverPayload { mass: 1.0, payload } if payload == st.robot.arm.max_payload));
+    let AttemptOutcome::Searched { search, found: true, .. } = one.attempts[1].outcome else { panic!("{:?}", one.attempts[1]) };
+    let plan = one.plan.as_ref().unwrap();
+    assert_eq!(search, plan.search);
+    assert!(!plan.poses.is_empty() && plan.poses.len() <= 5);
+    let corridor = corridor::search_corridor(&one.gap.selection.corridor.mask, &st.map, &st.robot, &st.start, &st.targets);
+    let checker = PoseChecker::new(&st.robot, st.map.cell);
+    for p in &plan.poses {
+        let (ix, iy) = st.map.cell_of(p.pose.position.x, p.pose.position.y).unwrap();
+        assert!(corridor[st.map.index(ix, iy)], "pose {:?} outside the search corridor", p.pose.position);
+        let stand = p.pose.robot_pose.expect("level 1 records the stand pose");
+        assert!(checker.check(&st.map, &stand).navigable);
+    }
+    assert!(one.timings.mars_ms > 0.0 && one.timings.total_ms >= one.timings.mars_ms + one.timings.search_ms);
+    let two = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    assert_eq!(format!("{:?}", plan.poses), format!("{:?}", two.plan.unwrap().poses));
+    assert_eq!(one.attempts, two.attempts);
+}
+
+#[test]
+fn no_stone_with_a_pose_reports_every_attempt() {
+    let st = ledge();
+    let mut heavy = candidate("stone-heavy");
+    heavy.shapes.mass = 0.5;
+    let out = plan_deposition(&st, &request(vec![heavy]), &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
+    assert_eq!(out.stone_id, None);
+    assert!(out.plan.is_none());
+    assert_eq!(out.attempts.len(), 1);
+}
+
+#[test]
+fn too_much_work_is_refused_before_any_search() {
+    let mut st = ledge();
+    st.params.search.point_stride = 0.0002;
+    let e = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
+    assert!(matches!(&e, PlannerError::TooMuchWork(m) if m.contains("point_stride")), "{e}");
+    let mut st = ledge();
+    st.params.search.point_stride = 0.001;
+    st.params.search.pose_inits = 64;
+    st.params.search.mesh_samples = 64;
+    let e = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
+    assert!(matches!(&e, PlannerError::TooMuchWork(m) if m.contains("candidates")), "{e}");
+}
+
+#[test]
+fn a_stone_without_a_hull_is_inconsistent_not_poseless() {
+    let st = ledge();
+    let mut broken = candidate("stone-broken");
+    broken.shapes.samples.clear();
+    let e = plan_deposition(&st, &request(vec![broken]), &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
+    assert!(matches!(&e, PlannerError::Inconsistent(m) if m.contains("stone-broken")), "{e}");
+}
+
+#[test]
+fn a_fired_token_stops_the_plan() {
+    let st = ledge();
+    let token = CancelToken::new();
+    token.cancel();
+    let e = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(1).unwrap(), &token).unwrap_err();
+    assert_eq!(e, PlannerError::Cancelled(Cancelled::Cancelled));
+}

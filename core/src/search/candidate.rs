@@ -1,0 +1,114 @@
+//! The candidate types Valid Pose Search produces and the filters refine:
+//! the stone as simulated, a valid pose, a ranked pose, and the search's
+//! counts (mirroring `proto/cairn/v1/plan.proto`). A leaf module, so that
+//! the search, the filters and the plan all import it and not each other.
+
+use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
+
+use crate::geom::mesh::TriMesh;
+use crate::model::Pose2D;
+
+/// A stone as the planner simulates it.
+#[derive(Debug, Clone)]
+pub struct StoneShapes {
+    /// Mesh samples M_o of psi_obj_shape, body frame, centre of mass at the
+    /// origin; at least one. Each is simulated as its convex hull.
+    pub samples: Vec<TriMesh>,
+    /// kg.
+    pub mass: f64,
+    /// Inertia about the centre of mass, body frame, kg m^2.
+    pub inertia: Matrix3<f64>,
+}
+
+/// A valid pose found by the search, with what the filters add to it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidPose {
+    /// Candidate index `(point * inits + init) * mesh_samples + sample`:
+    /// the final tie-break everywhere.
+    pub index: u32,
+    /// Terrain sample point t (x, y), m.
+    pub sample_point: (f64, f64),
+    /// Index of t among the sample points.
+    pub point_index: u32,
+    /// Pose init index.
+    pub init_index: u32,
+    /// Mesh sample index into `StoneShapes::samples`.
+    pub mesh_sample: u32,
+    /// Settled position of the centre of mass, m.
+    pub position: Vector3<f64>,
+    /// Settled orientation.
+    pub rotation: UnitQuaternion<f64>,
+    /// Least clearance between the hull and u, m.
+    pub mars_clearance: f64,
+    /// Horizontal distance to t*, m (level 2).
+    pub distance_to_target: f64,
+    /// Horizontal distance to the centre line, m (level 3).
+    pub distance_to_centerline: f64,
+    /// Where the robot stands to place it (level 1).
+    pub robot_pose: Option<Pose2D>,
+}
+
+impl ValidPose {
+    /// A settled pose from candidate `index` = (point, init, mesh sample),
+    /// with its sample point, pose and clearance under u; the filter fields
+    /// start empty.
+    pub fn settled(
+        index: u32,
+        (point_index, init_index, mesh_sample): (u32, u32, u32),
+        sample_point: (f64, f64),
+        pose: &Isometry3<f64>,
+        mars_clearance: f64,
+    ) -> Self {
+        Self {
+            index,
+            sample_point,
+            point_index,
+            init_index,
+            mesh_sample,
+            position: pose.translation.vector,
+            rotation: pose.rotation,
+            mars_clearance,
+            distance_to_target: 0.0,
+            distance_to_centerline: 0.0,
+            robot_pose: None,
+        }
+    }
+}
+
+/// A ranked deposition pose (proto `RankedPose`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RankedPose {
+    /// 1 is best.
+    pub rank: u32,
+    /// The pose found by the search and its filter data.
+    pub pose: ValidPose,
+    /// L2 norm of the mean level-5 placement error, m.
+    pub score: f64,
+    /// Share of the level-5 samples that stayed valid.
+    pub success_probability: f64,
+    /// Mean level-5 placement error (settled noisy minus nominal), m.
+    pub mean_error: Vector3<f64>,
+    /// Mean level-5 rotation error, rad.
+    pub mean_rotation_error: f64,
+}
+
+/// Valid Pose Search counts (proto `SearchCounts`). Rejections are
+/// exclusive, checked in the order no contact, off map, fell through,
+/// unsettled, outside corridor, above u; `settled` = valid + outside
+/// corridor + above u (at rest on the terrain).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[allow(missing_docs)]
+pub struct SearchCounts {
+    pub sample_points: u32,
+    pub candidates: u32,
+    pub settled: u32,
+    pub valid: u32,
+    pub rejected_above_mars: u32,
+    pub rejected_outside_corridor: u32,
+    pub rejected_off_map: u32,
+    pub rejected_unsettled: u32,
+    pub rejected_fell_through: u32,
+    pub rejected_no_contact: u32,
+    /// Total physics steps.
+    pub physics_steps: u64,
+}

@@ -1,0 +1,21 @@
+//! Valid Pose Search (paper Algorithm 1, II-B) on a planner-owned rayon
+//! pool with cooperative cancellation.
+//!
+//! - [`vps`]: terrain sample points, psi_pose_init, the shape cast along
+//!   -n_t, forward simulation and the validity checks.
+//! - [`candidate`]: what the search produces and the filters refine (the
+//!   stone as simulated, valid and ranked poses, the counts).
+//! - [`cancel`]: [`CancelToken`] and [`Cancelled`].
+//! - [`scenario`]: the seeded benchmark scenario shared by benches and
+//!   tests.
+//!
+//! The whole plan (search, then the filters of [`crate::filter`]) is
+//! [`crate::planner`]'s.
+
+pub mod cancel;
+pub mod candidate;
+pub mod scenario;
+pub mod vps;
+
+pub use cancel::{CancelToken, Cancelled};
+pub use candidate::{RankedPose, SearchCounts, StoneShapes, ValidPose};

@@ -1,0 +1,499 @@
+//! Valid Pose Search, exactly as the paper's Algorithm 1:
+//!
+//! ```text
+//! for t in grid samples of h inside the target volume (stride c_stride):
+//!   for i in 0..c_pose_inits:
+//!     q ~ psi_pose_init(t)          offset along n_t, random stone
+//!                                   orientation, random turn about n_t
+//!     for j in 0..c_mesh_samples:
+//!       M ~ psi_obj_shape            one of the stone's registered samples
+//!       cast M along -n_t to contact (parry shape cast, not a step loop)
+//!       step up to c_iters steps of c_sim_time, stop once settled
+//!       keep the pose if it is valid (below u, in the corridor, ...)
+//! ```
+//!
+//! Candidates are numbered `(point * c_pose_inits + i) * c_mesh_samples + j`
+//! and run in parallel; results are collected in that order.
+
+use nalgebra::{Isometry3, Matrix3, Point3, Unit, UnitQuaternion, Vector3};
+use rand::Rng;
+use rayon::prelude::*;
+
+use super::cancel::{CancelToken, Cancelled};
+use super::candidate::{SearchCounts, StoneShapes, ValidPose};
+use crate::rng::{rng_for, stream};
+use crate::geom::heightmap::HeightMap;
+use crate::physics::frame::{TerrainPatch, isometry};
+use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, penetration_depth, simulate};
+use crate::params::Params;
+
+/// A resting hull vertex may sit this far below the terrain (bilinear
+/// height map versus the heightfield's triangles, plus solver slop) before
+/// the stone counts as fallen through, m.
+pub const FALL_TOLERANCE: f64 = 0.005;
+
+/// The default `mars.rise_tolerance`: a hull vertex may rise this far
+/// above u before the pose counts as above the MARS bound, m (height-map
+/// interpolation error at 6 mm cells).
+pub const MARS_TOLERANCE: f64 = 0.001;
+
+/// A settled stone may sink this far into the heightfield's surface (the
+/// deepest hull vertex under the heightfield's triangles) before it counts
+/// as fallen through, m: a stone that tipped through the surface within one
+/// step and got stuck inside it must not pass as a resting pose.
+pub const PENETRATION_TOLERANCE: f64 = 0.001;
+
+/// The terrain patch around a sample point spans this many stone radii
+/// each way, plus the initial offset: room to tip and roll a little, small
+/// enough to stay cheap. A stone that rolls off it is rejected as fallen
+/// through (it did not come to rest near its sample point).
+pub const PATCH_RADII: f64 = 3.0;
+
+/// Everything a candidate needs, shared read-only by the workers.
+pub struct SearchContext<'a> {
+    /// The structure.
+    pub h: &'a HeightMap,
+    /// The restricted MARS u as a height map on h's grid.
+    pub u: HeightMap,
+    /// The corridor mask on h's grid.
+    pub corridor: &'a [bool],
+    /// One simulation body per mesh sample.
+    pub stones: Vec<StoneBody>,
+    /// Engine settings.
+    pub settings: SimSettings,
+    /// Initial offset along the normal, m.
+    pub init_offset: f64,
+    /// How far a valid pose may rise above u, m (`mars.rise_tolerance`).
+    pub rise_tolerance: f64,
+}
+
+impl<'a> SearchContext<'a> {
+    /// Build the context: the hull of every mesh sample, and u as a map.
+    /// `None` when a mesh sample has no valid hull or the grids disagree.
+    pub fn new(h: &'a HeightMap, u: &[f64], corridor: &'a [bool], stone: &StoneShapes, params: &Params) -> Option<Self> {
+        if u.len() != h.len() || corridor.len() != h.len() || stone.samples.is_empty() {
+            return None;
+        }
+        let stones =
+            stone.samples.iter().map(|m| StoneBody::from_mesh(m, stone.mass, stone.inertia)).collect::<Option<Vec<_>>>()?;
+        let mut umap = h.clone();
+        umap.heights.copy_from_slice(u);
+        Some(Self {
+            h,
+            u: umap,
+            corridor,
+            stones,
+            settings: SimSettings::from(&params.search),
+            init_offset: params.search.init_offset,
+            rise_tolerance: params.mars.rise_tolerance,
+        })
+    }
+
+    /// The terrain patch for a stone near `(x, y)`.
+    pub fn patch(&self, x: f64, y: f64, stone: &StoneBody) -> Option<TerrainPatch> {
+        TerrainPatch::around(self.h, x, y, PATCH_RADII * stone.radius + self.init_offset)
+    }
+
+    /// Classify a simulated stone: the rejection reasons in a fixed order
+    /// (off map, fell through, unsettled, outside corridor, above u).
+    /// `penetration` is the stone's depth inside the patch surface, m.
+    pub fn classify(&self, stone: &StoneBody, pose: &Isometry3<f64>, end: SimEnd, penetration: f64) -> Outcome {
+        let c = pose.translation.vector;
+        if end == SimEnd::Stopped {
+            return Outcome::Stopped;
+        }
+        let Some((ix, iy)) = self.h.cell_of(c.x, c.y) else { return Outcome::OffMap };
+        if end == SimEnd::LeftPatch || c.z < self.h.sample(c.x, c.y) {
+            return Outcome::FellThrough;
+        }
+        let mut lowest_gap = f64::INFINITY;
+        let mut clearance = f64::INFINITY;
+        for v in stone.world_vertices(pose) {
+            lowest_gap = lowest_gap.min(v.z - self.h.sample(v.x, v.y));
+            clearance = clearance.min(self.u.sample(v.x, v.y) - v.z);
+        }
+        if lowest_gap < -FALL_TOLERANCE || penetration > PENETRATION_TOLERANCE {
+            return Outcome::FellThrough;
+        }
+        if end == SimEnd::Unsettled {
+            return Outcome::Unsettled;
+        }
+        if !self.corridor[self.h.index(ix, iy)] {
+            return Outcome::OutsideCorridor;
+        }
+        if clearance < -self.rise_tolerance {
+            return Outcome::AboveMars;
+        }
+        Outcome::Valid { pose: *pose, clearance }
+    }
+
+    /// Cast `stone` from `start` along `dir` (at most `max_cast` m) to
+    /// contact, back it off by `lift` m against `dir`, and simulate it to
+    /// rest on the patch around `(px, py)`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn settle(
+        &self,
+        stone: &StoneBody,
+        start: &Isometry3<f64>,
+        dir: &Unit<Vector3<f64>>,
+        max_cast: f64,
+        lift: f64,
+        (px, py): (f64, f64),
+        cancel: &CancelToken,
+    ) -> Settle {
+        let Some(patch) = self.patch(px, py, stone) else { return Settle { outcome: Outcome::OffMap, pose: None, steps: 0 } };
+        let Some(mut contact) = cast_to_contact(stone, start, dir, max_cast, &patch) else {
+            return Settle { outcome: Outcome::NoContact, pose: None, steps: 0 };
+        };
+        contact.translation.vector -= dir.into_inner() * lift;
+        let r = simulate(stone, &contact, &patch, &self.settings, &|| cancel.is_cancelled());
+        let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, &patch) };
+        Settle { outcome: self.classify(stone, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
+    }
+}
+
+/// Result of [`SearchContext::settle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settle {
+    /// How it ended.
+    pub outcome: Outcome,
+    /// The final pose, when the stone found contact.
+    pub pose: Option<Isometry3<f64>>,
+    /// Physics steps.
+    pub steps: u32,
+}
+
+/// How one candidate ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Outcome {
+    /// At rest, on the map, in the corridor, under u.
+    Valid {
+        /// The settled pose.
+        pose: Isometry3<f64>,
+        /// Least clearance between the hull and u, m (>= -rise_tolerance).
+        clearance: f64,
+    },
+    /// Some hull vertex above u.
+    AboveMars,
+    /// The centre of mass's cell is outside the corridor.
+    OutsideCorridor,
+    /// The centre of mass left the height map.
+    OffMap,
+    /// Still moving after c_iters steps.
+    Unsettled,
+    /// Below the terrain, or rolled off its patch.
+    FellThrough,
+    /// The shape cast never touched the terrain.
+    NoContact,
+    /// The cancel token fired.
+    Stopped,
+}
+
+/// A terrain sample point t of the grid sampling inside the target volume.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplePoint {
+    /// t, m (z from the bilinear height map).
+    pub t: Point3<f64>,
+    /// Unit surface normal n_t.
+    pub normal: Unit<Vector3<f64>>,
+}
+
+/// Grid sampling of h inside the target volume: points every `stride` m in
+/// x and y from the map's lower edge (offset by half a stride), kept where
+/// the cell is in the corridor and u exceeds h there by more than
+/// `gap_tolerance` m. Row-major (y outer, x inner), so the order is fixed.
+/// Grids of another size than h give no points.
+pub fn sample_points(h: &HeightMap, u: &[f64], corridor: &[bool], stride: f64, gap_tolerance: f64) -> Vec<SamplePoint> {
+    let (x0, y0, x1, y1) = h.bounds();
+    if stride.is_nan() || stride <= 0.0 || h.is_empty() || u.len() != h.len() || corridor.len() != h.len() {
+        return Vec::new();
+    }
+    let nx = ((x1 - x0) / stride).floor() as usize;
+    let ny = ((y1 - y0) / stride).floor() as usize;
+    let mut out = Vec::new();
+    for j in 0..ny {
+        for i in 0..nx {
+            let x = x0 + (i as f64 + 0.5) * stride;
+            let y = y0 + (j as f64 + 0.5) * stride;
+            let Some((ix, iy)) = h.cell_of(x, y) else { continue };
+            let k = h.index(ix, iy);
+            if !corridor[k] || u[k] - h.heights[k] <= gap_tolerance {
+                continue;
+            }
+            let n = h.normal(ix, iy);
+            out.push(SamplePoint {
+                t: Point3::new(x, y, h.sample(x, y)),
+                normal: Unit::new_normalize(Vector3::new(n[0], n[1], n[2])),
+            });
+        }
+    }
+    out
+}
+
+/// A uniformly random rotation (Shoemake's method).
+pub fn random_rotation(rng: &mut impl Rng) -> UnitQuaternion<f64> {
+    let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
+    let tau = std::f64::consts::TAU;
+    let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
+    let q = nalgebra::Quaternion::new(b * (tau * u3).cos(), a * (tau * u2).sin(), a * (tau * u2).cos(), b * (tau * u3).sin());
+    UnitQuaternion::from_quaternion(q)
+}
+
+/// psi_pose_init(t) for (point, init): a random stone orientation, then a
+/// random turn about n_t. The position is set per mesh sample (see
+/// [`initial_pose`]), since the offset must clear that sample's hull.
+pub fn pose_init_rotation(seed: u64, point: u32, init: u32, normal: &Unit<Vector3<f64>>) -> UnitQuaternion<f64> {
+    let mut rng = rng_for(seed, stream::POSE_INIT, &[point as u64, init as u64]);
+    let base = random_rotation(&mut rng);
+    let turn: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+    UnitQuaternion::from_axis_angle(normal, turn) * base
+}
+
+/// The initial pose: the centre of mass at t + n_t (radius + init_offset),
+/// so that no rotation of the hull starts inside the terrain at t, and the
+/// shape cast then moves it back along -n_t into contact.
+pub fn initial_pose(p: &SamplePoint, rotation: UnitQuaternion<f64>, radius: f64, init_offset: f64) -> Isometry3<f64> {
+    isometry(p.t.coords + p.normal.into_inner() * (radius + init_offset), rotation)
+}
+
+/// The outcome of one candidate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CandidateResult {
+    /// Terrain sample point index.
+    pub point: u32,
+    /// Pose init index i.
+    pub init: u32,
+    /// Mesh sample index drawn (into `StoneShapes::samples`).
+    pub mesh_sample: u32,
+    /// How it ended.
+    pub outcome: Outcome,
+    /// Physics steps.
+    pub steps: u32,
+}
+
+/// Run one candidate: (point, init, j) with its own seeds.
+pub fn run_candidate(
+    ctx: &SearchContext,
+    points: &[SamplePoint],
+    seed: u64,
+    (point, init, j): (u32, u32, u32),
+    cancel: &CancelToken,
+) -> Result<CandidateResult, Cancelled> {
+    cancel.check()?;
+    let p = &points[point as usize];
+    let rotation = pose_init_rotation(seed, point, init, &p.normal);
+    let mut rng = rng_for(seed, stream::MESH_SAMPLE, &[point as u64, init as u64, j as u64]);
+    let mesh_sample = rng.random_range(0..ctx.stones.len()) as u32;
+    let stone = &ctx.stones[mesh_sample as usize];
+    let start = initial_pose(p, rotation, stone.radius, ctx.init_offset);
+    let max_cast = 3.0 * stone.radius + ctx.init_offset;
+    let Settle { outcome, steps, .. } = ctx.settle(stone, &start, &-p.normal, max_cast, 0.0, (p.t.x, p.t.y), cancel);
+    if outcome == Outcome::Stopped {
+        cancel.check()?;
+    }
+    Ok(CandidateResult { point, init, mesh_sample, outcome, steps })
+}
+
+/// Run every candidate on the current rayon pool (call inside
+/// `pool.install`), in candidate order. Stops with `Err` once the token
+/// fires.
+pub fn run_search(
+    ctx: &SearchContext,
+    points: &[SamplePoint],
+    inits: u32,
+    mesh_samples: u32,
+    seed: u64,
+    cancel: &CancelToken,
+) -> Result<Vec<CandidateResult>, Cancelled> {
+    let per_point = inits as usize * mesh_samples as usize;
+    let n = points.len() * per_point;
+    let results: Result<Vec<_>, Cancelled> = (0..n)
+        .into_par_iter()
+        .with_max_len(1)
+        .map(|k| {
+            let point = (k / per_point) as u32;
+            let rest = k % per_point;
+            let init = (rest / mesh_samples as usize) as u32;
+            let j = (rest % mesh_samples as usize) as u32;
+            run_candidate(ctx, points, seed, (point, init, j), cancel)
+        })
+        .collect();
+    let results = results?;
+    cancel.check()?;
+    Ok(results)
+}
+
+/// Tally the candidates and turn the valid ones into [`ValidPose`]s, in
+/// candidate order.
+pub fn collect_valid(results: &[CandidateResult], points: &[SamplePoint]) -> (Vec<ValidPose>, SearchCounts) {
+    let mut counts = SearchCounts { sample_points: points.len() as u32, candidates: results.len() as u32, ..Default::default() };
+    let mut valid = Vec::new();
+    for (k, r) in results.iter().enumerate() {
+        counts.physics_steps += r.steps as u64;
+        match r.outcome {
+            Outcome::Valid { pose, clearance } => {
+                let p = points[r.point as usize].t;
+                valid.push(ValidPose::settled(k as u32, (r.point, r.init, r.mesh_sample), (p.x, p.y), &pose, clearance));
+            }
+            Outcome::AboveMars => counts.rejected_above_mars += 1,
+            Outcome::OutsideCorridor => counts.rejected_outside_corridor += 1,
+            Outcome::OffMap => counts.rejected_off_map += 1,
+            Outcome::Unsettled => counts.rejected_unsettled += 1,
+            Outcome::FellThrough => counts.rejected_fell_through += 1,
+            Outcome::NoContact => counts.rejected_no_contact += 1,
+            Outcome::Stopped => {}
+        }
+    }
+    counts.valid = valid.len() as u32;
+    counts.settled = counts.valid + counts.rejected_above_mars + counts.rejected_outside_corridor;
+    (valid, counts)
+}
+
+/// Inertia of a body about its centre of mass, from a mesh at unit density
+/// scaled to `mass` kg: a helper for callers holding only a mesh.
+pub fn inertia_for_mass(mesh: &crate::geom::mesh::TriMesh, mass: f64) -> Matrix3<f64> {
+    let mp = mesh.mass_properties(1.0);
+    if mp.mass > 0.0 { mp.inertia * (mass / mp.mass) } else { Matrix3::zeros() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::physics::sim::simulate;
+    use crate::search::scenario::{self, open_ground};
+
+    fn ctx_of(s: &scenario::Scenario) -> SearchContext<'_> {
+        SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap()
+    }
+
+    fn search(s: &scenario::Scenario) -> (Vec<ValidPose>, SearchCounts) {
+        let ctx = ctx_of(s);
+        let p = &s.params;
+        let pts = sample_points(&s.h, &s.u, &s.corridor, p.search.point_stride, p.mars.gap_tolerance);
+        let r = run_search(&ctx, &pts, p.search.pose_inits, p.search.mesh_samples, s.seed, &CancelToken::new()).unwrap();
+        collect_valid(&r, &pts)
+    }
+
+    #[test]
+    fn sample_points_follow_the_grid_and_the_gap() {
+        let h = HeightMap::flat(40, 40, 0.005, 0.0);
+        let mut s = open_ground(h, 0.05);
+        // No gap on the left half.
+        for k in 0..s.h.len() {
+            let (ix, _) = s.h.coords(k);
+            if ix < 20 {
+                s.u[k] = s.h.heights[k];
+            }
+        }
+        let pts = sample_points(&s.h, &s.u, &s.corridor, 0.02, 0.002);
+        // 0.2 m / 0.02 = 10 per row, half of them in the gap, 10 rows.
+        assert_eq!(pts.len(), 50);
+        assert!(pts.iter().all(|p| p.t.x > 0.0975 && p.normal.z > 0.999_999));
+    }
+
+    /// Flat ground: every valid pose rests on z = 0 (lowest vertex within
+    /// 1 mm), and one more second of simulation at 60 Hz moves it < 1 mm.
+    #[test]
+    fn flat_ground_poses_rest_on_the_ground() {
+        let h = HeightMap::flat(48, 48, 0.005, 0.0);
+        let mut s = open_ground(h, 0.05);
+        s.params.search.point_stride = 0.05;
+        let (valid, counts) = search(&s);
+        assert_eq!(counts.candidates, 16 * 3);
+        assert!(valid.len() as u32 >= counts.candidates * 3 / 4, "{counts:?}");
+        let ctx = ctx_of(&s);
+        let stone = &ctx.stones[0];
+        let mut fine = ctx.settings.clone();
+        fine.search.sim_time_step = 1.0 / 60.0;
+        fine.search.sim_iters = 60;
+        fine.search.settle_linear_speed = -1.0; // never count as calm: run the whole second
+        for (k, v) in valid.iter().enumerate() {
+            let pose = isometry(v.position, v.rotation);
+            let low = stone.lowest_z(&pose);
+            assert!(low.abs() < 1e-3, "pose {} rests with its lowest vertex at {low}", v.index);
+            // The second of further simulation on every third pose keeps
+            // the test fast.
+            if k % 3 != 0 {
+                continue;
+            }
+            let patch = ctx.patch(v.position.x, v.position.y, stone).unwrap();
+            let r = simulate(stone, &pose, &patch, &fine, &|| false);
+            let moved = (r.pose.translation.vector - v.position).norm();
+            assert!(moved < 1e-3, "pose {} moved {moved} m in 1 s", v.index);
+        }
+    }
+
+    /// No valid pose rises above u or leaves the corridor, on the bumpy
+    /// benchmark terrain with a sparse stride.
+    #[test]
+    fn valid_poses_stay_under_u_and_in_the_corridor() {
+        let mut s = scenario::benchmark();
+        s.params.search.point_stride = 0.04;
+        s.params.search.pose_inits = 2;
+        let (valid, counts) = search(&s);
+        assert!(counts.valid > 0 && counts.rejected_above_mars > 0, "{counts:?}");
+        let sum = counts.valid
+            + counts.rejected_above_mars
+            + counts.rejected_outside_corridor
+            + counts.rejected_off_map
+            + counts.rejected_unsettled
+            + counts.rejected_fell_through
+            + counts.rejected_no_contact;
+        assert_eq!(sum, counts.candidates);
+        let ctx = ctx_of(&s);
+        for v in &valid {
+            let pose = isometry(v.position, v.rotation);
+            for w in ctx.stones[0].world_vertices(&pose) {
+                assert!(w.z <= ctx.u.sample(w.x, w.y) + MARS_TOLERANCE, "pose {} above u", v.index);
+            }
+            let (ix, iy) = s.h.cell_of(v.position.x, v.position.y).unwrap();
+            assert!(s.corridor[s.h.index(ix, iy)]);
+            assert!(v.mars_clearance >= -MARS_TOLERANCE);
+        }
+    }
+
+    /// `mars.rise_tolerance` moves the bound exactly: with u a few
+    /// millimetres over flat ground (thinner than the stone), no pose is
+    /// valid at the default, and with the tolerance raised past the
+    /// stone's height every settled pose is, each rising above u by no
+    /// more than the tolerance.
+    #[test]
+    fn rise_tolerance_lets_a_stone_fill_a_thin_gap() {
+        let h = HeightMap::flat(48, 48, 0.005, 0.0);
+        let mut s = open_ground(h, 0.004);
+        s.params.search.point_stride = 0.05;
+        let (valid, counts) = search(&s);
+        assert!(valid.is_empty() && counts.rejected_above_mars > 0, "{counts:?}");
+        s.params.mars.rise_tolerance = 0.05;
+        let (valid, counts) = search(&s);
+        assert_eq!(valid.len() as u32, counts.settled, "{counts:?}");
+        assert!(!valid.is_empty());
+        for v in &valid {
+            assert!(v.mars_clearance >= -0.05 && v.mars_clearance < 0.0, "{}", v.mars_clearance);
+        }
+    }
+
+    /// A stone started over a conical pit (2 cm deep, 5 cm radius) off its
+    /// centre settles into it.
+    #[test]
+    fn a_stone_over_a_pit_settles_into_it() {
+        let (cx, cy) = (0.1, 0.1);
+        let h = HeightMap::from_fn(40, 40, 0.005, |x, y| {
+            let r = (x - cx).hypot(y - cy);
+            if r < 0.05 { -0.02 * (1.0 - r / 0.05) } else { 0.0 }
+        });
+        let s = open_ground(h, 0.05);
+        let ctx = ctx_of(&s);
+        let stone = &ctx.stones[0];
+        let n = Unit::new_normalize(Vector3::z());
+        for init in 0..3 {
+            let t = SamplePoint { t: Point3::new(cx + 0.02, cy + 0.01, 0.0), normal: n };
+            let start = initial_pose(&t, pose_init_rotation(9, 0, init, &n), stone.radius, ctx.init_offset);
+            let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (t.t.x, t.t.y), &CancelToken::new());
+            let Outcome::Valid { pose, .. } = r.outcome else { panic!("{:?}", r.outcome) };
+            let c = pose.translation.vector;
+            assert!((c.x - cx).hypot(c.y - cy) < 0.015, "rests at {c:?}, off the pit's centre");
+            assert!(stone.lowest_z(&pose) < -0.01, "not down in the pit: {c:?}");
+        }
+    }
+}

@@ -1,0 +1,124 @@
+//! The real stone meshes (`data/stones/`, 32 of the 132 in
+//! `shared/data/stones`), scaled to metres and laid at rest on the ground.
+//!
+//! Scale rule: the meshes are in arbitrary units; the longest edge of
+//! their sorted bounding boxes averages 18.0 units over the 132 stones
+//! (`shared/data/stones/README.md`). The paper's stones average 3.628 cm
+//! long (III-A), so [`DATASET_UNIT_M`] maps 18.0 units to 3.628 cm: one
+//! global factor, so that the set keeps its spread of sizes (2 to 7 cm
+//! long) around the paper's mean length. (After [`rest`], the longest
+//! principal extent of the 132 averages 3.7 cm.) [`load_scaled`] instead fixes one
+//! stone's length. The meshes are flatter than the paper's pebbles (height
+//! about 0.4 of the length instead of 0.85); the scale keeps their shape.
+//!
+//! Resting orientation: the principal axis with the smallest extent is
+//! vertical, the longest one along x, the centre of mass above the origin
+//! and the lowest vertex on z = 0. A flat stone lies on its broad side,
+//! which is where it comes to rest when dropped.
+
+use super::StoneError;
+use crate::geom::{TriMesh, mesh_io};
+use crate::model::PAPER_MEAN_STONE_EXTENTS;
+use nalgebra::{Matrix3, Rotation3, Vector3};
+use std::path::Path;
+
+/// Metres per dataset unit: 3.628 cm over the mean longest bounding-box
+/// edge, 18.0 units.
+pub const DATASET_UNIT_M: f64 = PAPER_MEAN_STONE_EXTENTS[0] / 18.0;
+
+/// Reads an OBJ or PLY mesh file (by extension; OBJ otherwise).
+pub fn read_mesh(path: &Path) -> Result<TriMesh, StoneError> {
+    let data = std::fs::read(path).map_err(|e| StoneError::File(format!("{}: {e}", path.display())))?;
+    let is_ply = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("ply"));
+    let mesh = if is_ply { mesh_io::read_ply_mesh(&data) } else { mesh_io::read_obj(&data) };
+    mesh.map_err(|e| StoneError::File(format!("{}: {e}", path.display())))
+}
+
+/// A closed mesh turned so that its principal axes are x (longest), y and
+/// z (shortest), then moved so that its centre of mass is above the origin
+/// and its lowest point on z = 0.
+pub fn rest(mesh: &TriMesh) -> Result<TriMesh, StoneError> {
+    mesh.validate_closed()?;
+    let props = mesh.mass_properties(1.0);
+    let eig = props.inertia.symmetric_eigen();
+    // Extent along each inertia axis; sort longest first.
+    let extent = |axis: &Vector3<f64>| {
+        let (lo, hi) = mesh.vertices.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+            let t = p.coords.dot(axis);
+            (lo.min(t), hi.max(t))
+        });
+        hi - lo
+    };
+    let mut axes: Vec<Vector3<f64>> = (0..3).map(|k| eig.eigenvectors.column(k).normalize()).collect();
+    axes.sort_by(|a, b| extent(b).total_cmp(&extent(a)));
+    let z = axes[0].cross(&axes[1]);
+    let rows = Matrix3::from_rows(&[axes[0].transpose(), axes[1].transpose(), z.transpose()]);
+    let rot = Rotation3::from_matrix_unchecked(rows);
+    let com = props.center_of_mass;
+    let turned: Vec<_> = mesh.vertices.iter().map(|p| nalgebra::Point3::from(rot * (p - com))).collect();
+    let zmin = turned.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+    let offset = Vector3::new(0.0, 0.0, -zmin);
+    Ok(TriMesh { vertices: turned.into_iter().map(|p| p + offset).collect(), triangles: mesh.triangles.clone() })
+}
+
+/// A mesh file scaled by `unit_m` metres per file unit and laid at rest
+/// (see [`rest`]). Use [`DATASET_UNIT_M`] for the shipped stones.
+pub fn load_rested(path: &Path, unit_m: f64) -> Result<TriMesh, StoneError> {
+    rest(&read_mesh(path)?.scaled(unit_m))
+}
+
+/// A mesh file at rest, scaled so that its longest principal extent is
+/// `longest_axis_m` metres.
+pub fn load_scaled(path: &Path, longest_axis_m: f64) -> Result<TriMesh, StoneError> {
+    let rested = rest(&read_mesh(path)?)?;
+    let length = rested.extents().x;
+    if length <= 0.0 {
+        return Err(StoneError::File(format!("{}: the mesh has no extent", path.display())));
+    }
+    Ok(rested.scaled(longest_axis_m / length))
+}
+
+/// The stone files (`*.obj`, `*.ply`) of a folder, sorted by name.
+pub fn list(dir: &Path) -> Result<Vec<std::path::PathBuf>, StoneError> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .map_err(|e| StoneError::File(format!("{}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj") || e.eq_ignore_ascii_case("ply")))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// The folder of the shipped stones, `data/stones` in the workspace.
+pub fn shipped_dir() -> std::path::PathBuf {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../data/stones")).to_path_buf()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_stones_load_at_rest_and_scale() {
+        let files = list(&shipped_dir()).unwrap();
+        assert_eq!(files.len(), 32);
+        for f in files.iter().take(4) {
+            let m = load_rested(f, DATASET_UNIT_M).unwrap();
+            m.validate_closed().unwrap();
+            let e = m.extents();
+            assert!(m.aabb().0.z.abs() < 1e-12);
+            assert!(e.z <= e.y + 1e-9 && e.y <= e.x * 1.2, "{e:?}");
+            assert!(e.x > 0.015 && e.x < 0.08, "{e:?}");
+            let c = m.mass_properties(1.0).center_of_mass;
+            assert!(c.x.abs() < 1e-9 && c.y.abs() < 1e-9);
+            let s = load_scaled(f, 0.05).unwrap();
+            assert!((s.extents().x - 0.05).abs() < 1e-9);
+            // Full-mesh registration: one closed sample within the budget.
+            let model = super::super::from_mesh(&m, 2300.0, 250).unwrap();
+            assert!(!model.hull_fallback, "{:?}", model.notes);
+            assert!(model.samples[0].triangles.len() <= 250);
+            let v = m.signed_volume();
+            assert!((model.samples[0].signed_volume() - v).abs() < 0.05 * v);
+        }
+    }
+}

@@ -1,0 +1,70 @@
+//! What the planning RPCs read from the store, resolved into the core's
+//! domain types: a site at a structure version ([`SiteState`]) and the
+//! candidate stones of a plan. Stored data validated when it was written,
+//! so a stored value that no longer validates is an internal error.
+
+use super::request::SiteView;
+use super::{params, validate};
+use crate::error::ServiceError;
+use crate::store::Store;
+use cairn_core::geom::TriMesh;
+use cairn_core::model::Pose2D;
+use cairn_core::planner::{SiteState, StoneCandidate};
+use cairn_core::search::StoneShapes;
+use cairn_proto::v1 as pb;
+use nalgebra::Matrix3;
+
+/// The site of `view` at its structure version (default the latest), with
+/// the view's overrides over the site's parameters.
+pub async fn load(store: &Store, view: &SiteView) -> Result<SiteState, ServiceError> {
+    let site = store.get_site(&view.site_id).await?;
+    let structure = store.get_structure(&view.site_id, view.version).await?;
+    let stones_mean_volume = store.mean_stone_volume(&view.site_id).await?;
+    let map = validate::height_map("structure.height_map", structure.height_map.as_ref().unwrap_or(&pb::HeightMap::default()))
+        .map_err(|e| ServiceError::stored("structure", e))?;
+    let (_, robot) = validate::robot("robot", site.robot.as_ref()).map_err(|e| ServiceError::stored("robot", e))?;
+    let start = Pose2D::from(site.start.as_ref().unwrap_or(&pb::Pose2D::default()));
+    let targets = validate::target_cells("target", site.target.as_ref(), &map).map_err(|e| ServiceError::stored("target", e))?;
+    let base = params::site_params(&site);
+    let params = match &view.overrides {
+        Some(o) => params::apply_overrides(&base, o),
+        None => base,
+    };
+    Ok(SiteState { site_id: site.id, version: structure.version, map, robot, start, targets, params, stones_mean_volume })
+}
+
+/// The stored stones `ids` of the site as plan candidates, in order: each
+/// must belong to the site and not be placed yet.
+pub async fn stone_candidates(store: &Store, st: &SiteState, ids: &[String]) -> Result<Vec<StoneCandidate>, ServiceError> {
+    let mut out = Vec::with_capacity(ids.len());
+    for (i, id) in ids.iter().enumerate() {
+        let s = store.get_stone(id).await?;
+        if s.site_id != st.site_id {
+            return Err(ServiceError::NotFound(format!("stone '{id}' in site '{}' (stone_ids[{i}])", st.site_id)));
+        }
+        if s.placed {
+            return Err(ServiceError::FailedPrecondition(format!("stone '{id}' (stone_ids[{i}]) is already placed")));
+        }
+        out.push(StoneCandidate { id: s.id.clone(), shapes: stone_shapes(&s)? });
+    }
+    Ok(out)
+}
+
+/// A stored stone as the planner simulates it.
+fn stone_shapes(stone: &pb::Stone) -> Result<StoneShapes, ServiceError> {
+    let samples: Vec<TriMesh> = stone.samples.iter().map(|m| TriMesh::from_flat(&m.vertices, &m.triangles)).filter(|m| !m.triangles.is_empty()).collect();
+    if samples.is_empty() || stone.inertia.len() != 9 {
+        return Err(ServiceError::Internal(format!("stored stone '{}' has no mesh samples or no inertia", stone.id)));
+    }
+    Ok(StoneShapes { samples, mass: stone.mass, inertia: Matrix3::from_row_slice(&stone.inertia) })
+}
+
+/// FAILED_PRECONDITION unless the site is at `expected` (when given).
+pub fn expect_version(st: &SiteState, expected: Option<u64>) -> Result<(), ServiceError> {
+    match expected {
+        Some(e) if e != st.version => {
+            Err(ServiceError::FailedPrecondition(format!("structure version {e} is stale: the latest version is {}", st.version)))
+        }
+        _ => Ok(()),
+    }
+}
