@@ -1,6 +1,5 @@
 """Support for the tests: the real ``cairn-server`` binary on a free port
-with a temporary database, a small test site, and the skip rule for RPCs
-that are not built yet.
+with a temporary database, and a small test site.
 
 The binary is ``$CAIRN_SERVER_BIN`` or ``<repo>/target/debug/cairn-server``
 (``cargo build --workspace --bins`` builds it). Set ``CAIRN_TEST_SERVER_LOG``
@@ -15,16 +14,12 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
 
 import cairn
 import numpy as np
 import pytest
-from cairn import errors
 
-T = TypeVar("T")
 
 REPO = Path(__file__).resolve().parents[2]
 LISTENING = "cairn-server listening"
@@ -124,12 +119,3 @@ def stone_scale(path: Path, longest: float = 0.036) -> float:
     """The scale that makes the mesh's longest extent ``longest`` metres."""
     v, _ = cairn.convert.load_obj(path)
     return longest / float(np.max(v.max(axis=0) - v.min(axis=0)))
-
-
-def call_or_skip(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
-    """Calls ``fn``; skips the test only if the server answers
-    UNIMPLEMENTED (RPCs that are still being built)."""
-    try:
-        return fn(*args, **kwargs)
-    except errors.Unimplemented as e:
-        pytest.skip(f"the server answers UNIMPLEMENTED for {e.method}: {e.message}")

@@ -1,7 +1,5 @@
 """Every RPC at least once through :class:`cairn.Client`, against the real
-server. GetMarsGap, CheckNavigability, PlanDeposition, GetPlan and
-RegisterStone from a scan skip only while the server answers UNIMPLEMENTED
-for them."""
+server. Every RPC exists, so none may answer UNIMPLEMENTED."""
 
 from __future__ import annotations
 
@@ -17,7 +15,6 @@ from support import (
     NX,
     NY,
     TARGET,
-    call_or_skip,
     ledge_terrain,
     near_polygon,
     stone_mesh_path,
@@ -184,7 +181,7 @@ def test_register_stone_from_a_partial_scan(client, make_site) -> None:
     s = np.sqrt(1.0 - z * z)
     pts = np.stack([r * s * np.cos(phi) + 0.2, r * s * np.sin(phi) + 0.2, r * z + r], axis=1)
     scan = convert.stone_scan(pts, (0, 0, 1), 0.0, sensor_origin=(0.2, 0.2, 0.5), noise_sigma=0.0005)
-    stone = call_or_skip(client.register_stone, site.id, scan=scan, seed=11, mesh_samples=2)
+    stone = client.register_stone(site.id, scan=scan, seed=11, mesh_samples=2)
     assert stone.source == pb.STONE_SOURCE_SCAN
     sphere = 4.0 / 3.0 * math.pi * r**3
     # Between the seen cap alone and the cylinder under it.
@@ -249,7 +246,7 @@ def test_report_and_list_placements(client, make_site) -> None:
 
 def test_get_mars_gap(client, make_site) -> None:
     site = make_site("mars")
-    gap = call_or_skip(client.get_mars_gap, site.id)
+    gap = client.get_mars_gap(site.id)
     assert gap.site_id == site.id and gap.structure_version == 1
     h = ledge_terrain()
     u = convert.height_map_to_array(gap.mars)
@@ -269,7 +266,7 @@ def test_get_mars_gap(client, make_site) -> None:
     assert gap.slope == pytest.approx(math.tan(math.radians(20)), rel=1e-9)
     assert gap.stone_lower_bound == pytest.approx(gap.gap_volume / (gap.mean_stone_volume * gap.packing_density), rel=1e-9)
     # Overrides reach the computation.
-    dense = call_or_skip(client.get_mars_gap, site.id, overrides={"mars.packing_density": 0.3})
+    dense = client.get_mars_gap(site.id, overrides={"mars.packing_density": 0.3})
     assert dense.packing_density == pytest.approx(0.3)
     ratio = gap.packing_density / 0.3
     assert dense.stone_lower_bound == pytest.approx(ratio * gap.stone_lower_bound, rel=1e-6)
@@ -277,12 +274,12 @@ def test_get_mars_gap(client, make_site) -> None:
 
 def test_check_navigability(client, make_site) -> None:
     blocked = make_site("nav-ledge")
-    nav = call_or_skip(client.check_navigability, blocked.id)
+    nav = client.check_navigability(blocked.id)
     assert nav.site_id == blocked.id and not nav.reachable and nav.reason
     assert nav.highest_step > 0.02
 
     flat = make_site("nav-flat", np.zeros((NY, NX)))
-    ok = call_or_skip(client.check_navigability, flat.id, from_pose=(0.15, 0.24, 0.0))
+    ok = client.check_navigability(flat.id, from_pose=(0.15, 0.24, 0.0))
     assert ok.reachable and len(ok.path.poses) >= 2
     end = ok.path.poses[-1]
     assert near_polygon(end.x, end.y, TARGET)
@@ -301,9 +298,7 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
     site = make_site("plan")
     path = stone_mesh_path()
     stone = client.register_stone(site.id, mesh_file=path, scale=stone_scale(path), seed=1)
-    plan = call_or_skip(
-        client.plan_deposition, site.id, [stone.id], overrides=FAST, seed=5, max_results=5, expected_structure_version=1
-    )
+    plan = client.plan_deposition(site.id, [stone.id], overrides=FAST, seed=5, max_results=5, expected_structure_version=1)
     assert plan.id and plan.site_id == site.id and plan.structure_version == 1 and plan.seed == 5
     assert plan.stone_id == stone.id
     assert 1 <= len(plan.poses) <= 5
@@ -325,5 +320,5 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
 
 def test_get_plan_of_an_unknown_id_is_not_found(client) -> None:
     with pytest.raises(errors.NotFound) as exc:
-        call_or_skip(client.get_plan, "no-such-plan")
+        client.get_plan("no-such-plan")
     assert exc.value.method == "GetPlan" and "no-such-plan" in exc.value.message

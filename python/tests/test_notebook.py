@@ -1,6 +1,5 @@
 """python/notebooks/plan_a_ramp.ipynb runs top to bottom against the real
-server with no cell failing; it skips only while the server answers
-UNIMPLEMENTED for an RPC the notebook needs."""
+server with no cell failing."""
 
 from __future__ import annotations
 
@@ -8,9 +7,7 @@ import json
 import sys
 
 import nbformat
-import pytest
 from nbclient import NotebookClient
-from nbclient.exceptions import CellExecutionError
 from support import REPO
 
 NOTEBOOK = REPO / "python" / "notebooks" / "plan_a_ramp.ipynb"
@@ -42,12 +39,7 @@ def test_the_notebook_runs_without_a_failing_cell(server, tmp_path, monkeypatch)
         timeout=600,
         resources={"metadata": {"path": str(NOTEBOOK.parent)}},
     )
-    try:
-        runner.execute()
-    except CellExecutionError as e:
-        if e.ename == "Unimplemented":
-            pytest.skip(f"the server answers UNIMPLEMENTED for an RPC the notebook needs: {e.evalue}")
-        raise
+    runner.execute()
 
     outputs = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]

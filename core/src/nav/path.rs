@@ -297,7 +297,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     // With wheels of a radius, everything below runs on the wheel surface.
     let surface;
     let h = if robot.wheel_radius > 0.0 {
-        surface = super::wheel_surface(h, robot.wheel_radius);
+        surface = super::wheel::wheel_surface(h, robot.wheel_radius);
         &surface
     } else {
         h

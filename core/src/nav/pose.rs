@@ -300,6 +300,6 @@ impl PoseChecker {
 /// Whether `robot` can stand at `pose` on `h`; see the module docs. For
 /// many checks with one robot, build a [`PoseChecker`] once.
 pub fn pose_check(h: &HeightMap, robot: &RobotModel, pose: Pose2D) -> PoseCheck {
-    let w = super::wheel_surface(h, robot.wheel_radius);
+    let w = super::wheel::wheel_surface(h, robot.wheel_radius);
     PoseChecker::new(robot, h.cell).check(&w, &pose)
 }

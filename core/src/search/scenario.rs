@@ -195,25 +195,3 @@ pub fn stone(seed: u64, vertices: usize) -> StoneShapes {
     let inertia = mp.inertia * (STONE_MASS / mp.mass);
     StoneShapes { samples: vec![mesh], mass: STONE_MASS, inertia }
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::search::vps::sample_points;
-
-    #[test]
-    fn benchmark_matches_its_description() {
-        let s = benchmark();
-        assert_eq!((s.h.nx, s.h.ny), (GRID, GRID));
-        let m = &s.stone.samples[0];
-        m.validate_closed().unwrap();
-        let e = m.extents();
-        assert!((e.x - 0.036).abs() < 0.004 && (e.y - 0.028).abs() < 0.004 && (e.z - 0.031).abs() < 0.004, "{e:?}");
-        assert!((70..=80).contains(&m.vertices.len()), "{} hull vertices", m.vertices.len());
-        assert!(m.mass_properties(1.0).center_of_mass.coords.norm() < 1e-9);
-        // MARS: above h, and h where there is no gap.
-        assert!(s.u.iter().zip(&s.h.heights).all(|(u, h)| u >= h));
-        let pts = sample_points(&s.h, &s.u, &s.corridor, s.params.search.point_stride, s.params.mars.gap_tolerance);
-        assert!((380..=500).contains(&pts.len()), "{} sample points", pts.len());
-    }
-}

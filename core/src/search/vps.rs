@@ -496,4 +496,21 @@ mod tests {
             assert!(stone.lowest_z(&pose) < -0.01, "not down in the pit: {c:?}");
         }
     }
+
+    /// The benchmark scenario is what its module docs say.
+    #[test]
+    fn benchmark_matches_its_description() {
+        let s = scenario::benchmark();
+        assert_eq!((s.h.nx, s.h.ny), (scenario::GRID, scenario::GRID));
+        let m = &s.stone.samples[0];
+        m.validate_closed().unwrap();
+        let e = m.extents();
+        assert!((e.x - 0.036).abs() < 0.004 && (e.y - 0.028).abs() < 0.004 && (e.z - 0.031).abs() < 0.004, "{e:?}");
+        assert!((70..=80).contains(&m.vertices.len()), "{} hull vertices", m.vertices.len());
+        assert!(m.mass_properties(1.0).center_of_mass.coords.norm() < 1e-9);
+        // MARS: above h, and h where there is no gap.
+        assert!(s.u.iter().zip(&s.h.heights).all(|(u, h)| u >= h));
+        let pts = sample_points(&s.h, &s.u, &s.corridor, s.params.search.point_stride, s.params.mars.gap_tolerance);
+        assert!((380..=500).contains(&pts.len()), "{} sample points", pts.len());
+    }
 }

@@ -2,7 +2,10 @@
 //! surface distances, and the scan-reconstruct-compare loop of the quality
 //! command (`server/examples/stone_quality.rs`) and the tests.
 
-use super::{StoneError, StoneModel, extrude, from_scan, reconstruct, scanner};
+use super::error::StoneError;
+use super::model::StoneModel;
+use super::pipeline::from_scan;
+use super::{extrude, reconstruct, scanner};
 use crate::geom::TriMesh;
 use nalgebra::Point3;
 use parry3d_f64::query::PointQuery;

@@ -16,7 +16,7 @@
 //! and the lowest vertex on z = 0. A flat stone lies on its broad side,
 //! which is where it comes to rest when dropped.
 
-use super::StoneError;
+use super::error::StoneError;
 use crate::geom::{TriMesh, mesh_io};
 use crate::model::PAPER_MEAN_STONE_EXTENTS;
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -114,7 +114,7 @@ mod tests {
             let s = load_scaled(f, 0.05).unwrap();
             assert!((s.extents().x - 0.05).abs() < 1e-9);
             // Full-mesh registration: one closed sample within the budget.
-            let model = super::super::from_mesh(&m, 2300.0, 250).unwrap();
+            let model = super::super::pipeline::from_mesh(&m, 2300.0, 250).unwrap();
             assert!(!model.hull_fallback, "{:?}", model.notes);
             assert!(model.samples[0].triangles.len() <= 250);
             let v = m.signed_volume();

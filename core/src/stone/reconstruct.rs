@@ -16,7 +16,7 @@
 //! Kuhn subdivision of the grid, which, unlike table-driven marching cubes,
 //! has no ambiguous cases and always yields a closed, oriented manifold.
 
-use super::CollisionKind;
+use super::model::CollisionKind;
 use crate::geom::TriMesh;
 use nalgebra::{Point3, Vector3};
 use std::collections::HashMap;

@@ -10,7 +10,7 @@
 //! per pixel at 1.5 m), which gives 20 to 90 points on the paper's 2 to
 //! 7 cm stones.
 
-use super::Scan;
+use super::model::Scan;
 use crate::geom::TriMesh;
 use nalgebra::{Point3, Vector3};
 use parry3d_f64::query::{Ray, RayCast};

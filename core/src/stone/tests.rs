@@ -2,7 +2,9 @@
 //! the shipped real stones.
 
 use super::*;
+use crate::geom::TriMesh;
 use crate::model::DEFAULT_DENSITY;
+use nalgebra::{Point3, Rotation3, Vector3};
 
 fn scan_of(mesh: &TriMesh, azimuth: f64, seed: u64) -> Scan {
     let (lo, hi) = mesh.aabb();
