@@ -298,18 +298,16 @@ macro_rules! define_params {
 
         /// The schema as data, in table order.
         pub fn schema() -> Vec<ParamSpec> {
-            let mut out = Vec::new();
-            $($(
-                out.push(ParamSpec {
+            vec![$($(
+                ParamSpec {
                     group: stringify!($group),
                     name: stringify!($name),
                     unit: $unit,
                     default: <$ty as ParamValue>::wire($default).map(<$ty as ParamValue>::number),
                     bounds: Bounds::$kind($($b),*),
                     doc: concat!($($doc, "\n"),*).trim_ascii(),
-                });
-            )*)*
-            out
+                },
+            )*)*]
         }
     };
 }

@@ -12,7 +12,7 @@ use crate::geom::HeightMap;
 /// then sees rounded edges a little higher than they are) the clearance.
 /// A radius of 0 (or less, or NaN) returns `h` unchanged.
 pub fn wheel_surface(h: &HeightMap, radius: f64) -> HeightMap {
-    if !(radius > 0.0) || h.is_empty() {
+    if radius.is_nan() || radius <= 0.0 || h.is_empty() {
         return h.clone();
     }
     let n = (radius / h.cell).floor() as i64;
