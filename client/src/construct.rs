@@ -45,31 +45,36 @@ pub struct Deposition {
 }
 
 /// What the construction loop needs of a robot (real or simulated).
+///
+/// The methods are async, so that the loop can run on a tokio runtime: an
+/// implementor does its slow work (sensors, motion, physics) without
+/// blocking a runtime worker, e.g. on [`tokio::task::spawn_blocking`].
+/// Implementors write `async fn`; the futures must be `Send`.
 pub trait Robot {
     /// The stones the robot can see in its quarry now.
-    fn scan_quarry(&mut self) -> Result<Vec<QuarryStone>>;
+    fn scan_quarry(&mut self) -> impl Future<Output = Result<Vec<QuarryStone>>> + Send;
     /// Asks for more stones; empty when there are none.
-    fn more_stones(&mut self) -> Result<Vec<QuarryStone>>;
+    fn more_stones(&mut self) -> impl Future<Output = Result<Vec<QuarryStone>>> + Send;
     /// A fresh height map of the structure, on the site's grid.
-    fn scan_structure(&mut self) -> Result<pb::HeightMap>;
+    fn scan_structure(&mut self) -> impl Future<Output = Result<pb::HeightMap>> + Send;
     /// Picks up the stone with this handle.
-    fn pick(&mut self, handle: &str) -> Result<Pickup>;
+    fn pick(&mut self, handle: &str) -> impl Future<Output = Result<Pickup>> + Send;
     /// Places the held stone at `pose`: the pose of the registered
     /// stone's body frame (origin at its `center_of_mass` in the frame it
     /// was scanned or meshed in).
-    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition>;
+    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> impl Future<Output = Result<Deposition>> + Send;
     /// Drives along the path; true when the robot arrived over the target.
-    fn drive(&mut self, path: &pb::Path) -> Result<bool>;
+    fn drive(&mut self, path: &pb::Path) -> impl Future<Output = Result<bool>> + Send;
     /// The server acknowledged a report: a robot that keeps state saves it
     /// here.
-    fn reported(&mut self, _report: &pb::PlacementReport) -> Result<()> {
-        Ok(())
+    fn reported(&mut self, _report: &pb::PlacementReport) -> impl Future<Output = Result<()>> + Send {
+        async { Ok(()) }
     }
     /// Called once when a run starts, with what the server holds of the
     /// site, so that a restarted robot can catch up with reports it made
     /// before it stopped.
-    fn resume(&mut self, _placements: &[pb::PlacementReport], _stones: &[pb::Stone]) -> Result<()> {
-        Ok(())
+    fn resume(&mut self, _placements: &[pb::PlacementReport], _stones: &[pb::Stone]) -> impl Future<Output = Result<()>> + Send {
+        async { Ok(()) }
     }
 }
 
@@ -191,16 +196,14 @@ pub struct Report {
 
 /// Every placement report of a site, in order.
 pub async fn placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::PlacementReport>> {
-    let mut out = Vec::new();
-    let mut token = String::new();
-    loop {
-        let r = c.list_placements(pb::ListPlacementsRequest { site_id: site.into(), page_size: 1000, page_token: token }).await?.into_inner();
-        out.extend(r.placements);
-        if r.next_page_token.is_empty() {
-            return Ok(out);
+    crate::all_pages(|page_token| {
+        let (mut c, req) = (c.clone(), pb::ListPlacementsRequest { site_id: site.into(), page_size: 1000, page_token });
+        async move {
+            let r = c.list_placements(req).await?.into_inner();
+            Ok((r.placements, r.next_page_token))
         }
-        token = r.next_page_token;
-    }
+    })
+    .await
 }
 
 async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone], stones: Vec<QuarryStone>, seed: u64) -> Result<usize> {
@@ -225,15 +228,15 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
 
 /// Asks the robot for more stones and registers them; tells `observe`
 /// how many came.
-async fn ask_for_more(
+async fn ask_for_more<R: Robot>(
     c: &mut PlannerClient<Channel>,
     site: &str,
-    robot: &mut dyn Robot,
+    robot: &mut R,
     known: &[pb::Stone],
     seed: u64,
     observe: &mut (dyn FnMut(Event) + Send),
 ) -> Result<usize> {
-    let more = robot.more_stones()?;
+    let more = robot.more_stones().await?;
     let n = register(c, site, known, more, seed).await?;
     observe(Event::MoreStones(n));
     Ok(n)
@@ -241,21 +244,21 @@ async fn ask_for_more(
 
 /// Runs Algorithm 2 on `site` with `robot` until the goal is reached or a
 /// budget or the quarry runs out. Resumes where an earlier run stopped.
-pub async fn build(c: &mut PlannerClient<Channel>, site: &str, robot: &mut dyn Robot, budget: &Budget, seed: u64) -> Result<Report> {
+pub async fn build<R: Robot>(c: &mut PlannerClient<Channel>, site: &str, robot: &mut R, budget: &Budget, seed: u64) -> Result<Report> {
     build_observed(c, site, robot, budget, seed, &mut |_| {}).await
 }
 
 /// [`build`], telling `observe` what happens.
-pub async fn build_observed(
+pub async fn build_observed<R: Robot>(
     c: &mut PlannerClient<Channel>,
     site: &str,
-    robot: &mut dyn Robot,
+    robot: &mut R,
     budget: &Budget,
     seed: u64,
     observe: &mut (dyn FnMut(Event) + Send),
 ) -> Result<Report> {
     let t0 = Instant::now();
-    robot.resume(&placements(c, site).await?, &crate::list_stones(c, site, false).await?)?;
+    robot.resume(&placements(c, site).await?, &crate::list_stones(c, site, false).await?).await?;
     let mut steps = Vec::new();
     let mut initial_stone_lower_bound = None;
     let mut fruitless = 0u32;
@@ -273,7 +276,7 @@ pub async fn build_observed(
         observe(Event::Gap { gap: &gap, nav: &nav });
         wall.gap_nav = lap();
         if nav.reachable {
-            let arrived = robot.drive(nav.path.as_ref().context("a reachable answer without a path")?)?;
+            let arrived = robot.drive(nav.path.as_ref().context("a reachable answer without a path")?).await?;
             break if arrived { Stop::GoalReached } else { Stop::DriveFailed };
         }
         if gap.empty {
@@ -288,7 +291,7 @@ pub async fn build_observed(
         }
         // The quarry as the robot sees it now (new stones registered).
         let known = crate::list_stones(c, site, false).await?;
-        let view = robot.scan_quarry()?;
+        let view = robot.scan_quarry().await?;
         let in_view: HashSet<String> = view.iter().map(|s| s.handle.clone()).collect();
         let registered = register(c, site, &known, view, seed).await?;
         wall.register = lap();
@@ -348,11 +351,11 @@ pub async fn build_observed(
         fruitless = 0;
         let intended = best.pose.context("a ranked pose without a pose")?;
         let stone = stones.iter().find(|s| s.id == plan.stone_id).context("the plan's stone is not in the site")?;
-        let (outcome, observed, structure) = match robot.pick(&stone.name)? {
+        let (outcome, observed, structure) = match robot.pick(&stone.name).await? {
             Pickup::Failed => (pb::PlacementOutcome::FailedPickup, None, None),
             Pickup::Picked => {
-                let d = robot.place(stone, &intended)?;
-                (d.outcome, d.observed, Some(robot.scan_structure()?))
+                let d = robot.place(stone, &intended).await?;
+                (d.outcome, d.observed, Some(robot.scan_structure().await?))
             }
         };
         wall.robot = lap();
@@ -370,7 +373,7 @@ pub async fn build_observed(
             })
             .await?
             .into_inner();
-        robot.reported(&r)?;
+        robot.reported(&r).await?;
         wall.report = lap();
         let log = StepLog {
             step: r.sequence,

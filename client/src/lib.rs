@@ -2,16 +2,14 @@
 //! reading the files a robot team has at hand (numpy height maps, mesh
 //! files).
 //!
-//! Without the `sim` feature this crate holds no physics and no SQL: only
-//! gRPC and file formats.
+//! This crate holds no physics and no SQL: only gRPC and file formats. The
+//! simulated robot (and `cairn-sim demo`) is the `cairn-sim` crate.
 
 #![warn(missing_docs)]
 
 pub mod construct;
 pub mod files;
 pub mod render;
-#[cfg(feature = "sim")]
-pub mod sim;
 
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
@@ -32,18 +30,65 @@ pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Channel>> {
     Ok(PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES))
 }
 
-/// Every stone of a site, following the pages (meshes left out); with
-/// `unplaced_only`, only the stones not yet placed.
-pub async fn list_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced_only: bool) -> anyhow::Result<Vec<pb::Stone>> {
+/// Every item of a paged List RPC: calls `page` with a page token (empty
+/// for the first page) for a future that fetches that page and returns its
+/// items and the next page token, and follows the tokens until one is
+/// empty.
+///
+/// The futures own what they use (a clone of the client is cheap: it
+/// shares the connection), so that the whole stays `Send`.
+///
+/// ```no_run
+/// # async fn f(c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>) -> anyhow::Result<()> {
+/// use cairn_proto::v1 as pb;
+/// let sites = cairn_client::all_pages(|page_token| {
+///     let mut c = c.clone();
+///     async move {
+///         let r = c.list_sites(pb::ListSitesRequest { page_size: 1000, page_token }).await?.into_inner();
+///         Ok((r.sites, r.next_page_token))
+///     }
+/// })
+/// .await?;
+/// # Ok(()) }
+/// ```
+pub async fn all_pages<T, F, Fut>(mut page: F) -> anyhow::Result<Vec<T>>
+where
+    F: FnMut(String) -> Fut,
+    Fut: Future<Output = anyhow::Result<(Vec<T>, String)>>,
+{
     let mut out = Vec::new();
     let mut token = String::new();
     loop {
-        let req = pb::ListStonesRequest { site_id: site.to_string(), page_size: 1000, page_token: token, unplaced_only, include_meshes: false };
-        let r = c.list_stones(req).await?.into_inner();
-        out.extend(r.stones);
-        if r.next_page_token.is_empty() {
+        let (items, next) = page(token).await?;
+        out.extend(items);
+        if next.is_empty() {
             return Ok(out);
         }
-        token = r.next_page_token;
+        token = next;
     }
+}
+
+/// Every site on the server, following the pages (`page_size` a page).
+pub async fn list_sites(c: &mut PlannerClient<Channel>, page_size: u32) -> anyhow::Result<Vec<pb::Site>> {
+    all_pages(|page_token| {
+        let (mut c, req) = (c.clone(), pb::ListSitesRequest { page_size, page_token });
+        async move {
+            let r = c.list_sites(req).await?.into_inner();
+            Ok((r.sites, r.next_page_token))
+        }
+    })
+    .await
+}
+
+/// Every stone of a site, following the pages (meshes left out); with
+/// `unplaced_only`, only the stones not yet placed.
+pub async fn list_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced_only: bool) -> anyhow::Result<Vec<pb::Stone>> {
+    all_pages(|page_token| {
+        let (mut c, req) = (c.clone(), pb::ListStonesRequest { site_id: site.to_string(), page_size: 1000, page_token, unplaced_only, include_meshes: false });
+        async move {
+            let r = c.list_stones(req).await?.into_inner();
+            Ok((r.stones, r.next_page_token))
+        }
+    })
+    .await
 }

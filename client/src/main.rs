@@ -6,14 +6,15 @@ use cairn_proto::v1 as pb;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
-#[cfg(feature = "sim")]
-mod sim_cli;
-
 #[derive(Parser)]
-#[command(name = "cairn", version, about = "Client of the Cairn ramp-building planner")]
+#[command(
+    name = "cairn",
+    version,
+    about = "Client of the Cairn ramp-building planner",
+    after_help = "The simulated robot (demo, experiments, virtual stone scans) is the cairn-sim binary: cairn-sim demo."
+)]
 struct Cli {
-    /// Server address (default http://127.0.0.1:50051; `demo` and
-    /// `experiments` start an embedded server when it is not given).
+    /// Server address (default http://127.0.0.1:50051).
     #[arg(long, global = true, env = "CAIRN_SERVER")]
     server: Option<String>,
     /// Print responses as JSON, for scripts.
@@ -25,13 +26,6 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// The main job: a simulated robot builds a ramp (experiment 1 by
-    /// default) with an embedded server on cairn.db, and writes a report.
-    #[cfg(feature = "sim")]
-    Demo(sim_cli::DemoArgs),
-    /// Runs the paper's five experiment kinds and writes docs/EXPERIMENTS.md.
-    #[cfg(feature = "sim")]
-    Experiments(sim_cli::ExperimentsArgs),
     /// Sites: create, list, show, delete.
     #[command(subcommand)]
     Site(SiteCmd),
@@ -162,7 +156,8 @@ enum StoneCmd {
         /// Mesh file, .obj or .ply.
         #[arg(long, required_unless_present = "scan", conflicts_with = "scan")]
         mesh: Option<PathBuf>,
-        /// A partial scan: a PLY point cloud in metres.
+        /// A partial scan: a PLY point cloud in metres (`cairn-sim scan`
+        /// makes one from a mesh).
         #[arg(long)]
         scan: Option<PathBuf>,
         /// Ground plane of the scan, nx,ny,nz,offset (n . p = offset).
@@ -183,30 +178,6 @@ enum StoneCmd {
         /// Stone name.
         #[arg(long, default_value = "")]
         name: String,
-    },
-    /// A virtual scan of a mesh (the paper's overhead camera, 1.5 m away,
-    /// 30 deg from the vertical) to a PLY point cloud (feature `sim`).
-    #[cfg(feature = "sim")]
-    Scan {
-        /// Mesh file, .obj or .ply.
-        #[arg(long)]
-        mesh: PathBuf,
-        /// Scale the mesh so its longest principal extent is this many
-        /// metres (default the paper's mean stone, 0.03628).
-        #[arg(long, default_value_t = 0.03628)]
-        length: f64,
-        /// Range noise sigma, metres.
-        #[arg(long, default_value_t = 0.001)]
-        noise: f64,
-        /// Camera azimuth, degrees from +x.
-        #[arg(long, default_value_t = 0.0)]
-        azimuth: f64,
-        /// Noise seed.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Output PLY file.
-        #[arg(long)]
-        out: PathBuf,
     },
     /// Morphology distribution over a site's stones (paper Fig. 5).
     Stats {
@@ -289,26 +260,6 @@ fn show_stone(s: &pb::Stone) {
     );
 }
 
-/// `cairn stone scan`: a virtual scan of a mesh at rest on the ground.
-#[cfg(feature = "sim")]
-fn virtual_scan(mesh: &std::path::Path, length: f64, noise: f64, azimuth_deg: f64, seed: u64, out: &std::path::Path, json: bool) -> anyhow::Result<()> {
-    use cairn_core::stone::{real, scanner};
-    let m = real::load_scaled(mesh, length).map_err(|e| anyhow::anyhow!("{e}"))?;
-    let ext = m.extents();
-    let target = nalgebra::Point3::new(0.0, 0.0, ext.z * 0.5);
-    let camera = scanner::Camera::paper(target, azimuth_deg.to_radians());
-    let scan = scanner::scan(&m, &camera, noise, seed);
-    std::fs::write(out, cairn_core::geom::mesh_io::write_ply_points(&scan.points)).with_context(|| format!("writing {}", out.display()))?;
-    let o = camera.position;
-    if json {
-        print_json(&serde_json::json!({ "points": scan.points.len(), "out": out, "sensor_origin": [o.x, o.y, o.z], "extents": [ext.x, ext.y, ext.z] }))?;
-    } else {
-        println!("{} points from a {:.1} x {:.1} x {:.1} mm stone -> {}", scan.points.len(), ext.x * 1e3, ext.y * 1e3, ext.z * 1e3, out.display());
-        println!("register it with: cairn stone add SITE --scan {} --sensor {},{},{}", out.display(), o.x, o.y, o.z);
-    }
-    Ok(())
-}
-
 /// min, p10, median, p90, max.
 fn stats(v: &[f64]) -> [f64; 5] {
     if v.is_empty() {
@@ -369,20 +320,7 @@ fn status_error(e: tonic::Status) -> anyhow::Error {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    #[cfg(feature = "sim")]
-    if let Command::Stone(StoneCmd::Scan { mesh, length, noise, azimuth, seed, out }) = &cli.command {
-        return virtual_scan(mesh, *length, *noise, *azimuth, *seed, out, cli.json);
-    }
-    #[cfg(feature = "sim")]
-    match cli.command {
-        Command::Demo(a) => return sim_cli::demo(cli.server, a).await,
-        Command::Experiments(a) => {
-            let line = std::iter::once("cairn".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ");
-            return sim_cli::experiments(cli.server, a, line).await;
-        }
-        _ => {}
-    }
-    let server = cli.server.clone().unwrap_or_else(|| cairn_client::DEFAULT_SERVER.to_string());
+    let server = cli.server.unwrap_or_else(|| cairn_client::DEFAULT_SERVER.to_string());
     let mut c = cairn_client::connect(&server).await?;
     match cli.command {
         Command::Site(SiteCmd::Create(a)) => {
@@ -398,16 +336,7 @@ async fn main() -> anyhow::Result<()> {
             if cli.json { print_json(&s)? } else { show_site(&s) }
         }
         Command::Site(SiteCmd::List { page_size }) => {
-            let mut token = String::new();
-            let mut all = Vec::new();
-            loop {
-                let r = c.list_sites(pb::ListSitesRequest { page_size, page_token: token }).await.map_err(status_error)?.into_inner();
-                all.extend(r.sites);
-                if r.next_page_token.is_empty() {
-                    break;
-                }
-                token = r.next_page_token;
-            }
+            let all = cairn_client::list_sites(&mut c, page_size).await.map_err(status_or_other)?;
             if cli.json {
                 print_json(&all)?
             } else {
@@ -464,10 +393,6 @@ async fn main() -> anyhow::Result<()> {
             let s = c.register_stone(req).await.map_err(status_error)?.into_inner();
             if cli.json { print_json(&s)? } else { show_stone(&s) }
         }
-        #[cfg(feature = "sim")]
-        Command::Stone(StoneCmd::Scan { .. }) => unreachable!("handled before connecting"),
-        #[cfg(feature = "sim")]
-        Command::Demo(_) | Command::Experiments(_) => unreachable!("handled before connecting"),
         Command::Stone(StoneCmd::Stats { site, png }) => {
             let all = cairn_client::list_stones(&mut c, &site, false).await.map_err(status_or_other)?;
             let morph: Vec<pb::Morphology> = all.iter().filter_map(|s| s.morphology).collect();

@@ -1,14 +1,24 @@
 //! The `cairn` client binary drives every foundation RPC against the real
-//! server.
+//! server; a virtual scan by the `cairn-sim` binary registers as a stone.
 
 use cairn_proto::v1 as pb;
 use cairn_tests::{binary, TestServer};
 use std::process::Command;
 
+/// Runs the workspace binary `bin` with `--server` and `--json`, and parses
+/// what it printed.
+fn run_json(bin: &str, server: &TestServer, args: &[&str]) -> serde_json::Value {
+    let out = Command::new(binary(bin)).args(["--server", &server.url, "--json"]).args(args).output().unwrap_or_else(|e| panic!("run {bin}: {e}"));
+    assert!(out.status.success(), "{bin} {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("{bin} {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+}
+
 fn cairn(server: &TestServer, args: &[&str]) -> serde_json::Value {
-    let out = Command::new(binary("cairn")).args(["--server", &server.url, "--json"]).args(args).output().expect("run cairn");
-    assert!(out.status.success(), "cairn {args:?} failed: {}", String::from_utf8_lossy(&out.stderr));
-    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| panic!("cairn {args:?} printed no JSON ({e}): {}", String::from_utf8_lossy(&out.stdout)))
+    run_json("cairn", server, args)
+}
+
+fn cairn_sim(server: &TestServer, args: &[&str]) -> serde_json::Value {
+    run_json("cairn-sim", server, args)
 }
 
 fn cairn_fails(server: &TestServer, args: &[&str]) -> String {
@@ -76,7 +86,7 @@ async fn a_virtual_scan_registers_as_a_stone() {
     let site = c.create_site(cairn_tests::small_site_request("scan", 8)).await.unwrap().into_inner();
     let ply = dir.path().join("scan.ply");
     let mesh = cairn_tests::data_dir().join("stones/stone_003.obj");
-    let scan = cairn(&server, &["stone", "scan", "--mesh", mesh.to_str().unwrap(), "--out", ply.to_str().unwrap(), "--seed", "3"]);
+    let scan = cairn_sim(&server, &["scan", "--mesh", mesh.to_str().unwrap(), "--out", ply.to_str().unwrap(), "--seed", "3"]);
     let n = scan["points"].as_u64().unwrap();
     assert!((10..100).contains(&n), "the paper's camera sees fewer than 100 points, got {n}");
     let o = scan["sensor_origin"].as_array().unwrap();

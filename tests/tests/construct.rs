@@ -2,8 +2,8 @@
 //! with an exact robot: it places box stones exactly where asked, and its
 //! rescan is the true height map with the boxes drawn in. The simulated
 //! world with physics and noise, and building all the way to the goal, are
-//! the `sim` robot's job; this checks the loop's steps, its reports, its
-//! budget and resuming.
+//! the job of `cairn-sim`'s robot; this checks the loop's steps, its
+//! reports, its budget and resuming.
 
 use cairn_client::construct::{build, Budget, Deposition, Pickup, QuarryStone, Robot, Stop};
 use cairn_proto::v1 as pb;
@@ -77,7 +77,7 @@ impl ExactRobot {
 }
 
 impl Robot for ExactRobot {
-    fn scan_quarry(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+    async fn scan_quarry(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
         let (hx, hy, hz) = self.half;
         Ok(self
             .quarry
@@ -85,26 +85,26 @@ impl Robot for ExactRobot {
             .map(|h| QuarryStone { handle: h.clone(), shape: pb::register_stone_request::Shape::Mesh(box_mesh(hx, hy, hz)) })
             .collect())
     }
-    fn more_stones(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+    async fn more_stones(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
         Ok(Vec::new())
     }
-    fn scan_structure(&mut self) -> anyhow::Result<pb::HeightMap> {
+    async fn scan_structure(&mut self) -> anyhow::Result<pb::HeightMap> {
         Ok(self.world.clone())
     }
-    fn pick(&mut self, handle: &str) -> anyhow::Result<Pickup> {
+    async fn pick(&mut self, handle: &str) -> anyhow::Result<Pickup> {
         if std::mem::take(&mut self.fail_first_pickup) {
             return Ok(Pickup::Failed);
         }
         self.held = Some(handle.to_string());
         Ok(Pickup::Picked)
     }
-    fn place(&mut self, _stone: &pb::Stone, pose: &pb::Pose) -> anyhow::Result<Deposition> {
+    async fn place(&mut self, _stone: &pb::Stone, pose: &pb::Pose) -> anyhow::Result<Deposition> {
         let handle = self.held.take().expect("place without a stone in the gripper");
         self.draw(pose);
         self.placed.push((handle, *pose));
         Ok(Deposition { observed: Some(*pose), outcome: pb::PlacementOutcome::Placed })
     }
-    fn drive(&mut self, path: &pb::Path) -> anyhow::Result<bool> {
+    async fn drive(&mut self, path: &pb::Path) -> anyhow::Result<bool> {
         self.drove = !path.poses.is_empty();
         Ok(self.drove)
     }

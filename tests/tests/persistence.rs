@@ -155,17 +155,16 @@ async fn list_sites_pages_through_everything_once() {
     for i in 0..7 {
         ids.push(c.create_site(small_site_request(&format!("s{i}"), 4)).await.unwrap().into_inner().id);
     }
-    let mut seen = Vec::new();
-    let mut token = String::new();
-    loop {
-        let r = c.list_sites(pb::ListSitesRequest { page_size: 3, page_token: token }).await.unwrap().into_inner();
-        assert!(r.sites.len() <= 3);
-        seen.extend(r.sites.into_iter().map(|s| s.id));
-        if r.next_page_token.is_empty() {
-            break;
+    let seen: Vec<String> = cairn_client::all_pages(|page_token| {
+        let mut c = c.clone();
+        async move {
+            let r = c.list_sites(pb::ListSitesRequest { page_size: 3, page_token }).await.unwrap().into_inner();
+            assert!(r.sites.len() <= 3);
+            Ok((r.sites.into_iter().map(|s| s.id).collect(), r.next_page_token))
         }
-        token = r.next_page_token;
-    }
+    })
+    .await
+    .unwrap();
     assert_eq!(seen, ids);
     c.delete_site(pb::DeleteSiteRequest { site_id: ids[2].clone() }).await.unwrap();
     let e = c.get_site(pb::GetSiteRequest { site_id: ids[2].clone() }).await.unwrap_err();

@@ -1,7 +1,7 @@
-//! The simulated robot end to end: the real server binary, the real `cairn`
-//! client binary running `cairn demo` on a small scenario (a 0.6 x 0.3 m
-//! map, a 4 cm platform), to the goal; killed and restarted; and the client
-//! crate without its `sim` feature holds no physics and no SQL.
+//! The simulated robot end to end: the real server binary, the real
+//! `cairn-sim` binary running `cairn-sim demo` on a small scenario (a 0.6 x
+//! 0.3 m map, a 4 cm platform), to the goal; killed and restarted; and the
+//! client crate holds no physics and no SQL (the sim crate does).
 
 use cairn_proto::v1 as pb;
 use cairn_tests::{binary, TestServer};
@@ -12,7 +12,7 @@ use std::time::{Duration, Instant};
 const SMALL: &[&str] = &["demo", "--small", "0.04", "--stone-scale", "0.7", "--no-step-pictures", "--max-steps", "80", "--seed", "3"];
 
 fn demo(server: &TestServer, out: &Path, site: &str) -> Command {
-    let mut c = Command::new(binary("cairn"));
+    let mut c = Command::new(binary("cairn-sim"));
     c.args(["--server", &server.url]).args(SMALL).args(["--site-name", site, "--out"]).arg(out);
     c
 }
@@ -35,8 +35,8 @@ async fn small_scenario_reaches_the_goal_and_the_server_holds_the_clients_log() 
     let server = TestServer::start();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
-    let run = demo(&server, &out, "small").output().expect("run cairn demo");
-    assert!(run.status.success(), "cairn demo failed: {}\n{}", String::from_utf8_lossy(&run.stderr), String::from_utf8_lossy(&run.stdout));
+    let run = demo(&server, &out, "small").output().expect("run cairn-sim demo");
+    assert!(run.status.success(), "cairn-sim demo failed: {}\n{}", String::from_utf8_lossy(&run.stderr), String::from_utf8_lossy(&run.stdout));
     let o = outcome(&out);
     assert_eq!(o["goal_reached"], true, "{}", String::from_utf8_lossy(&run.stdout));
     assert_eq!(o["stop"], "GoalReached");
@@ -97,14 +97,14 @@ async fn a_killed_client_resumes_the_same_site() {
     let server = TestServer::start();
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("report");
-    let mut first = demo(&server, &out, "resume").stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("start cairn demo");
+    let mut first = demo(&server, &out, "resume").stdout(Stdio::null()).stderr(Stdio::null()).spawn().expect("start cairn-sim demo");
     assert!(wait_for_steps(&out.join("robot-state.json"), &mut first, 2, Duration::from_secs(300)), "the first run never reported 2 steps");
     first.kill().unwrap();
     first.wait().unwrap();
     let (site_before, before) = stored(&server, "resume").await;
     assert!(before.len() >= 2);
 
-    let run = demo(&server, &out, "resume").output().expect("rerun cairn demo");
+    let run = demo(&server, &out, "resume").output().expect("rerun cairn-sim demo");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let o = outcome(&out);
     let (site_after, after) = stored(&server, "resume").await;
@@ -130,22 +130,25 @@ async fn a_killed_client_resumes_the_same_site() {
     assert_eq!(o["goal_reached"], true);
 }
 
-#[test]
-fn the_client_without_sim_holds_no_physics_and_no_sql() {
+/// `cargo tree` of a workspace package: its normal dependencies, one a line.
+fn tree(package: &str) -> String {
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
     let out = Command::new(cargo)
-        .args(["tree", "-p", "cairn-client", "--no-default-features", "-e", "normal", "--prefix", "none", "--offline"])
+        .args(["tree", "-p", package, "-e", "normal", "--prefix", "none", "--offline"])
         .current_dir(env!("CARGO_MANIFEST_DIR"))
         .output()
         .expect("run cargo tree");
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let tree = String::from_utf8_lossy(&out.stdout);
-    assert!(tree.contains("cairn-client") && tree.contains("tonic"), "{tree}");
-    for banned in ["rapier", "parry", "sqlx", "cairn-server"] {
-        assert!(!tree.lines().any(|l| l.starts_with(banned)), "{banned} in the client without sim:\n{tree}");
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn the_client_holds_no_physics_and_no_sql() {
+    let client = tree("cairn-client");
+    assert!(client.contains("cairn-client") && client.contains("tonic"), "{client}");
+    for banned in ["rapier", "parry", "sqlx", "cairn-server", "cairn-core"] {
+        assert!(!client.lines().any(|l| l.starts_with(banned)), "{banned} in the client:\n{client}");
     }
-    // With the default features it does hold them (the check can fail).
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let full = Command::new(cargo).args(["tree", "-p", "cairn-client", "-e", "normal", "--prefix", "none", "--offline"]).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap();
-    assert!(String::from_utf8_lossy(&full.stdout).lines().any(|l| l.starts_with("rapier3d")));
+    // The sim crate does hold them (the check can fail).
+    assert!(tree("cairn-sim").lines().any(|l| l.starts_with("rapier3d")));
 }

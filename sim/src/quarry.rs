@@ -11,21 +11,19 @@
 //! than the paper's pebbles, so the per-axis scale makes them rounder: the
 //! set's mean extents match the paper's, the shapes keep their outlines.
 
+use crate::world::World;
 use anyhow::{Context, Result};
-use super::world::World;
 use cairn_core::geom::{HeightMap, TriMesh};
+use cairn_core::model::{DEFAULT_DENSITY, PAPER_MEAN_STONE_EXTENTS};
 use cairn_core::stone::real;
 use nalgebra::{Isometry3, Point3, Rotation3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal};
 use std::path::Path;
-use cairn_core::model::PAPER_MEAN_STONE_EXTENTS;
 
 /// The arm's safe payload, kg (IV-A).
 pub const PAYLOAD_KG: f64 = 0.2;
-/// Dolomite, kg/m^3 (IV-A).
-pub const DENSITY: f64 = 2300.0;
 
 /// One true stone: the ground truth the server never sees.
 #[derive(Debug, Clone)]
@@ -111,7 +109,7 @@ impl Quarry {
             vertices: rested.vertices.iter().map(|p| Point3::from(rot * p.coords.component_mul(&s))).collect(),
             triangles: rested.triangles.clone(),
         };
-        let props = mesh.mass_properties(DENSITY);
+        let props = mesh.mass_properties(DEFAULT_DENSITY);
         if props.mass > PAYLOAD_KG {
             let k = (PAYLOAD_KG * 0.98 / props.mass).cbrt();
             mesh = mesh.scaled(k);
@@ -120,7 +118,7 @@ impl Quarry {
         // the quarry lies: the flipped or rescaled shape may not be stable
         // as it is.
         let mesh = settle_on_flat_ground(&mesh);
-        let props = mesh.mass_properties(DENSITY);
+        let props = mesh.mass_properties(DEFAULT_DENSITY);
         // On the ground, centred over the spot.
         let (lo, _) = mesh.aabb();
         let c = props.center_of_mass;
@@ -134,10 +132,10 @@ impl Quarry {
 /// ground in the true world.
 fn settle_on_flat_ground(mesh: &TriMesh) -> TriMesh {
     let (lo, _) = mesh.aabb();
-    let c = mesh.mass_properties(DENSITY).center_of_mass;
+    let c = mesh.mass_properties(DEFAULT_DENSITY).center_of_mass;
     let start = Isometry3::translation(0.15 - c.x, 0.15 - c.y, 0.005 - lo.z);
     let mut world = World::new(HeightMap::flat(30, 30, 0.01, 0.0));
-    let rest = world.release("q", mesh, DENSITY, &start).rest.unwrap_or(start);
+    let rest = world.release("q", mesh, DEFAULT_DENSITY, &start).rest.unwrap_or(start);
     TriMesh { vertices: mesh.vertices.iter().map(|p| rest * p).collect(), triangles: mesh.triangles.clone() }
 }
 

@@ -1,5 +1,7 @@
-//! The simulated robot and its world (feature `sim`): ground truth that the
-//! server never sees directly.
+//! Cairn's simulated robot and its world: ground truth that the server
+//! never sees directly, a robot that works in it for the construction loop
+//! of `cairn_client::construct`, and the server embedded for the demo. The
+//! `cairn-sim` binary runs it (`demo`, `experiments`, `scan`).
 //!
 //! - [`terrain`]: the initial terrains of the paper's five experiments.
 //! - [`quarry`]: real stone meshes scaled to the paper's stones.
@@ -10,6 +12,7 @@
 //!   orientation noise) and the drive (the path checked on the true
 //!   surface).
 //! - [`experiment`]: one experiment end to end, with its report.
+//! - [`EmbeddedServer`]: the server library on a local port.
 //!
 //! Frames. A quarry stone's mesh lies in the frame of its quarry spot,
 //! which is also the frame of its scan; the server's body frame for the
@@ -17,26 +20,30 @@
 //! registered stone's `center_of_mass`). A planned pose P (body to world)
 //! therefore puts the true mesh at `P * translation(-c)`.
 
+#![warn(missing_docs)]
+
 pub mod experiment;
 pub mod quarry;
 pub mod terrain;
 pub mod world;
 
-use crate::construct::{Deposition, Pickup, QuarryStone, Robot};
 use anyhow::{Context, Result};
-use cairn_proto::v1 as pb;
+use cairn_client::construct::{Deposition, Pickup, QuarryStone, Robot};
 use cairn_core::geom::HeightMap;
-use cairn_core::model::{Pose2D, RobotModel};
+use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
 use cairn_core::nav::{PoseChecker, wheel_step};
 use cairn_core::stone::scanner;
+use cairn_proto::domain::{isometry_from_pb, isometry_to_pb};
+use cairn_proto::v1 as pb;
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
-use quarry::{DENSITY, Quarry, TrueStone};
+use quarry::{Quarry, TrueStone};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use terrain::Terrain;
 use world::World;
 
@@ -140,7 +147,19 @@ struct Saved {
 }
 
 /// The simulated robot.
+///
+/// Its world sits behind a mutex, and every [`Robot`] call does its work
+/// (the rapier stepping of a placement, the ray casts of a rescan, the
+/// drive check, the virtual stone scans, restoring a saved run) on
+/// [`tokio::task::spawn_blocking`], never on a runtime worker. The loop
+/// awaits each call before the next, so the random draws come in the same
+/// order as on one thread.
 pub struct SimRobot {
+    state: Arc<Mutex<State>>,
+}
+
+/// The simulated robot's state: what each call works on.
+struct State {
     cfg: SimConfig,
     terrain: Terrain,
     rover: RobotModel,
@@ -152,7 +171,7 @@ pub struct SimRobot {
     in_quarry: Vec<String>,
     held: Option<String>,
     /// Why the last drive failed.
-    pub drive_failure: Option<String>,
+    drive_failure: Option<String>,
     /// Quarry scans each stone has been in view for.
     passed: HashMap<String, u32>,
     /// Each stone's partial scan, taken once: a stone in the quarry does not
@@ -167,7 +186,10 @@ pub struct SimRobot {
 
 impl std::fmt::Debug for SimRobot {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SimRobot").field("world", &self.world).field("stats", &self.stats).finish()
+        match self.state.try_lock() {
+            Ok(s) => f.debug_struct("SimRobot").field("world", &s.world).field("stats", &s.stats).finish(),
+            Err(_) => f.debug_struct("SimRobot").finish_non_exhaustive(),
+        }
     }
 }
 
@@ -181,41 +203,114 @@ fn array_to_iso(a: &[f64; 7]) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::new(a[0], a[1], a[2]), UnitQuaternion::from_quaternion(Quaternion::new(a[6], a[3], a[4], a[5])))
 }
 
-/// A message pose as an isometry.
-pub fn pose_from_pb(p: &pb::Pose) -> Isometry3<f64> {
-    let t = p.position.unwrap_or_default();
-    let q = p.orientation.unwrap_or(pb::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 });
-    Isometry3::from_parts(Translation3::new(t.x, t.y, t.z), UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)))
-}
-
-/// An isometry as a message pose.
-pub fn pose_to_pb(p: &Isometry3<f64>) -> pb::Pose {
-    let t = p.translation.vector;
-    let q = p.rotation.coords;
-    pb::Pose { position: Some(pb::Vec3 { x: t.x, y: t.y, z: t.z }), orientation: Some(pb::Quaternion { x: q.x, y: q.y, z: q.z, w: q.w }) }
-}
-
-/// A height map as a message.
-pub fn height_map_to_pb(m: &HeightMap) -> pb::HeightMap {
-    pb::HeightMap::from(m)
-}
-
 /// The registered stone's centre of mass (its body frame's origin in the
 /// scan frame).
 fn centre(stone: &pb::Stone) -> Vector3<f64> {
     stone.center_of_mass.map(|c| Vector3::new(c.x, c.y, c.z)).unwrap_or_default()
 }
 
+/// The true world while the robot's state is locked.
+struct WorldGuard<'a>(MutexGuard<'a, State>);
+
+impl std::ops::Deref for WorldGuard<'_> {
+    type Target = World;
+    fn deref(&self) -> &World {
+        &self.0.world
+    }
+}
+
 impl SimRobot {
-    /// A robot at the terrain's start with a quarry from `cfg`.
+    /// A robot at the terrain's start with a quarry from `cfg`. Reads the
+    /// quarry's meshes: from async code, call it on a blocking thread.
     pub fn new(terrain: Terrain, rover: RobotModel, cfg: SimConfig) -> Result<Self> {
+        Ok(Self { state: Arc::new(Mutex::new(State::new(terrain, rover, cfg)?)) })
+    }
+
+    /// The state for a quick look (accessors); poisoned or not, it is only
+    /// read.
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Runs `f` on the state on a blocking thread.
+    async fn blocking<T: Send + 'static>(&self, f: impl FnOnce(&mut State) -> Result<T> + Send + 'static) -> Result<T> {
+        let state = Arc::clone(&self.state);
+        tokio::task::spawn_blocking(move || {
+            let mut s = state.lock().map_err(|_| anyhow::anyhow!("the simulated robot's state is poisoned: an earlier call panicked"))?;
+            f(&mut s)
+        })
+        .await
+        .context("the simulated robot's call panicked")?
+    }
+
+    /// Saves the robot's state to `path` after every acknowledged report,
+    /// for the site `site_id`; loads it first if it is there and for the
+    /// same site (on a blocking thread: restoring replays the quarry and
+    /// the world). Returns true when it loaded a state.
+    pub async fn persist_to(&mut self, path: PathBuf, site_id: &str) -> Result<bool> {
+        let site_id = site_id.to_string();
+        self.blocking(move |s| s.persist_to(path, &site_id)).await
+    }
+
+    /// What the robot counted.
+    pub fn stats(&self) -> SimStats {
+        self.lock().stats.clone()
+    }
+
+    /// Why the last drive failed on the true surface, if it did.
+    pub fn drive_failure(&self) -> Option<String> {
+        self.lock().drive_failure.clone()
+    }
+
+    /// The terrain it started from.
+    pub fn terrain(&self) -> Terrain {
+        self.lock().terrain.clone()
+    }
+
+    /// The true world, the robot's state locked while the guard lives (do
+    /// not hold it across an await).
+    pub fn world(&self) -> impl std::ops::Deref<Target = World> + '_ {
+        WorldGuard(self.lock())
+    }
+
+    /// The rover it drives.
+    pub fn rover(&self) -> RobotModel {
+        self.lock().rover.clone()
+    }
+
+    /// A true stone by handle.
+    pub fn stone(&self, handle: &str) -> Option<TrueStone> {
+        self.lock().stones.get(handle).cloned()
+    }
+
+    /// The true surface, no noise.
+    pub fn true_surface(&self) -> HeightMap {
+        self.lock().true_surface()
+    }
+
+    /// True when the robot can drive `path` on the true surface: every pose
+    /// stands, no wheel faces a step over the limit between poses, and the
+    /// last pose is over the target area.
+    pub fn drivable(&self, path: &[Pose2D]) -> bool {
+        self.why_not_drivable(path).is_none()
+    }
+
+    /// Why the robot cannot drive `path` on the true surface; `None` when
+    /// it can.
+    pub fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
+        self.lock().why_not_drivable(path)
+    }
+}
+
+impl State {
+    fn new(terrain: Terrain, rover: RobotModel, cfg: SimConfig) -> Result<Self> {
         let quarry = match &cfg.quarry_dir {
             Some(d) => Quarry::open(d, cfg.seed)?,
             None => Quarry::shipped(cfg.seed)?,
         }
         .with_scale(cfg.stone_scale);
         let world = World::new(terrain.ground.clone());
-        let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5EED_0F_5100);
+        let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x005E_ED0F_5100);
         Ok(Self {
             cfg,
             terrain,
@@ -236,10 +331,7 @@ impl SimRobot {
         })
     }
 
-    /// Saves the robot's state to `path` after every acknowledged report,
-    /// for the site `site_id`; loads it first if it is there and for the
-    /// same site. Returns true when it loaded a state.
-    pub fn persist_to(&mut self, path: PathBuf, site_id: &str) -> Result<bool> {
+    fn persist_to(&mut self, path: PathBuf, site_id: &str) -> Result<bool> {
         self.site_id = site_id.to_string();
         let mut loaded = false;
         if path.exists() {
@@ -261,7 +353,7 @@ impl SimRobot {
         for s in &saved.stones {
             let stone = self.stones.get(&s.handle).with_context(|| format!("saved stone {} is not in the quarry", s.handle))?.clone();
             self.in_quarry.retain(|h| *h != s.handle);
-            self.world.insert_at_rest(&s.handle, &stone.mesh, DENSITY, &array_to_iso(&s.pose));
+            self.world.insert_at_rest(&s.handle, &stone.mesh, DEFAULT_DENSITY, &array_to_iso(&s.pose));
         }
         self.in_quarry = saved.in_quarry.iter().map(|(h, _)| h.clone()).collect();
         self.passed = saved.in_quarry.iter().cloned().collect();
@@ -285,31 +377,6 @@ impl SimRobot {
         std::fs::write(&tmp, serde_json::to_vec_pretty(&saved)?)?;
         std::fs::rename(&tmp, path)?;
         Ok(())
-    }
-
-    /// What the robot counted.
-    pub fn stats(&self) -> &SimStats {
-        &self.stats
-    }
-
-    /// The terrain it started from.
-    pub fn terrain(&self) -> &Terrain {
-        &self.terrain
-    }
-
-    /// The true world.
-    pub fn world(&self) -> &World {
-        &self.world
-    }
-
-    /// The rover it drives.
-    pub fn rover(&self) -> &RobotModel {
-        &self.rover
-    }
-
-    /// A true stone by handle.
-    pub fn stone(&self, handle: &str) -> Option<&TrueStone> {
-        self.stones.get(handle)
     }
 
     fn draw(&mut self) -> Option<String> {
@@ -356,20 +423,11 @@ impl SimRobot {
     }
 
     /// The true surface, no noise.
-    pub fn true_surface(&self) -> HeightMap {
+    fn true_surface(&self) -> HeightMap {
         self.world.surface()
     }
 
-    /// True when the robot can drive `path` on the true surface: every pose
-    /// stands, no wheel faces a step over the limit between poses, and the
-    /// last pose is over the target area.
-    pub fn drivable(&self, path: &[Pose2D]) -> bool {
-        self.why_not_drivable(path).is_none()
-    }
-
-    /// Why the robot cannot drive `path` on the true surface; `None` when
-    /// it can.
-    pub fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
+    fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
         let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
         let Some(last) = path.last() else { return Some("an empty path".into()) };
@@ -389,9 +447,7 @@ impl SimRobot {
         }
         None
     }
-}
 
-impl Robot for SimRobot {
     fn scan_quarry(&mut self) -> Result<Vec<QuarryStone>> {
         // The robot works along the quarry: a stone passed over in
         // `pass_over` scans is left behind and a fresh one comes into view.
@@ -421,7 +477,7 @@ impl Robot for SimRobot {
         for z in &mut m.heights {
             *z += noise.sample(&mut self.rng);
         }
-        Ok(height_map_to_pb(&m))
+        Ok(pb::HeightMap::from(&m))
     }
 
     fn pick(&mut self, handle: &str) -> Result<Pickup> {
@@ -437,11 +493,12 @@ impl Robot for SimRobot {
         Ok(Pickup::Picked)
     }
 
-    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition> {
+    /// Places the held stone, its registered centre of mass `c`, at
+    /// `pose`.
+    fn place(&mut self, c: Vector3<f64>, pose: &pb::Pose) -> Result<Deposition> {
         let handle = self.held.take().context("place without a stone in the gripper")?;
         let truth = self.stones[&handle].clone();
-        let c = centre(stone);
-        let intended = pose_from_pb(pose);
+        let intended = isometry_from_pb(pose);
         // The true mesh frame where the plan wants it, then the gripper's
         // noise: a small rotation about the centre of mass and an offset.
         let mesh_pose = intended * Translation3::from(-c);
@@ -454,7 +511,7 @@ impl Robot for SimRobot {
         let noisy = Translation3::from(about + dp) * turn * Translation3::from(-about) * mesh_pose;
         let shape = World::hull(&truth.mesh).context("a stone without a convex hull")?;
         let start = self.world.lower_to_contact(&shape, &noisy);
-        let release = self.world.release(&handle, &truth.mesh, DENSITY, &start);
+        let release = self.world.release(&handle, &truth.mesh, DEFAULT_DENSITY, &start);
         self.stats.deposited_mass += truth.mass;
         if !release.disturbed.is_empty() {
             self.stats.disturbing_placements += 1;
@@ -473,12 +530,11 @@ impl Robot for SimRobot {
             self.stats.placed += 1;
             pb::PlacementOutcome::Placed
         };
-        Ok(Deposition { observed: Some(pose_to_pb(&observed)), outcome })
+        Ok(Deposition { observed: Some(isometry_to_pb(&observed)), outcome })
     }
 
-    fn drive(&mut self, path: &pb::Path) -> Result<bool> {
-        let poses: Vec<Pose2D> = path.poses.iter().map(|p| Pose2D { x: p.x, y: p.y, yaw: p.yaw }).collect();
-        match self.why_not_drivable(&poses) {
+    fn drive(&mut self, poses: &[Pose2D]) -> Result<bool> {
+        match self.why_not_drivable(poses) {
             None => Ok(true),
             Some(why) => {
                 tracing::warn!(%why, "the drive failed on the true surface");
@@ -488,8 +544,8 @@ impl Robot for SimRobot {
         }
     }
 
-    fn reported(&mut self, report: &pb::PlacementReport) -> Result<()> {
-        self.step = self.step.max(report.sequence);
+    fn reported(&mut self, sequence: u64) -> Result<()> {
+        self.step = self.step.max(sequence);
         self.save()
     }
 
@@ -506,12 +562,51 @@ impl Robot for SimRobot {
             }
             self.in_quarry.retain(|h| *h != stone.name);
             if let (Some(observed), Some(truth)) = (&p.observed, self.stones.get(&stone.name).cloned()) {
-                let mesh_pose = pose_from_pb(observed) * Translation3::from(-centre(stone));
-                self.world.insert_at_rest(&stone.name, &truth.mesh, DENSITY, &mesh_pose);
+                let mesh_pose = isometry_from_pb(observed) * Translation3::from(-centre(stone));
+                self.world.insert_at_rest(&stone.name, &truth.mesh, DEFAULT_DENSITY, &mesh_pose);
             }
             self.step = p.sequence;
         }
         self.save()
+    }
+}
+
+impl Robot for SimRobot {
+    async fn scan_quarry(&mut self) -> Result<Vec<QuarryStone>> {
+        self.blocking(State::scan_quarry).await
+    }
+
+    async fn more_stones(&mut self) -> Result<Vec<QuarryStone>> {
+        self.blocking(State::more_stones).await
+    }
+
+    async fn scan_structure(&mut self) -> Result<pb::HeightMap> {
+        self.blocking(State::scan_structure).await
+    }
+
+    async fn pick(&mut self, handle: &str) -> Result<Pickup> {
+        let handle = handle.to_string();
+        self.blocking(move |s| s.pick(&handle)).await
+    }
+
+    async fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition> {
+        let (c, pose) = (centre(stone), *pose);
+        self.blocking(move |s| s.place(c, &pose)).await
+    }
+
+    async fn drive(&mut self, path: &pb::Path) -> Result<bool> {
+        let poses: Vec<Pose2D> = path.poses.iter().map(Pose2D::from).collect();
+        self.blocking(move |s| s.drive(&poses)).await
+    }
+
+    async fn reported(&mut self, report: &pb::PlacementReport) -> Result<()> {
+        let sequence = report.sequence;
+        self.blocking(move |s| s.reported(sequence)).await
+    }
+
+    async fn resume(&mut self, placements: &[pb::PlacementReport], stones: &[pb::Stone]) -> Result<()> {
+        let (placements, stones) = (placements.to_vec(), stones.to_vec());
+        self.blocking(move |s| s.resume(&placements, &stones)).await
     }
 }
 
@@ -579,33 +674,45 @@ mod tests {
     /// at its centre of mass c, scan axes) to sit where the true stone rests
     /// on flat ground, with no gripper noise, puts it there: placed, and the
     /// observed pose is the intended one.
-    #[test]
-    fn a_noiseless_placement_lands_where_it_was_planned() {
+    #[tokio::test]
+    async fn a_noiseless_placement_lands_where_it_was_planned() {
         let terrain = terrain::small(0.04);
         let mut robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
-        let view = robot.scan_quarry().unwrap();
-        assert_eq!(view.len(), robot.cfg.visible);
+        let view = robot.scan_quarry().await.unwrap();
+        assert_eq!(view.len(), robot.lock().cfg.visible);
         let handle = view[0].handle.clone();
-        let truth = robot.stone(&handle).unwrap().clone();
-        let c = truth.mesh.mass_properties(DENSITY).center_of_mass.coords;
-        let mut picked = robot.pick(&handle).unwrap();
+        let truth = robot.stone(&handle).unwrap();
+        let c = truth.mesh.mass_properties(DEFAULT_DENSITY).center_of_mass.coords;
+        let mut picked = robot.pick(&handle).await.unwrap();
         while picked == Pickup::Failed {
-            robot.in_quarry.push(handle.clone());
-            picked = robot.pick(&handle).unwrap();
+            robot.lock().in_quarry.push(handle.clone());
+            picked = robot.pick(&handle).await.unwrap();
         }
         let intended = Isometry3::translation(0.2, 0.15, 0.0) * Translation3::from(c);
-        let d = robot.place(&stone_msg(&handle, c), &pose_to_pb(&intended)).unwrap();
-        assert_eq!(d.outcome, pb::PlacementOutcome::Placed, "{d:?} {:?} lost {:?}", intended, robot.world.lost());
-        let observed = pose_from_pb(&d.observed.unwrap());
+        let d = robot.place(&stone_msg(&handle, c), &isometry_to_pb(&intended)).await.unwrap();
+        assert_eq!(d.outcome, pb::PlacementOutcome::Placed, "{d:?} {:?} lost {:?}", intended, robot.world().lost());
+        let observed = isometry_from_pb(&d.observed.unwrap());
         assert!((observed.translation.vector - intended.translation.vector).norm() < 2e-3, "{observed:?} vs {intended:?}");
         assert!(observed.rotation.angle_to(&intended.rotation) < 0.05);
         // The rescan shows the stone's top over its centre.
-        let m = robot.scan_structure().unwrap();
+        let m = robot.scan_structure().await.unwrap();
         let ix = ((0.2 - m.origin_x) / m.cell).round() as usize;
         let iy = ((0.15 - m.origin_y) / m.cell).round() as usize;
         let top = m.heights[iy * m.nx as usize + ix];
         assert!(top > 0.5 * truth.extents.z && top < truth.extents.z + 2e-3, "{top} vs {}", truth.extents.z);
-        assert!(robot.pick(&handle).is_err(), "a deposited stone is no longer in the quarry");
+        assert!(robot.pick(&handle).await.is_err(), "a deposited stone is no longer in the quarry");
+    }
+
+    /// The construction loop with the simulated robot can run on a
+    /// multi-threaded runtime (`tokio::spawn`): its future is `Send`.
+    #[allow(dead_code)]
+    fn the_loop_with_a_sim_robot_is_send(
+        c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>,
+        robot: &mut SimRobot,
+        budget: &cairn_client::construct::Budget,
+    ) {
+        fn send<T: Send>(_: T) {}
+        send(cairn_client::construct::build(c, "site", robot, budget, 0));
     }
 
     #[test]

@@ -2,14 +2,14 @@
 //! server, Algorithm 2 until the robot drives up (or a budget runs out),
 //! and a report folder with a markdown summary and pictures.
 
-use super::terrain::{self, Kind, Terrain};
-use super::{SimConfig, SimRobot, SimStats, height_map_to_pb};
-use crate::construct::{Budget, Event, Stop, build_observed};
-use crate::render::{Overlays, site_picture};
+use crate::terrain::{self, Kind, Terrain};
+use crate::{SimConfig, SimRobot, SimStats};
 use anyhow::{Context, Result};
+use cairn_client::construct::{Budget, Event, Robot as _, Stop, build_observed};
+use cairn_client::render::{Overlays, site_picture};
+use cairn_core::model::RobotModel;
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use cairn_core::model::RobotModel;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::path::PathBuf;
@@ -190,18 +190,9 @@ pub fn median(v: &[f64]) -> f64 {
     if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
 }
 
+/// The first site called `name`, in the server's order.
 async fn find_site(c: &mut PlannerClient<Channel>, name: &str) -> Result<Option<pb::Site>> {
-    let mut token = String::new();
-    loop {
-        let r = c.list_sites(pb::ListSitesRequest { page_size: 1000, page_token: token }).await?.into_inner();
-        if let Some(s) = r.sites.into_iter().find(|s| s.name == name) {
-            return Ok(Some(s));
-        }
-        if r.next_page_token.is_empty() {
-            return Ok(None);
-        }
-        token = r.next_page_token;
-    }
+    Ok(cairn_client::list_sites(c, 1000).await?.into_iter().find(|s| s.name == name))
 }
 
 /// Progress as the run goes: the step, the gap left and the last plan.
@@ -223,7 +214,9 @@ pub struct Progress {
 /// every event.
 pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dyn FnMut(&Progress) + Send)) -> Result<Outcome> {
     let t0 = Instant::now();
-    let mut robot = SimRobot::new(spec.terrain.clone(), spec.true_rover.clone(), spec.sim.clone())?;
+    // Opening the quarry reads and settles its meshes: off the runtime.
+    let (terrain, rover, sim) = (spec.terrain.clone(), spec.true_rover.clone(), spec.sim.clone());
+    let mut robot = tokio::task::spawn_blocking(move || SimRobot::new(terrain, rover, sim)).await.context("opening the simulated robot panicked")??;
     let (x0, y0, x1, y1) = spec.terrain.target;
     let target = pb::TargetArea {
         area: Some(pb::target_area::Area::Polygon(pb::Polygon {
@@ -240,16 +233,14 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
                 // cannot be resumed: start it afresh.
                 c.delete_site(pb::DeleteSiteRequest { site_id: old.id }).await?;
             }
-            use crate::construct::Robot as _;
-            let scan = robot.scan_structure()?;
-            let s = spec.terrain.start;
+            let scan = robot.scan_structure().await?;
             c.create_site(pb::CreateSiteRequest {
                 name: spec.site_name.clone(),
                 height_map: Some(scan),
                 robot: Some(cairn_proto::v1::RobotModel::from(&spec.rover)),
-                start: Some(pb::Pose2D { x: s.x, y: s.y, yaw: s.yaw }),
+                start: Some(pb::Pose2D::from(&spec.terrain.start)),
                 target: Some(target),
-                parameters: Some(spec.parameters.clone()),
+                parameters: Some(spec.parameters),
             })
             .await
             .context("creating the site")?
@@ -260,7 +251,7 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         std::fs::create_dir_all(d).with_context(|| format!("creating {}", d.display()))?;
     }
     if let Some(f) = &state_file {
-        robot.persist_to(f.clone(), &site.id)?;
+        robot.persist_to(f.clone(), &site.id).await?;
     }
 
     let first_gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.id.clone(), structure_version: Some(1), overrides: None }).await?.into_inner();
@@ -270,7 +261,7 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
     if let Some(d) = &spec.report_dir {
         let ov = Overlays { gap: Some(&first_gap), nav: Some(&first_nav), start: site.start.as_ref(), poses: &[] };
         site_picture(&d.join("before.png"), first_map.height_map.as_ref().context("structure without a map")?, &ov)?;
-        site_picture(&d.join("before-true.png"), &height_map_to_pb(&robot.terrain().ground), &Overlays::default())?;
+        site_picture(&d.join("before-true.png"), &pb::HeightMap::from(&robot.terrain().ground), &Overlays::default())?;
     }
 
     let mut state = Progress { initial_gap_litres: first_gap.gap_volume * 1e3, gap_litres: first_gap.gap_volume * 1e3, ..Progress::default() };
@@ -323,14 +314,14 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
     };
 
     // Fill in the stones' names and masses from the server.
-    let stones = crate::list_stones(c, &site.id, false).await?;
+    let stones = cairn_client::list_stones(c, &site.id, false).await?;
     for (row, log) in rows.iter_mut().zip(&report.steps) {
         if let Some(s) = stones.iter().find(|s| s.id == log.stone_id) {
             row.stone = s.name.clone();
             row.mass = s.mass;
         }
     }
-    let stats = robot.stats().clone();
+    let stats = robot.stats();
     let goal_reached = report.stop == Stop::GoalReached;
     let outcome = Outcome {
         experiment: spec.terrain.kind.number(),
@@ -338,7 +329,7 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         site_id: site.id.clone(),
         stop: format!("{:?}", report.stop),
         goal_reached,
-        drive_failure: robot.drive_failure.clone(),
+        drive_failure: robot.drive_failure(),
         depositions: stats.placed + stats.failed_depositions,
         total_weight: stats.deposited_mass,
         failed_pickups: stats.failed_pickups,
@@ -357,9 +348,9 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         let map = latest.height_map.as_ref().context("structure without a map")?;
         let ov = Overlays { gap: last_gap.as_ref(), nav: last_nav.as_ref(), start: site.start.as_ref(), poses: &[] };
         site_picture(&d.join("after.png"), map, &ov)?;
-        site_picture(&d.join("after-true.png"), &height_map_to_pb(&robot.true_surface()), &Overlays { nav: last_nav.as_ref(), ..Overlays::default() })?;
+        site_picture(&d.join("after-true.png"), &pb::HeightMap::from(&robot.true_surface()), &Overlays { nav: last_nav.as_ref(), ..Overlays::default() })?;
         if spec.placement_pictures {
-            let placed = crate::construct::placements(c, &site.id).await?;
+            let placed = cairn_client::construct::placements(c, &site.id).await?;
             for (seq, plan, gap) in &pending {
                 let version = placed.iter().find(|p| p.sequence == *seq).map(|p| p.structure_version);
                 let map = c.get_structure(pb::GetStructureRequest { site_id: site.id.clone(), version }).await?.into_inner();

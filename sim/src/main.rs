@@ -1,79 +1,166 @@
-//! `cairn demo` and `cairn experiments`: the simulated robot building ramps.
+//! `cairn-sim`: the simulated robot building ramps (`demo`,
+//! `experiments`) and the virtual stone scanner (`scan`).
 
+#![warn(missing_docs)]
+
+use anyhow::Context;
 use cairn_client::construct::Budget;
-use cairn_client::sim::experiment::{self, Outcome, Progress, Spec, median};
-use cairn_client::sim::terrain::Kind;
-use cairn_client::sim::EmbeddedServer;
-use clap::Args;
+use cairn_sim::EmbeddedServer;
+use cairn_sim::experiment::{self, Outcome, Progress, Spec, median};
+use cairn_sim::terrain::Kind;
+use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// Options of `cairn demo`.
+#[derive(Parser)]
+#[command(name = "cairn-sim", version, about = "The simulated robot of the Cairn ramp-building planner")]
+struct Cli {
+    /// Server address (`demo` and `experiments` start an embedded server
+    /// when it is not given).
+    #[arg(long, global = true, env = "CAIRN_SERVER")]
+    server: Option<String>,
+    /// Print the result as JSON, for scripts (`scan`).
+    #[arg(long, global = true)]
+    json: bool,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// The main job: a simulated robot builds a ramp (experiment 1 by
+    /// default) with an embedded server on cairn.db, and writes a report.
+    Demo(DemoArgs),
+    /// Runs the paper's five experiment kinds and writes docs/EXPERIMENTS.md.
+    Experiments(ExperimentsArgs),
+    /// A virtual scan of a mesh (the paper's overhead camera, 1.5 m away,
+    /// 30 deg from the vertical) to a PLY point cloud.
+    Scan(ScanArgs),
+}
+
+/// Options of `cairn-sim scan`.
 #[derive(Args)]
-pub struct DemoArgs {
+struct ScanArgs {
+    /// Mesh file, .obj or .ply.
+    #[arg(long)]
+    mesh: PathBuf,
+    /// Scale the mesh so its longest principal extent is this many
+    /// metres (default the paper's mean stone, 0.03628).
+    #[arg(long, default_value_t = 0.03628)]
+    length: f64,
+    /// Range noise sigma, metres.
+    #[arg(long, default_value_t = 0.001)]
+    noise: f64,
+    /// Camera azimuth, degrees from +x.
+    #[arg(long, default_value_t = 0.0)]
+    azimuth: f64,
+    /// Noise seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output PLY file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[tokio::main]
+async fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Demo(a) => demo(cli.server, a).await,
+        Command::Experiments(a) => {
+            let line = std::iter::once("cairn-sim".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ");
+            experiments(cli.server, a, line).await
+        }
+        Command::Scan(a) => virtual_scan(&a, cli.json),
+    }
+}
+
+/// `cairn-sim scan`: a virtual scan of a mesh at rest on the ground.
+fn virtual_scan(a: &ScanArgs, json: bool) -> anyhow::Result<()> {
+    use cairn_core::stone::{real, scanner};
+    let (mesh, out) = (&a.mesh, &a.out);
+    let m = real::load_scaled(mesh, a.length).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let ext = m.extents();
+    let target = nalgebra::Point3::new(0.0, 0.0, ext.z * 0.5);
+    let camera = scanner::Camera::paper(target, a.azimuth.to_radians());
+    let scan = scanner::scan(&m, &camera, a.noise, a.seed);
+    std::fs::write(out, cairn_core::geom::mesh_io::write_ply_points(&scan.points)).with_context(|| format!("writing {}", out.display()))?;
+    let o = camera.position;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "points": scan.points.len(), "out": out, "sensor_origin": [o.x, o.y, o.z], "extents": [ext.x, ext.y, ext.z] }))?);
+    } else {
+        println!("{} points from a {:.1} x {:.1} x {:.1} mm stone -> {}", scan.points.len(), ext.x * 1e3, ext.y * 1e3, ext.z * 1e3, out.display());
+        println!("register it with: cairn stone add SITE --scan {} --sensor {},{},{}", out.display(), o.x, o.y, o.z);
+    }
+    Ok(())
+}
+
+/// Options of `cairn-sim demo`.
+#[derive(Args)]
+struct DemoArgs {
     /// Experiment kind, 1 to 5 (paper Table I).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=5))]
-    pub experiment: u32,
+    experiment: u32,
     /// Seed of the terrain, the quarry and the robot's noise.
     #[arg(long, default_value_t = 1)]
-    pub seed: u64,
+    seed: u64,
     /// Report folder (summary.md and PNGs). A rerun with the same folder,
     /// server and site name carries on where a stopped run left off.
     #[arg(long, default_value = "cairn-demo")]
-    pub out: PathBuf,
+    out: PathBuf,
     /// SQLite file of the embedded server (used when --server is not given).
     #[arg(long, default_value = "cairn.db")]
-    pub database: PathBuf,
+    database: PathBuf,
     /// Folder of stone meshes for the quarry (default: the shipped stones).
     #[arg(long)]
-    pub stones: Option<PathBuf>,
+    stones: Option<PathBuf>,
     /// Most placement attempts.
     #[arg(long, default_value_t = 200)]
-    pub max_steps: u32,
+    max_steps: u32,
     /// Start afresh: forget a saved run in the report folder.
     #[arg(long)]
-    pub fresh: bool,
+    fresh: bool,
     /// Small test scenario: a 0.6 x 0.3 m map with a platform this high
     /// (m) instead of an experiment terrain.
     #[arg(long)]
-    pub small: Option<f64>,
+    small: Option<f64>,
     /// Stone size relative to the paper's stones.
     #[arg(long, default_value_t = 1.0)]
-    pub stone_scale: f64,
+    stone_scale: f64,
     /// Site name (default from the experiment and the seed).
     #[arg(long)]
-    pub site_name: Option<String>,
+    site_name: Option<String>,
     /// Skip the picture of every placement.
     #[arg(long)]
-    pub no_step_pictures: bool,
+    no_step_pictures: bool,
 }
 
-/// Options of `cairn experiments`.
+/// Options of `cairn-sim experiments`.
 #[derive(Args)]
-pub struct ExperimentsArgs {
+struct ExperimentsArgs {
     /// Runs of each kind (seeds 1..=N).
     #[arg(long, default_value_t = 1)]
-    pub runs: u32,
+    runs: u32,
     /// Only these kinds (repeat the flag), default all five.
     #[arg(long = "kind")]
-    pub kinds: Vec<u32>,
+    kinds: Vec<u32>,
     /// Where the table goes.
     #[arg(long, default_value = "docs/EXPERIMENTS.md")]
-    pub out: PathBuf,
+    out: PathBuf,
     /// Report folders of the runs.
     #[arg(long, default_value = "target/experiments")]
-    pub reports: PathBuf,
+    reports: PathBuf,
     /// SQLite file of the embedded server (used when --server is not given).
     #[arg(long, default_value = "target/experiments/experiments.db")]
-    pub database: PathBuf,
+    database: PathBuf,
     /// Folder of stone meshes for the quarry (default: the shipped stones).
     #[arg(long)]
-    pub stones: Option<PathBuf>,
+    stones: Option<PathBuf>,
     /// Most placement attempts per run.
     #[arg(long, default_value_t = 200)]
-    pub max_steps: u32,
+    max_steps: u32,
 }
 
 struct Server {
@@ -111,13 +198,13 @@ fn update(pb: &ProgressBar, p: &Progress) {
     pb.set_message(format!("{} steps, last plan {:.1} s, {}", p.steps, p.last_plan_ms / 1e3, p.message));
 }
 
-/// `cairn demo`.
-pub async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
+/// `cairn-sim demo`.
+async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
     let kind = Kind::from_number(a.experiment).ok_or_else(|| anyhow::anyhow!("--experiment must be 1 to 5"))?;
     let mut spec = Spec::experiment(kind, a.seed);
     if let Some(h) = a.small {
         anyhow::ensure!(h > 0.0 && h <= 0.1, "--small must be a platform height in (0, 0.1] m, got {h}");
-        spec.terrain = cairn_client::sim::terrain::small(h);
+        spec.terrain = cairn_sim::terrain::small(h);
         spec.site_name = format!("small-{:.0}mm-seed-{}", h * 1e3, a.seed);
     }
     if let Some(n) = a.site_name {
@@ -179,8 +266,8 @@ fn one_line(o: &Outcome) -> String {
 const PAPER: [(u32, f64, u32, u32, u32, &str); 5] =
     [(72, 7.0, 2, 2, 13, "Yes"), (44, 4.37, 1, 4, 13, "Yes"), (74, 7.2, 1, 6, 18, "No"), (45, 4.028, 2, 2, 13, "Yes"), (21, 1.691, 3, 2, 13, "Yes")];
 
-/// `cairn experiments`.
-pub async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
+/// `cairn-sim experiments`.
+async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
     let kinds: Vec<Kind> = if a.kinds.is_empty() {
         Kind::ALL.to_vec()
     } else {
@@ -224,7 +311,7 @@ fn table(outcomes: &[Outcome], runs: u32, command_line: &str, wall_s: f64) -> St
     let _ = writeln!(
         s,
         "Produced by `{command_line}` ({runs} run(s) per kind, seeds 1..={runs}; {:.0} min in all) on {}. \
-         Each run is a fresh site with the simulated robot of `client/src/sim` (see docs/ARCHITECTURE.md): \
+         Each run is a fresh site with the simulated robot of `sim/src` (see docs/ARCHITECTURE.md): \
          real stone meshes from `data/stones` scaled to the paper's sizes, scanned by the virtual camera, \
          placed with gripper noise into a rapier world at 10 ms steps, rescanned with 1 mm noise. \
          The planner uses the sites' stored fast settings (`point_stride` 2 cm, 2 pose inits, 4 level-5 samples).\n",

@@ -171,11 +171,9 @@ pub fn generate(kind: Kind, seed: u64) -> Terrain {
                             z -= 0.04;
                         }
                     }
-                    Kind::UnevenWithSupports => {
-                        // Walls either side of the approach, from x = 0.35.
-                        if x >= 0.35 && !(0.10..=0.40).contains(&y) {
-                            z = z.max(h + 0.02);
-                        }
+                    // Walls either side of the approach, from x = 0.35.
+                    Kind::UnevenWithSupports if x >= 0.35 && !(0.10..=0.40).contains(&y) => {
+                        z = z.max(h + 0.02);
                     }
                     _ => {}
                 }
