@@ -113,7 +113,7 @@ struct SiteCreate {
     /// x,y of cell (0, 0)'s centre, metres.
     #[arg(long, value_parser = parse_xy, default_value = "0,0")]
     origin: (f64, f64),
-    /// Robot start pose x,y[,yaw].
+    /// Robot start pose `x,y[,yaw]`.
     #[arg(long, value_parser = parse_pose2d)]
     start: pb::Pose2D,
     /// Target area, a rectangle x0,y0,x1,y1 in metres.

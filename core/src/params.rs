@@ -1,6 +1,6 @@
 //! The planner parameters, written down once.
 //!
-//! [`param_schema!`] is the one table of every parameter: its group, name,
+//! [`crate::param_schema!`] is the one table of every parameter: its group, name,
 //! type, default, bounds, unit and documentation. Everything else is made
 //! from it:
 //!
@@ -11,7 +11,7 @@
 //!   site's, the resolved set as a message, and the validation of every
 //!   field against its [`Bounds`].
 //!
-//! Adding a parameter is one row in [`param_schema!`] (and its field in
+//! Adding a parameter is one row in [`crate::param_schema!`] (and its field in
 //! `proto/cairn/v1/params.proto`, the wire format; the server destructures
 //! every message, so a field missing on either side breaks the build).
 

@@ -19,7 +19,7 @@
 //! Both only raise u from h, never past the MARS, so where they stop is the
 //! MARS.
 //!
-//! The pass runs on a [`Window`]: the region's bounding box padded by two
+//! The pass runs on a `Window`: the region's bounding box padded by two
 //! cells of "outside", so that neighbour lookups are plain index offsets
 //! with no bounds tests, and so that a corridor costs memory in proportion
 //! to its box, not to the whole map.
