@@ -48,7 +48,7 @@ struct ScanArgs {
     mesh: PathBuf,
     /// Scale the mesh so its longest principal extent is this many
     /// metres (default the paper's mean stone, 0.03628).
-    #[arg(long, default_value_t = 0.03628)]
+    #[arg(long, default_value_t = cairn_core::model::PAPER_MEAN_STONE_EXTENTS[0])]
     length: f64,
     /// Range noise sigma, metres.
     #[arg(long, default_value_t = 0.001)]
