@@ -2,7 +2,11 @@
 //! [`Robot`]: compute the MARS gap; while it is not empty and the robot
 //! cannot reach t*, take the largest stone (falling back to the next
 //! largest when no pose is found, and asking for more stones when none
-//! fits), plan, pick, place, rescan, report; then drive.
+//! fits), plan from where the robot is, pick, drive to the stand pose and
+//! release at the release pose, rescan, report; then drive to the target.
+//! A drive that does not arrive (to a stand pose or to the target) sends
+//! the robot back to building: it rescans, the server gets the new
+//! structure, and the loop plans again.
 //!
 //! The server keeps the state, so the loop is resumable: a restarted
 //! client lists the site's stones and placements and carries on. Each
@@ -44,6 +48,16 @@ pub struct Deposition {
     pub outcome: pb::PlacementOutcome,
 }
 
+/// How carrying out a plan went.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Placement {
+    /// The robot reached the stand pose and released the stone.
+    Released(Deposition),
+    /// The robot could not drive to the stand pose; it brought the stone
+    /// back to the quarry, and nothing was deposited. Why, in words.
+    NotReached(String),
+}
+
 /// What the construction loop needs of a robot (real or simulated).
 ///
 /// The methods are async, so that the loop can run on a tokio runtime: an
@@ -59,12 +73,20 @@ pub trait Robot {
     fn scan_structure(&mut self) -> impl Future<Output = Result<pb::HeightMap>> + Send;
     /// Picks up the stone with this handle.
     fn pick(&mut self, handle: &str) -> impl Future<Output = Result<Pickup>> + Send;
-    /// Places the held stone at `pose`: the pose of the registered
-    /// stone's body frame (origin at its `center_of_mass` in the frame it
-    /// was scanned or meshed in).
-    fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> impl Future<Output = Result<Deposition>> + Send;
+    /// Carries out `plan` with the held stone: drives to `plan.stand_pose`
+    /// along `plan.drive_path` and opens the gripper at
+    /// `plan.release_pose`; the stone should then come to rest near
+    /// `plan.rest_pose`. Poses are of the registered stone's body frame
+    /// (origin at its `center_of_mass` in the frame it was scanned or
+    /// meshed in).
+    fn place(&mut self, stone: &pb::Stone, plan: &pb::RankedPose) -> impl Future<Output = Result<Placement>> + Send;
     /// Drives along the path; true when the robot arrived over the target.
     fn drive(&mut self, path: &pb::Path) -> impl Future<Output = Result<bool>> + Send;
+    /// Where the robot is now, sent with every plan (`robot_pose`); `None`
+    /// lets the server assume the site's start.
+    fn pose(&mut self) -> impl Future<Output = Result<Option<pb::Pose2D>>> + Send {
+        async { Ok(None) }
+    }
     /// The server acknowledged a report: a robot that keeps state saves it
     /// here.
     fn reported(&mut self, _report: &pb::PlacementReport) -> impl Future<Output = Result<()>> + Send {
@@ -99,6 +121,13 @@ pub enum Event<'a> {
     },
     /// The robot asked for more stones and got this many.
     MoreStones(usize),
+    /// A drive did not arrive; the robot goes back to building.
+    DriveFailed {
+        /// To the target (else to a stand pose).
+        final_drive: bool,
+        /// Why, from the robot.
+        why: String,
+    },
     /// The loop stopped.
     Done(&'a Stop),
 }
@@ -117,11 +146,22 @@ pub struct Budget {
     /// Plans in a row that find no pose (each followed by asking for more
     /// stones) before the run stops with [`Stop::NoPose`].
     pub max_fruitless_plans: u32,
+    /// Drives in a row that do not arrive (to a stand pose or to the
+    /// target), each followed by a rescan and more building, before the
+    /// run stops with [`Stop::DriveFailed`].
+    pub max_failed_drives: u32,
 }
 
 impl Default for Budget {
     fn default() -> Self {
-        Self { max_steps: 200, max_time: Duration::from_secs(3600), max_pickup_failures: 2, candidates_per_plan: 4, max_fruitless_plans: 3 }
+        Self {
+            max_steps: 200,
+            max_time: Duration::from_secs(3600),
+            max_pickup_failures: 2,
+            candidates_per_plan: 4,
+            max_fruitless_plans: 3,
+            max_failed_drives: 5,
+        }
     }
 }
 
@@ -130,7 +170,8 @@ impl Default for Budget {
 pub enum Stop {
     /// The robot drove over the target.
     GoalReached,
-    /// A path existed but the drive did not arrive.
+    /// Drives kept failing ([`Budget::max_failed_drives`] in a row), or
+    /// the final drive failed with the gap already filled.
     DriveFailed,
     /// The MARS gap is empty but the target is still not reachable.
     GapFilledButUnreachable(String),
@@ -156,7 +197,7 @@ pub struct StepLog {
     pub plan_id: String,
     /// The outcome reported.
     pub outcome: pb::PlacementOutcome,
-    /// The intended pose.
+    /// The intended (predicted rest) pose.
     pub intended: pb::Pose,
     /// The structure version after the report.
     pub structure_version: u64,
@@ -192,6 +233,9 @@ pub struct Report {
     pub steps: Vec<StepLog>,
     /// The MARS-gap lower bound on stones when the run started.
     pub initial_stone_lower_bound: f64,
+    /// Drives that did not arrive, in this run: to a stand pose (the
+    /// stone went back to the quarry) or to the target.
+    pub failed_drives: u32,
 }
 
 /// Every placement report of a site, in order.
@@ -262,6 +306,10 @@ pub async fn build_observed<R: Robot>(
     let mut steps = Vec::new();
     let mut initial_stone_lower_bound = None;
     let mut fruitless = 0u32;
+    let (mut failed_drives, mut failed_in_a_row) = (0u32, 0u32);
+    // After a failed final drive, build at least once more before trying
+    // again.
+    let mut must_build = false;
     let stop = loop {
         let mut wall = StepWall::default();
         let mut mark = Instant::now();
@@ -275,12 +323,22 @@ pub async fn build_observed<R: Robot>(
         let nav = c.check_navigability(pb::CheckNavigabilityRequest { site_id: site.into(), structure_version: None, from: None }).await?.into_inner();
         observe(Event::Gap { gap: &gap, nav: &nav });
         wall.gap_nav = lap();
-        if nav.reachable {
-            let arrived = robot.drive(nav.path.as_ref().context("a reachable answer without a path")?).await?;
-            break if arrived { Stop::GoalReached } else { Stop::DriveFailed };
+        if nav.reachable && !must_build {
+            if robot.drive(nav.path.as_ref().context("a reachable answer without a path")?).await? {
+                break Stop::GoalReached;
+            }
+            failed_drives += 1;
+            failed_in_a_row += 1;
+            observe(Event::DriveFailed { final_drive: true, why: "the drive to the target did not arrive".into() });
+            if failed_in_a_row >= budget.max_failed_drives.max(1) || gap.empty {
+                break Stop::DriveFailed;
+            }
+            rescan(c, site, robot).await?;
+            must_build = true;
+            continue;
         }
         if gap.empty {
-            break Stop::GapFilledButUnreachable(nav.reason);
+            break if must_build { Stop::DriveFailed } else { Stop::GapFilledButUnreachable(nav.reason) };
         }
         let placements = placements(c, site).await?;
         if steps.len() as u32 >= budget.max_steps {
@@ -334,6 +392,7 @@ pub async fn build_observed<R: Robot>(
                 seed: seed.wrapping_add(step),
                 max_results: 1,
                 expected_structure_version: Some(gap.structure_version),
+                robot_pose: robot.pose().await?,
             })
             .await?
             .into_inner();
@@ -349,15 +408,28 @@ pub async fn build_observed<R: Robot>(
             continue;
         };
         fruitless = 0;
-        let intended = best.pose.context("a ranked pose without a pose")?;
+        let intended = best.rest_pose.context("a ranked pose without a rest pose")?;
         let stone = stones.iter().find(|s| s.id == plan.stone_id).context("the plan's stone is not in the site")?;
         let (outcome, observed, structure) = match robot.pick(&stone.name).await? {
             Pickup::Failed => (pb::PlacementOutcome::FailedPickup, None, None),
-            Pickup::Picked => {
-                let d = robot.place(stone, &intended).await?;
-                (d.outcome, d.observed, Some(robot.scan_structure().await?))
-            }
+            Pickup::Picked => match robot.place(stone, best).await? {
+                Placement::Released(d) => (d.outcome, d.observed, Some(robot.scan_structure().await?)),
+                Placement::NotReached(why) => {
+                    failed_drives += 1;
+                    failed_in_a_row += 1;
+                    observe(Event::DriveFailed { final_drive: false, why });
+                    if failed_in_a_row >= budget.max_failed_drives.max(1) {
+                        break Stop::DriveFailed;
+                    }
+                    rescan(c, site, robot).await?;
+                    continue;
+                }
+            },
         };
+        if outcome != pb::PlacementOutcome::FailedPickup {
+            failed_in_a_row = 0;
+            must_build = false;
+        }
         wall.robot = lap();
         let r = c
             .report_placement(pb::ReportPlacementRequest {
@@ -389,5 +461,21 @@ pub async fn build_observed<R: Robot>(
         steps.push(log);
     };
     observe(Event::Done(&stop));
-    Ok(Report { stop, steps, initial_stone_lower_bound: initial_stone_lower_bound.unwrap_or_default() })
+    Ok(Report { stop, steps, initial_stone_lower_bound: initial_stone_lower_bound.unwrap_or_default(), failed_drives })
+}
+
+/// A fresh scan of the structure from the robot, sent as a new structure
+/// version (after a drive that did not arrive: the world may differ from
+/// what the server last saw).
+async fn rescan<R: Robot>(c: &mut PlannerClient<Channel>, site: &str, robot: &mut R) -> Result<()> {
+    let map = robot.scan_structure().await?;
+    c.update_structure(pb::UpdateStructureRequest {
+        site_id: site.into(),
+        height_map: Some(map),
+        cause: pb::StructureCause::Rescan as i32,
+        expected_version: None,
+    })
+    .await
+    .context("sending the rescan after a failed drive")?;
+    Ok(())
 }

@@ -74,8 +74,13 @@ enum Command {
         /// Draw the ranked poses on the gap map to this PNG.
         #[arg(long)]
         png: Option<PathBuf>,
+        /// Where the robot is now, "x,y,yaw" (m, m, rad); default the
+        /// site's start.
+        #[arg(long, value_parser = parse_pose2d, allow_hyphen_values = true)]
+        robot_pose: Option<pb::Pose2D>,
     },
 }
+
 
 #[derive(Subcommand)]
 enum SiteCmd {
@@ -290,17 +295,29 @@ fn show_plan(p: &pb::DepositionPlan) {
     );
     println!("  time     {:.0} ms total (search {:.0} ms, dynamics {:.0} ms) on {} thread(s)", t.total_ms, t.search_ms, t.dynamics_ms, p.threads);
     for r in &p.poses {
-        let pos = r.pose.as_ref().and_then(|q| q.position).unwrap_or_default();
+        let pos = r.rest_pose.as_ref().and_then(|q| q.position).unwrap_or_default();
+        let rel = r.release_pose.as_ref().and_then(|q| q.position).unwrap_or_default();
+        let stand = r.stand_pose.unwrap_or_default();
         println!(
-            "  #{:<2} ({:.3}, {:.3}, {:.3})  score {:.2} mm  success {:.0}%  clearance {:.1} mm  to t* {:.3} m",
+            "  #{:<2} rest ({:.3}, {:.3}, {:.3})  release ({:.3}, {:.3}, {:.3})  score {:.2} mm  success {:.0}%  clearance {:.1} mm  to t* {:.3} m",
             r.rank,
             pos.x,
             pos.y,
             pos.z,
+            rel.x,
+            rel.y,
+            rel.z,
             r.score * 1e3,
             r.success_probability * 100.0,
             r.mars_clearance * 1e3,
             r.distance_to_target
+        );
+        println!(
+            "      stand ({:.3}, {:.3}, yaw {:.0} deg) after a {:.2} m drive",
+            stand.x,
+            stand.y,
+            stand.yaw.to_degrees(),
+            r.drive_length
         );
     }
 }
@@ -478,8 +495,16 @@ async fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Plan { site, stones, seed, max_results, png } => {
-            let req = pb::PlanDepositionRequest { site_id: site.clone(), stone_ids: stones, overrides: None, seed, max_results, expected_structure_version: None };
+        Command::Plan { site, stones, seed, max_results, png, robot_pose } => {
+            let req = pb::PlanDepositionRequest {
+                site_id: site.clone(),
+                stone_ids: stones,
+                overrides: None,
+                seed,
+                max_results,
+                expected_structure_version: None,
+                robot_pose,
+            };
             let plan = c.plan_deposition(req).await.map_err(status_error)?.into_inner();
             if cli.json {
                 print_json(&plan)?

@@ -87,7 +87,7 @@ where
     }
     if draw_poses {
         for p in ov.poses.iter().rev() {
-            let Some(pos) = p.pose.as_ref().and_then(|q| q.position.as_ref()) else { continue };
+            let Some(pos) = p.rest_pose.as_ref().and_then(|q| q.position.as_ref()) else { continue };
             let color = if p.rank == 1 { RED } else { WHITE };
             chart.draw_series([Circle::new((pos.x, pos.y), 4, color.stroke_width(2))]).map_err(|e| anyhow!("{e}"))?;
             if p.rank <= 5 {

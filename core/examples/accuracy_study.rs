@@ -72,7 +72,7 @@ fn main() {
                 .map(|k| {
                     let (pi, init) = (k / inits as usize, (k % inits as usize) as u32);
                     let p = &points[pi];
-                    let rot = pose_init_rotation(BENCHMARK_SEED, pi as u32, init, &p.normal);
+                    let rot = pose_init_rotation(BENCHMARK_SEED, pi as u32, init, &p.normal, cairn_core::model::Wrist::default());
                     let start = initial_pose(p, rot, radius, params.search.init_offset);
                     let r = ctx.settle(&ctx.stones[0], &start, &-p.normal, 4.0 * radius, 0.0, (p.t.x, p.t.y), &cancel);
                     let settled = match r.outcome {

@@ -44,6 +44,20 @@ impl Default for ArmModel {
     }
 }
 
+/// What the gripper's wrist can do to the orientation of the stone it
+/// holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Wrist {
+    /// Only turn it about the vertical: the paper's robot grasps a stone
+    /// from above with a two-finger gripper, so the stone keeps the
+    /// orientation it had when it was picked up (its registered frame),
+    /// turned about the vertical.
+    #[default]
+    YawOnly,
+    /// Any orientation (a 6-DOF arm that can regrasp).
+    Free,
+}
+
 /// The robot that builds and climbs the ramp.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RobotModel {
@@ -69,6 +83,8 @@ pub struct RobotModel {
     pub arm: ArmModel,
     /// Wheel radius, m; 0 for point contacts (see [`crate::nav::wheel_surface`]).
     pub wheel_radius: f64,
+    /// The gripper's wrist: which orientations a release can have.
+    pub wrist: Wrist,
 }
 
 impl Default for RobotModel {
@@ -94,6 +110,7 @@ impl Default for RobotModel {
             max_slope: max_pitch.tan(),
             arm: ArmModel::default(),
             wheel_radius: 0.0,
+            wrist: Wrist::YawOnly,
         }
     }
 }

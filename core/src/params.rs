@@ -244,14 +244,22 @@ macro_rules! param_schema {
                 /// A valid pose's highest point may rise this far above u.
                 rise_tolerance: f64 = 0.001, Range(0.0, 0.1), "m";
             }
-            /// The robot's release error, sampled at level 5.
+            /// The robot's errors, sampled at level 5 where they arise:
+            /// the gripper's at the release, and the robot's at its stand
+            /// pose (which moves the release with the arm).
             noise: PlacementNoise, PlacementNoise {
-                /// Horizontal release position sigma.
+                /// Gripper: horizontal release position sigma.
                 position_sigma: f64 = 0.003, Range(0.0, 1.0), "m";
-                /// Release height sigma.
+                /// Gripper: release height sigma (above or below the
+                /// release pose; the arm stops early at contact).
                 height_sigma: f64 = 0.002, Range(0.0, 1.0), "m";
-                /// Release orientation sigma.
+                /// Gripper: release orientation sigma (per axis).
                 orientation_sigma: f64 = 0.05, Range(0.0, ::std::f64::consts::PI), "rad";
+                /// Robot: stand pose position sigma per axis (localisation
+                /// after the drive).
+                stand_position_sigma: f64 = 0.003, Range(0.0, 1.0), "m";
+                /// Robot: stand pose heading sigma.
+                stand_yaw_sigma: f64 = 0.01, Range(0.0, ::std::f64::consts::PI), "rad";
             }
         }
     };
@@ -321,7 +329,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 31);
+        assert_eq!(s.len(), 33);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

@@ -6,7 +6,7 @@
 
 use crate::v1 as pb;
 use cairn_core::geom::{HeightMap, TriMesh};
-use cairn_core::model::{ArmModel, Pose2D, RobotModel};
+use cairn_core::model::{ArmModel, Pose2D, RobotModel, Wrist};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 
 impl From<&HeightMap> for pb::HeightMap {
@@ -19,7 +19,7 @@ impl From<&HeightMap> for pb::HeightMap {
 impl From<&RobotModel> for pb::RobotModel {
     /// Every field set, so a stored robot reads back exactly.
     fn from(r: &RobotModel) -> Self {
-        let RobotModel { length, width, wheel_contacts, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius } = r;
+        let RobotModel { length, width, wheel_contacts, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius, wrist } = r;
         let ArmModel { mount, min_reach, max_reach, min_height, max_height, max_payload } = arm;
         pb::RobotModel {
             length: *length,
@@ -32,6 +32,7 @@ impl From<&RobotModel> for pb::RobotModel {
             mass: *mass,
             max_slope: Some(*max_slope),
             wheel_radius: Some(*wheel_radius),
+            wrist: pb::Wrist::from(*wrist) as i32,
             arm: Some(pb::ArmModel {
                 mount: Some(pb::Vec3 { x: mount[0], y: mount[1], z: mount[2] }),
                 min_reach: *min_reach,
@@ -40,6 +41,15 @@ impl From<&RobotModel> for pb::RobotModel {
                 max_height: *max_height,
                 max_payload: *max_payload,
             }),
+        }
+    }
+}
+
+impl From<Wrist> for pb::Wrist {
+    fn from(w: Wrist) -> Self {
+        match w {
+            Wrist::YawOnly => pb::Wrist::YawOnly,
+            Wrist::Free => pb::Wrist::Free,
         }
     }
 }

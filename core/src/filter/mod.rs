@@ -3,17 +3,19 @@
 //! with its consideration ([`keep_count`]); the sorts break ties by the
 //! candidate index, so the result never depends on scheduling.
 //!
-//! 1. Kinematics: the robot can stand somewhere the arm reaches the pose.
+//! 1. Kinematics: the robot can drive from where it is to a stand pose
+//!    from which the arm reaches the release pose.
 //! 2. Distance to target: nearest t* first.
 //! 3. Stone functionality: heavy stones far from the centre line, light
 //!    ones near it.
 //! 4. MARS proximity: most clearance under u first.
-//! 5. System dynamics: Monte Carlo release noise, scored by the L2 norm of
-//!    the mean placement error.
+//! 5. System dynamics: Monte Carlo samples of the robot's stand pose error
+//!    and the gripper's release error, propagated to the release and
+//!    simulated, scored by the L2 norm of the mean placement error.
 
 use std::cmp::Ordering;
 
-use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
@@ -21,7 +23,8 @@ use crate::model::{Pose2D, RobotModel};
 use crate::params::{FilterParams, PlacementNoise};
 use crate::physics::frame::isometry;
 use crate::search::cancel::{CancelToken, Cancelled};
-use crate::search::candidate::{RankedPose, ValidPose};
+use crate::physics::sim::cast_to_contact;
+use crate::search::candidate::{RankedPose, Stand, ValidPose};
 use crate::rng::{rng_for, stream};
 use crate::search::vps::{Outcome, SearchContext};
 
@@ -89,19 +92,39 @@ pub fn stand_poses(robot: &RobotModel, x: f64, y: f64, towards: f64) -> Vec<Pose
     out
 }
 
-/// Level 1, kinematics: keep the poses for which the robot can stand
-/// (`stand_ok`) at one of [`stand_poses`] with the deposition height (the
-/// stone's centre of mass above the ground under the robot) inside the
-/// arm's height range, the stone within the arm's payload, and room for a
-/// top-down approach ([`GRIPPER_CLEARANCE`]). Records the stand pose; keeps
-/// the share in search order.
+/// "The robot can drive from where it is to (near) this stand pose": the
+/// lattice pose it would stand at and the drive there, or `None`. The
+/// planner answers it from one search over the navigation lattice
+/// ([`crate::nav::ReachMap`]).
+pub type StandFn<'a> = dyn Fn(&Pose2D) -> Option<Stand> + Sync + 'a;
+
+/// Whether the arm of a robot standing at `stand` reaches a release at
+/// `(x, y, z)`: the horizontal distance from the arm's mount within the
+/// reach ring, and the height above the ground under the robot within the
+/// arm's height range.
+pub fn arm_reaches(h: &crate::geom::HeightMap, robot: &RobotModel, stand: &Pose2D, (x, y, z): (f64, f64, f64)) -> bool {
+    let arm = &robot.arm;
+    let (s, c) = stand.yaw.sin_cos();
+    let (mx, my) = (stand.x + c * arm.mount[0] - s * arm.mount[1], stand.y + s * arm.mount[0] + c * arm.mount[1]);
+    let r = (x - mx).hypot(y - my);
+    let dz = z - h.sample(stand.x, stand.y);
+    r >= arm.min_reach - 1e-9 && r <= arm.max_reach + 1e-9 && dz >= arm.min_height && dz <= arm.max_height
+}
+
+/// Level 1, kinematics: keep the poses for which the robot can drive
+/// (`stand`) to one of the [`stand_poses`] around the release point from
+/// which the arm reaches the release ([`arm_reaches`], checked at the pose
+/// the robot would really stand at), the stone within the arm's payload,
+/// with room for a top-down approach ([`GRIPPER_CLEARANCE`]) at the
+/// release. Records the stand pose and its drive; keeps the share in
+/// search order.
 pub fn level1_kinematics(
     poses: Vec<ValidPose>,
     ctx: &SearchContext,
     robot: &RobotModel,
     stone_mass: f64,
     centerline: &[(f64, f64)],
-    stand_ok: &(dyn Fn(&Pose2D) -> bool + Sync),
+    stand: &StandFn,
     share: f64,
 ) -> Vec<ValidPose> {
     if stone_mass > robot.arm.max_payload {
@@ -111,16 +134,15 @@ pub fn level1_kinematics(
     let mut kept: Vec<ValidPose> = poses
         .into_iter()
         .filter_map(|mut v| {
-            let (x, y, z) = (v.position.x, v.position.y, v.position.z);
+            let (x, y, z) = (v.release_position.x, v.release_position.y, v.release_position.z);
             if !approach_clear(ctx, &v) {
                 return None;
             }
             let towards = start.map_or(std::f64::consts::PI, |s| (s.1 - y).atan2(s.0 - x));
-            let stand = stand_poses(robot, x, y, towards).into_iter().find(|r| {
-                let dz = z - ctx.h.sample(r.x, r.y);
-                dz >= robot.arm.min_height && dz <= robot.arm.max_height && stand_ok(r)
-            })?;
-            v.robot_pose = Some(stand);
+            let found = stand_poses(robot, x, y, towards)
+                .iter()
+                .find_map(|p| stand(p).filter(|s| arm_reaches(ctx.h, robot, &s.pose, (x, y, z))))?;
+            v.stand = Some(found);
             Some(v)
         })
         .collect();
@@ -137,12 +159,13 @@ pub fn level1_kinematics(
 /// Off the map counts as free.
 fn approach_clear(ctx: &SearchContext, v: &ValidPose) -> bool {
     let stone = &ctx.stones[v.mesh_sample as usize];
-    let pose = isometry(v.position, v.rotation);
+    let pose = isometry(v.release_position, v.release_rotation);
+    let c = v.release_position;
     let mut top = f64::NEG_INFINITY;
     let mut reach: f64 = 0.0;
     for w in stone.world_vertices(&pose) {
         top = top.max(w.z);
-        reach = reach.max((w.x - v.position.x).hypot(w.y - v.position.y));
+        reach = reach.max((w.x - c.x).hypot(w.y - c.y));
     }
     let h = ctx.h;
     let step = h.cell * 0.5;
@@ -153,7 +176,7 @@ fn approach_clear(ctx: &SearchContext, v: &ValidPose) -> bool {
             let d = reach + i as f64 * step;
             (-across..=across).all(|j| {
                 let l = j as f64 * step;
-                let (x, y) = (v.position.x + d * ux - l * uy, v.position.y + d * uy + l * ux);
+                let (x, y) = (c.x + d * ux - l * uy, c.y + d * uy + l * ux);
                 h.cell_of(x, y).is_none_or(|(ix, iy)| h.at(ix, iy) <= top)
             })
         })
@@ -209,11 +232,19 @@ pub struct ReleaseSample {
     pub steps: u32,
 }
 
-/// The release state for noise sample `k` of pose `v`: the nominal pose
-/// moved horizontally by N(0, position_sigma) per axis and turned by a
-/// rotation vector of N(0, orientation_sigma) per axis; then lowered
-/// straight down to contact and lifted by |N(0, height_sigma)|, since the
-/// gripper cannot push a stone into the ground, only let go of it early.
+/// The release for noise sample `k` of pose `v`, sampled where the errors
+/// arise:
+/// - the robot stands off its planned stand pose by N(0,
+///   stand_position_sigma) per axis and N(0, stand_yaw_sigma) in heading;
+///   the arm moves in the robot's frame, so the release pose moves rigidly
+///   with the robot (turned about the stand pose);
+/// - the gripper misses that release by N(0, position_sigma) per horizontal
+///   axis and N(0, height_sigma) in height, and tilts the stone by a
+///   rotation vector of N(0, orientation_sigma) per axis;
+///
+/// then the arm lowers the stone to that pose from above and opens there,
+/// or earlier if the stone touches something first (it cannot push a stone
+/// into the ground). The error is measured against the predicted rest pose.
 pub fn release_sample(
     ctx: &SearchContext,
     v: &ValidPose,
@@ -225,18 +256,32 @@ pub fn release_sample(
 ) -> ReleaseSample {
     let mut rng = rng_for(seed, stream::RELEASE_NOISE, &[v.index as u64, k as u64]);
     let mut gauss = |sigma: f64| if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(&mut rng)) } else { 0.0 };
-    let (dx, dy) = (gauss(noise.position_sigma), gauss(noise.position_sigma));
-    let dz = gauss(noise.height_sigma).abs();
+    let (sx, sy, syaw) = (gauss(noise.stand_position_sigma), gauss(noise.stand_position_sigma), gauss(noise.stand_yaw_sigma));
+    let (dx, dy, dz) = (gauss(noise.position_sigma), gauss(noise.position_sigma), gauss(noise.height_sigma));
     let w = Vector3::new(gauss(noise.orientation_sigma), gauss(noise.orientation_sigma), gauss(noise.orientation_sigma));
     let stone = &ctx.stones[v.mesh_sample as usize];
-    let rotation = UnitQuaternion::from_scaled_axis(w) * v.rotation;
-    let lift = 2.0 * stone.radius;
-    let above = isometry(v.position + Vector3::new(dx, dy, lift), rotation);
+    let planned = isometry(v.release_position, v.release_rotation);
+    let moved = match v.stand {
+        Some(s) => {
+            let about = Vector3::new(s.pose.x, s.pose.y, 0.0);
+            Translation3::from(about + Vector3::new(sx, sy, 0.0))
+                * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
+                * Translation3::from(-about)
+                * planned
+        }
+        None => planned,
+    };
+    let target = isometry(moved.translation.vector + Vector3::new(dx, dy, dz), UnitQuaternion::from_scaled_axis(w) * moved.rotation);
     let nominal = isometry(v.position, v.rotation);
-    let down = -Vector3::z_axis();
-    let r = ctx.settle(stone, &above, &down, lift + 2.0 * stone.radius, dz, (v.position.x, v.position.y), cancel);
+    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: 0 };
+    let c = target.translation.vector;
+    let Some(patch) = ctx.patch(c.x, c.y, stone) else { return miss };
+    let lift = 2.0 * stone.radius;
+    let above = isometry(c + Vector3::new(0.0, 0.0, lift), target.rotation);
+    let at = cast_to_contact(stone, &above, &-Vector3::z_axis(), lift, &patch).unwrap_or(target);
+    let r = ctx.settle_from(stone, &at, &patch, cancel);
     match r.pose {
-        Some(p) => {
+        Some(p) if r.outcome != Outcome::OffMap => {
             let error = p.translation.vector - nominal.translation.vector;
             ReleaseSample {
                 error: Some(error),
@@ -245,7 +290,7 @@ pub fn release_sample(
                 steps: r.steps,
             }
         }
-        None => ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: r.steps },
+        _ => ReleaseSample { steps: r.steps, ..miss },
     }
 }
 
@@ -278,7 +323,7 @@ pub fn level5_dynamics(
         .enumerate()
         .map(|(i, pose)| {
             if n == 0 {
-                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0 };
+                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
             }
             let mine = &samples[i * n..(i + 1) * n];
             let hit: Vec<&ReleaseSample> = mine.iter().filter(|s| s.error.is_some()).collect();
@@ -290,7 +335,7 @@ pub fn level5_dynamics(
                 (m, r, m.norm())
             };
             let success = mine.iter().filter(|s| s.valid).count() as f64 / n as f64;
-            RankedPose { rank: 0, pose, score, success_probability: success, mean_error, mean_rotation_error: mean_rot }
+            RankedPose { rank: 0, pose, score, success_probability: success, mean_error, mean_rotation_error: mean_rot, drive_path: Vec::new() }
         })
         .collect();
     out.sort_by(|a, b| {
@@ -331,7 +376,9 @@ mod tests {
                 mars_clearance: (rng.random::<f64>() * 10.0).round() / 100.0,
                 distance_to_target: (rng.random::<f64>() * 10.0).round() / 10.0,
                 distance_to_centerline: rng.random(),
-                robot_pose: None,
+                release_position: Vector3::zeros(),
+                release_rotation: UnitQuaternion::identity(),
+                stand: None,
             })
             .collect()
     }
@@ -386,8 +433,8 @@ mod tests {
         assert!(((my - 0.1).atan2(mx - 0.3) - 1.0).abs() < 1e-9);
     }
 
-    /// Level 1 on flat ground: keeps a pose only when some stand pose passes
-    /// `stand_ok` and the height range, records that stand pose, and drops
+    /// Level 1 on flat ground: keeps a pose only when the robot can drive
+    /// to some stand pose from which the arm reaches the release, records that stand pose, and drops
     /// everything for a stone over the arm's payload or in a narrow pit;
     /// keeps a stone set against a ledge.
     #[test]
@@ -399,30 +446,35 @@ mod tests {
         let mut poses = synthetic(6);
         for (i, v) in poses.iter_mut().enumerate() {
             v.position = Vector3::new(0.1 + 0.04 * i as f64, 0.2, z);
+            v.release_position = v.position;
         }
         let robot = RobotModel::default();
         let line = [(0.0, 0.2), (0.4, 0.2)];
         let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0);
         assert_eq!(all.len(), 6);
         // The first stand pose tried lies towards the corridor's start (-x).
-        assert!(all.iter().all(|v| v.robot_pose.unwrap().x < v.position.x));
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D| false, 1.0).is_empty());
+        assert!(all.iter().all(|v| v.stand.unwrap().pose.x < v.position.x));
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D| None, 1.0).is_empty());
         assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, 1.0).is_empty());
+        // The robot would really stand 1 m further off (the drive ends
+        // at another lattice pose): out of the arm's reach, so dropped.
+        let far = |p: &Pose2D| Some(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &far, 1.0).is_empty());
         // Only stand poses with y > 0.3 allowed: found, and recorded.
-        let north = |p: &Pose2D| p.y > 0.3;
+        let north = |p: &Pose2D| (p.y > 0.3).then_some(Stand { pose: *p, drive_length: 0.0 });
         let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, 1.0);
         assert_eq!(kept.len(), 6);
-        assert!(kept.iter().all(|v| v.robot_pose.unwrap().y > 0.3));
+        assert!(kept.iter().all(|v| v.stand.unwrap().pose.y > 0.3));
         // Out of the arm's height range: a deposition 0.5 m up.
         let mut high = poses.clone();
-        high.iter_mut().for_each(|v| v.position.z = 0.5);
+        high.iter_mut().for_each(|v| v.release_position.z = 0.5);
         assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
         // A stone at the bottom of a narrow shaft: no room for the fingers.
         let shaft = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).hypot(y - 0.2) < 0.025 { 0.0 } else { 0.1 });
         let s2 = open_ground(shaft, 0.05);
         let ctx2 = SearchContext::new(&s2.h, &s2.u, &s2.corridor, &s2.stone, &s2.params).unwrap();
         let mut deep = poses[..1].to_vec();
-        deep[0].position = Vector3::new(0.2, 0.2, z);
+        deep[0].release_position = Vector3::new(0.2, 0.2, z);
         assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
         assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
         // Against a ledge (higher than the stone, right beside it on +x):
@@ -461,8 +513,8 @@ mod tests {
             let t = crate::search::vps::SamplePoint { t: Point3::new(x, 0.1, s.h.sample(x, 0.1)), normal: n };
             let start = crate::search::vps::initial_pose(&t, UnitQuaternion::identity(), stone.radius, 0.0);
             let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (x, 0.1), &CancelToken::new());
-            let Outcome::Valid { pose, clearance } = r.outcome else { panic!("{:?} at {x}: {:?} {} steps, low {}", r.outcome, r.pose, r.steps, r.pose.map_or(0.0, |p| stone.lowest_z(&p))) };
-            ValidPose::settled(index, (index, 0, 0), (x, 0.1), &pose, clearance)
+            let Outcome::Valid { release, pose, clearance } = r.outcome else { panic!("{:?} at {x}: {:?} {} steps, low {}", r.outcome, r.pose, r.steps, r.pose.map_or(0.0, |p| stone.lowest_z(&p))) };
+            ValidPose::settled(index, (index, 0, 0), (x, 0.1), &release, &pose, clearance)
         };
         // The ridge pose first, so that the index tie-break cannot help the valley.
         let poses = vec![settle_at(xr, 0), settle_at(xv, 1)];

@@ -9,10 +9,12 @@
 
 pub mod path;
 pub mod pose;
+pub mod reach;
 pub mod wheel;
 
 pub use path::{NavOptions, NavResult, find_path, wheel_step};
 pub use pose::{PoseCheck, PoseChecker, PoseFailure, pose_check};
+pub use reach::{ReachMap, Reached, nav_surface};
 pub use wheel::wheel_surface;
 
 #[cfg(test)]

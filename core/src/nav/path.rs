@@ -163,7 +163,7 @@ const GOOD: u8 = 1;
 const BAD: u8 = 2;
 
 /// The (x, y, yaw) lattice with its pose cache.
-struct Lattice<'a> {
+pub(super) struct Lattice<'a> {
     h: &'a HeightMap,
     checker: PoseChecker,
     stride: usize,
@@ -186,7 +186,7 @@ struct Lattice<'a> {
 }
 
 impl<'a> Lattice<'a> {
-    fn new(h: &'a HeightMap, robot: &RobotModel, opts: &NavOptions) -> Self {
+    pub(super) fn new(h: &'a HeightMap, robot: &RobotModel, opts: &NavOptions) -> Self {
         let k = match opts.headings {
             0..=4 => 4,
             5..=8 => 8,
@@ -233,7 +233,7 @@ impl<'a> Lattice<'a> {
         }
     }
 
-    fn len(&self) -> usize {
+    pub(super) fn len(&self) -> usize {
         self.cache.len()
     }
 
@@ -250,17 +250,17 @@ impl<'a> Lattice<'a> {
         self.h.cell_center(i * self.stride, j * self.stride)
     }
 
-    fn pose(&self, id: usize) -> Pose2D {
+    pub(super) fn pose(&self, id: usize) -> Pose2D {
         let (i, j, k) = self.decode(id);
         let (x, y) = self.xy(i, j);
         Pose2D { x, y, yaw: self.yaws[k] }
     }
 
-    fn check(&self, id: usize) -> PoseCheck {
+    pub(super) fn check(&self, id: usize) -> PoseCheck {
         self.checker.check(self.h, &self.pose(id))
     }
 
-    fn navigable(&mut self, id: usize) -> bool {
+    pub(super) fn navigable(&mut self, id: usize) -> bool {
         if self.cache[id] == UNKNOWN {
             let ok = self.checker.navigable_below(self.h, &self.pose(id), self.terrain_max[id / self.k]);
             self.cache[id] = if ok { GOOD } else { BAD };
@@ -268,6 +268,41 @@ impl<'a> Lattice<'a> {
             self.navigable += usize::from(ok);
         }
         self.cache[id] == GOOD
+    }
+
+    /// The four moves from `id` and their costs: forward, backward, and a
+    /// turn in place to either neighbouring heading (`turn_cost` m/rad).
+    /// `None` where a move leaves the lattice.
+    pub(super) fn moves(&self, id: usize, turn_cost: f64) -> [(Option<usize>, f64); 4] {
+        let k = id % self.k;
+        let (dx, dy) = self.dirs[k];
+        let step_len = self.h.cell * self.stride as f64 * ((dx * dx + dy * dy) as f64).sqrt();
+        let turn = |b: usize| turn_cost * angle_diff(self.yaws[b], self.yaws[k]).abs();
+        [
+            (self.translate(id, 1), step_len),
+            (self.translate(id, -1), step_len),
+            (Some(self.rotate(id, 1)), turn((k + 1) % self.k)),
+            (Some(self.rotate(id, self.k - 1)), turn((k + self.k - 1) % self.k)),
+        ]
+    }
+
+    /// Whether the robot may move from node `id` to its neighbour `nb`:
+    /// `nb` is navigable and no wheel faces a step over the limit on the
+    /// way (traced only where the cell's step bound says it could).
+    pub(super) fn can_move(&mut self, id: usize, nb: usize, robot: &RobotModel) -> bool {
+        if !self.navigable(nb) {
+            return false;
+        }
+        self.step_max[id / self.k] <= robot.max_step_height + 1e-12
+            || wheel_step(self.h, robot, &self.pose(id), &self.pose(nb)).0 <= robot.max_step_height + 1e-12
+    }
+
+    /// The node nearest a pose (cell rounded to the lattice, nearest
+    /// heading); `None` off the map.
+    pub(super) fn snap(&self, p: &Pose2D) -> Option<usize> {
+        let (sx, sy) = self.h.cell_of(p.x, p.y)?;
+        let round = |v: usize, n: usize| (((v as f64) / self.stride as f64).round() as usize).min(n - 1);
+        Some(self.node(round(sx, self.lx), round(sy, self.ly), self.heading_of(p.yaw)))
     }
 
     /// The node one move forward (`sign = 1`) or backward (`-1`).
@@ -295,13 +330,8 @@ impl<'a> Lattice<'a> {
 /// lattice count). See the module docs.
 pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &[usize], opts: &NavOptions) -> NavResult {
     // With wheels of a radius, everything below runs on the wheel surface.
-    let surface;
-    let h = if robot.wheel_radius > 0.0 {
-        surface = super::wheel::wheel_surface(h, robot.wheel_radius);
-        &surface
-    } else {
-        h
-    };
+    let surface = super::reach::nav_surface(h, robot);
+    let h: &HeightMap = &surface;
     if h.is_empty() {
         return NavResult {
             reachable: false,
@@ -343,16 +373,15 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
             }
         }
     }
-    let Some((sx, sy)) = h.cell_of(start.x, start.y) else {
+    if h.cell_of(start.x, start.y).is_none() {
         res.reason = format!("the start ({:.3}, {:.3}) is off the map", start.x, start.y);
         return res;
-    };
+    }
     if goal_count == 0 {
         res.reason = "no target cell lies on the navigation lattice".into();
         return res;
     }
-    let round = |v: usize, n: usize| (((v as f64) / lat.stride as f64).round() as usize).min(n - 1);
-    let start_id = lat.node(round(sx, lat.lx), round(sy, lat.ly), lat.heading_of(start.yaw));
+    let Some(start_id) = lat.snap(&start) else { return res };
     // The target cell nearest any point outside the target set lies on the
     // set's border (a cell with a 4-neighbour outside the set or the
     // lattice): an inner cell always has a neighbour nearer to the point.
@@ -393,9 +422,6 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     heap.push(Reverse((0u64, start_id)));
     let mut found = None;
     let mut stopped = false;
-    let cell = h.cell * lat.stride as f64;
-    let yaws = lat.yaws.clone();
-    let turn = |a: usize, b: usize| opts.turn_cost * angle_diff(yaws[b], yaws[a]).abs();
     while let Some(Reverse((_, id))) = heap.pop() {
         if closed[id] {
             continue;
@@ -410,22 +436,10 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
             stopped = true;
             break;
         }
-        let k = id % lat.k;
-        let (dx, dy) = lat.dirs[k];
-        let step_len = cell * ((dx * dx + dy * dy) as f64).sqrt();
-        let moves = [
-            (lat.translate(id, 1), step_len),
-            (lat.translate(id, -1), step_len),
-            (Some(lat.rotate(id, 1)), turn(k, (k + 1) % lat.k)),
-            (Some(lat.rotate(id, lat.k - 1)), turn(k, (k + lat.k - 1) % lat.k)),
-        ];
-        for (nb, cost) in moves {
+        for (nb, cost) in lat.moves(id, opts.turn_cost) {
             let Some(nb) = nb else { continue };
             let tentative = g[id] + cost;
-            if closed[nb] || tentative >= g[nb] || !lat.navigable(nb) {
-                continue;
-            }
-            if lat.step_max[id / lat.k] > robot.max_step_height + 1e-12 && wheel_step(h, robot, &lat.pose(id), &lat.pose(nb)).0 > robot.max_step_height + 1e-12 {
+            if closed[nb] || tentative >= g[nb] || !lat.can_move(id, nb, robot) {
                 continue;
             }
             g[nb] = tentative;

@@ -21,9 +21,9 @@ use std::time::Instant;
 use crate::geom::HeightMap;
 use crate::mars::{self, TargetSelection};
 use crate::model::{PAPER_MEAN_STONE_VOLUME, Pose2D, RobotModel};
-use crate::nav::PoseChecker;
+use crate::nav::{NavOptions, ReachMap, nav_surface};
 use crate::params::Params;
-use crate::search::candidate::{SearchCounts, StoneShapes};
+use crate::search::candidate::{SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
 pub use stone::{FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, plan, plan_on, planner_pool};
@@ -155,6 +155,8 @@ pub struct DepositionRequest {
     pub seed: u64,
     /// Most poses returned.
     pub max_results: usize,
+    /// Where the robot is now; `None` means the site's start.
+    pub robot_pose: Option<Pose2D>,
 }
 
 /// How one candidate stone fared.
@@ -204,6 +206,9 @@ pub struct Deposition {
     pub timings: PhaseTimings,
     /// Threads of the pool that ran the search.
     pub threads: usize,
+    /// The robot's pose the plan was made from (the lattice pose its
+    /// drives start at).
+    pub robot_pose: Pose2D,
 }
 
 /// The bound on the sample grid, checked before MARS.
@@ -235,7 +240,11 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     check_sample_grid(&st.map, sp.point_stride)?;
     let gap = pool.install(|| gap(st))?;
     let sel = &gap.selection;
-    let search_corridor = corridor::search_corridor(&sel.corridor.mask, &st.map, &st.robot, &st.start, &st.targets);
+    let robot_pose = req.robot_pose.unwrap_or(st.start);
+    let mut search_corridor = corridor::search_corridor(&sel.corridor.mask, &st.map, &st.robot, &st.start, &st.targets);
+    if robot_pose != st.start {
+        search_corridor = corridor::clear_of_start(&search_corridor, &st.map, &st.robot, &robot_pose, corridor::START_CLEARANCE);
+    }
     let points = sample_points(&st.map, &sel.u, &search_corridor, sp.point_stride, st.params.mars.gap_tolerance);
     let candidates = points.len() * sp.pose_inits.max(1) as usize * sp.mesh_samples.max(1) as usize;
     if candidates > MAX_CANDIDATES {
@@ -255,8 +264,14 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             &own_pool
         }
     };
-    let checker = PoseChecker::new(&st.robot, st.map.cell);
-    let stand_ok = |p: &Pose2D| checker.check(&st.map, p).navigable;
+    // Level 1's stand poses: everything the robot can drive to from where
+    // it is, in one search.
+    let t_reach = Instant::now();
+    let surface = nav_surface(&st.map, &st.robot);
+    let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &NavOptions::default())
+        .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
+    let reach_ms = ms(t_reach);
+    let stand = |p: &Pose2D| reach.reach(p).map(|r| Stand { pose: r.pose, drive_length: r.length });
 
     let mut attempts = Vec::with_capacity(req.stones.len());
     let mut chosen = None;
@@ -276,7 +291,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             target: sel.target,
             stone: &stone.shapes,
             robot: &st.robot,
-            stand_ok: &stand_ok,
+            stand: &stand,
             params: &st.params,
             seed: req.seed,
             max_results: req.max_results,
@@ -293,14 +308,20 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
         }
         last = Some(out);
     }
-    let (stone_id, plan) = match chosen {
+    let (stone_id, mut plan) = match chosen {
         Some((id, out)) => (Some(id), Some(out)),
         None => (None, last),
     };
+    for r in plan.iter_mut().flat_map(|o| o.poses.iter_mut()) {
+        if let Some(s) = r.pose.stand {
+            r.drive_path = reach.path_to(&s.pose);
+        }
+    }
     let mut timings = plan.as_ref().map(|o| o.timings).unwrap_or_default();
     timings.mars_ms = gap.elapsed_ms;
+    timings.reach_ms = reach_ms;
     timings.total_ms = ms(t0);
-    Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads() })
+    Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start() })
 }
 
 #[cfg(test)]

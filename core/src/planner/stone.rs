@@ -4,10 +4,10 @@
 
 use std::time::Instant;
 
-use crate::filter;
+use crate::filter::{self, StandFn};
 use crate::geom::heightmap::HeightMap;
 use crate::geom::polyline::distance_to_polyline;
-use crate::model::{Pose2D, RobotModel};
+use crate::model::RobotModel;
 use crate::params::Params;
 use crate::search::cancel::{CancelToken, Cancelled};
 use crate::search::candidate::{RankedPose, SearchCounts, StoneShapes};
@@ -28,10 +28,11 @@ pub struct PlanInput<'a> {
     pub target: (f64, f64),
     /// The stone.
     pub stone: &'a StoneShapes,
-    /// The robot (its arm for level 1).
+    /// The robot (its arm for level 1, its wrist for the search).
     pub robot: &'a RobotModel,
-    /// "The robot can stand here": the navigability check.
-    pub stand_ok: &'a (dyn Fn(&Pose2D) -> bool + Sync),
+    /// "The robot can drive from where it is to (near) this stand pose"
+    /// (level 1).
+    pub stand: &'a StandFn<'a>,
     /// Search, filter and noise parameters (`mars.gap_tolerance` decides
     /// which cells are inside the target volume).
     pub params: &'a Params,
@@ -44,7 +45,7 @@ pub struct PlanInput<'a> {
 /// The plan input of a scenario.
 impl Scenario {
     /// The plan input for this scenario.
-    pub fn input<'a>(&'a self, stand_ok: &'a (dyn Fn(&Pose2D) -> bool + Sync), max_results: usize) -> PlanInput<'a> {
+    pub fn input<'a>(&'a self, stand: &'a StandFn<'a>, max_results: usize) -> PlanInput<'a> {
         PlanInput {
             h: &self.h,
             u: &self.u,
@@ -53,7 +54,7 @@ impl Scenario {
             target: self.target,
             stone: &self.stone,
             robot: &self.robot,
-            stand_ok,
+            stand,
             params: &self.params,
             seed: self.seed,
             max_results,
@@ -83,6 +84,8 @@ pub struct FilterCounts {
 #[allow(missing_docs)]
 pub struct PhaseTimings {
     pub mars_ms: f64,
+    /// Level 1's one lattice search from the robot's pose.
+    pub reach_ms: f64,
     pub search_ms: f64,
     pub kinematics_ms: f64,
     pub distance_ms: f64,
@@ -155,8 +158,9 @@ pub fn plan(input: &PlanInput, pool: &rayon::ThreadPool, cancel: &CancelToken) -
 pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<PlanOutput, PlanError> {
     let total = Instant::now();
     let p = input.params;
-    let ctx = SearchContext::new(input.h, input.u, input.corridor, input.stone, p)
+    let mut ctx = SearchContext::new(input.h, input.u, input.corridor, input.stone, p)
         .ok_or(PlanError::Invalid("grids must match h and the stone needs a valid hull"))?;
+    ctx.wrist = input.robot.wrist;
     let mut timings = PhaseTimings::default();
 
     let t = Instant::now();
@@ -173,7 +177,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let fp = &p.filter;
 
     let t = Instant::now();
-    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand_ok, fp.keep_kinematics);
+    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, fp.keep_kinematics);
     fc.after_kinematics = poses.len() as u32;
     timings.kinematics_ms = ms(t);
     cancel.check()?;
@@ -303,6 +307,34 @@ mod tests {
         let heavy = mean_offset(0.150);
         let light = mean_offset(0.050);
         assert!(heavy > light + 0.01, "150 g at {heavy} m, 50 g at {light} m from the centre line");
+    }
+
+    /// With the yaw-only wrist (the default), every release orientation is
+    /// the held orientation (the body frame's axes) turned about the
+    /// vertical: its quaternion has no x or y part, to 1e-9. The rest
+    /// orientation is the physics' own, and some stones do tip as they
+    /// settle. With the free wrist, releases are tilted.
+    #[test]
+    fn a_yaw_only_wrist_releases_the_stone_as_held_turned_about_the_vertical() {
+        let s = small();
+        assert_eq!(s.robot.wrist, crate::model::Wrist::YawOnly);
+        let mut input = s.input(&stand_anywhere, 1000);
+        let mut params = s.params.clone();
+        params.filter.dyn_samples = 0;
+        (params.filter.keep_distance, params.filter.keep_functionality, params.filter.keep_mars) = (1.0, 1.0, 1.0);
+        input.params = &params;
+        let out = plan(&input, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+        assert!(out.poses.len() > 5, "{:?}", out.filter);
+        let tilt = |q: &nalgebra::UnitQuaternion<f64>| q.i.hypot(q.j);
+        for p in &out.poses {
+            assert!(tilt(&p.pose.release_rotation) < 1e-9, "release {:?}", p.pose.release_rotation);
+        }
+        assert!(out.poses.iter().any(|p| tilt(&p.pose.rotation) > 1e-3), "no stone tipped as it settled");
+        let mut free = s.robot.clone();
+        free.wrist = crate::model::Wrist::Free;
+        input.robot = &free;
+        let out = plan(&input, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+        assert!(out.poses.iter().any(|p| tilt(&p.pose.release_rotation) > 0.1));
     }
 
     /// Inconsistent input is an error, not an empty plan: a broken stored

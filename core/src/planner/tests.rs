@@ -2,6 +2,7 @@
 //! bounds on the work and the errors.
 
 use super::*;
+use crate::nav::{PoseChecker, find_path, wheel_step};
 use crate::search::scenario;
 
 /// A 0.6 x 0.3 m site of 1 cm cells with a 4 cm platform from x = 0.45 m,
@@ -20,6 +21,9 @@ fn ledge() -> SiteState {
     params.search.point_stride = 0.03;
     params.search.pose_inits = 2;
     params.filter.dyn_samples = 2;
+    // A 4 cm gap is only a stone high: let the stone rise a little above
+    // u, as the simulated sites do.
+    params.mars.rise_tolerance = 0.012;
     SiteState {
         site_id: "site-test".into(),
         version: 1,
@@ -37,7 +41,7 @@ fn candidate(id: &str) -> StoneCandidate {
 }
 
 fn request(stones: Vec<StoneCandidate>) -> DepositionRequest {
-    DepositionRequest { stones, seed: 7, max_results: 5 }
+    DepositionRequest { stones, seed: 7, max_results: 5, robot_pose: None }
 }
 
 #[test]
@@ -82,7 +86,7 @@ fn plans_the_first_stone_that_has_a_pose_and_skips_heavy_ones() {
     heavy.shapes.mass = 1.0;
     let req = request(vec![heavy, candidate("stone-ok")]);
     let one = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
-    assert_eq!(one.stone_id.as_deref(), Some("stone-ok"));
+    assert_eq!(one.stone_id.as_deref(), Some("stone-ok"), "{:?}", one.attempts);
     assert_eq!(one.attempts.len(), 2);
     assert!(matches!(one.attempts[0].outcome, AttemptOutcome::OverPayload { mass: 1.0, payload } if payload == st.robot.arm.max_payload));
     let AttemptOutcome::Searched { search, found: true, .. } = one.attempts[1].outcome else { panic!("{:?}", one.attempts[1]) };
@@ -94,7 +98,7 @@ fn plans_the_first_stone_that_has_a_pose_and_skips_heavy_ones() {
     for p in &plan.poses {
         let (ix, iy) = st.map.cell_of(p.pose.position.x, p.pose.position.y).unwrap();
         assert!(corridor[st.map.index(ix, iy)], "pose {:?} outside the search corridor", p.pose.position);
-        let stand = p.pose.robot_pose.expect("level 1 records the stand pose");
+        let stand = p.pose.stand.expect("level 1 records the stand pose").pose;
         assert!(checker.check(&st.map, &stand).navigable);
     }
     assert!(one.timings.mars_ms > 0.0 && one.timings.total_ms >= one.timings.mars_ms + one.timings.search_ms);
@@ -144,4 +148,68 @@ fn a_fired_token_stops_the_plan() {
     token.cancel();
     let e = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(1).unwrap(), &token).unwrap_err();
     assert_eq!(e, PlannerError::Cancelled(Cancelled::Cancelled));
+}
+
+/// An independent check of a plan's stand poses from `from`: each is
+/// navigable, A* ([`find_path`]) finds the robot a way to its cell, and
+/// the plan's drive starts at the robot's lattice pose, ends at the stand
+/// pose, makes only moves the robot can (navigable poses, no step over the
+/// limit) and is as long as its `drive_length`.
+fn assert_reachable(st: &SiteState, d: &Deposition, from: Pose2D) {
+    let checker = PoseChecker::new(&st.robot, st.map.cell);
+    let plan = d.plan.as_ref().expect("a plan");
+    assert!(!plan.poses.is_empty());
+    for p in &plan.poses {
+        let stand = p.pose.stand.expect("level 1 records the stand pose");
+        assert!(checker.check(&st.map, &stand.pose).navigable);
+        let cell = st.map.cell_of(stand.pose.x, stand.pose.y).map(|(ix, iy)| st.map.index(ix, iy)).unwrap();
+        let astar = find_path(&st.map, &st.robot, from, &[cell], &NavOptions::default());
+        assert!(astar.reachable, "stand pose {:?} unreachable by A*: {}", stand.pose, astar.reason);
+        let path = &p.drive_path;
+        assert_eq!(path.first(), Some(&d.robot_pose));
+        assert_eq!(path.last(), Some(&stand.pose));
+        let mut length = 0.0;
+        for w in path.windows(2) {
+            assert!(checker.check(&st.map, &w[1]).navigable);
+            assert!(wheel_step(&st.map, &st.robot, &w[0], &w[1]).0 <= st.robot.max_step_height + 1e-12);
+            length += (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
+        }
+        assert!((length - stand.drive_length).abs() < 1e-9, "{length} vs {}", stand.drive_length);
+    }
+}
+
+/// A 0.9 x 0.3 m site: the ledge site's 4 cm platform (twice the robot's
+/// step limit) runs on to x = 0.9 m, room for the robot up there.
+fn long_ledge() -> SiteState {
+    let mut st = ledge();
+    st.map = HeightMap::from_fn(90, 30, 0.01, |x, _| if x >= 0.45 { 0.04 } else { 0.0 });
+    st.targets = (0..st.map.len())
+        .filter(|&k| {
+            let (x, y) = st.map.cell_center(st.map.coords(k).0, st.map.coords(k).1);
+            (0.5..=0.55).contains(&x) && (0.12..=0.18).contains(&y)
+        })
+        .collect();
+    st
+}
+
+/// Every stand pose of a plan is reachable from the robot's pose (checked
+/// by A*), from the start and from the platform: a robot up on the
+/// platform cannot get down the 4 cm step, so all its stand poses are on
+/// the platform, and all of the start's below it.
+#[test]
+fn every_stand_pose_is_reachable_from_the_robots_pose() {
+    let st = long_ledge();
+    let below = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    assert_reachable(&st, &below, st.start);
+    assert!(below.plan.as_ref().unwrap().poses.iter().all(|p| p.pose.stand.unwrap().pose.x + 0.5 * st.robot.length < 0.45));
+    let up = Pose2D { x: 0.75, y: 0.15, yaw: std::f64::consts::PI };
+    let mut req = request(vec![candidate("a")]);
+    req.robot_pose = Some(up);
+    let above = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    assert_reachable(&st, &above, up);
+    assert!(above.plan.as_ref().unwrap().poses.iter().all(|p| p.pose.stand.unwrap().pose.x - 0.5 * st.robot.length >= 0.45));
+    // A robot off the map: no plan, and why.
+    req.robot_pose = Some(Pose2D { x: 2.0, y: 0.15, yaw: 0.0 });
+    let e = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
+    assert!(matches!(&e, PlannerError::Unplannable(m) if m.starts_with("robot_pose")), "{e}");
 }

@@ -34,7 +34,7 @@ pub struct ValidPose {
     pub init_index: u32,
     /// Mesh sample index into `StoneShapes::samples`.
     pub mesh_sample: u32,
-    /// Settled position of the centre of mass, m.
+    /// Settled (predicted rest) position of the centre of mass, m.
     pub position: Vector3<f64>,
     /// Settled orientation.
     pub rotation: UnitQuaternion<f64>,
@@ -44,18 +44,34 @@ pub struct ValidPose {
     pub distance_to_target: f64,
     /// Horizontal distance to the centre line, m (level 3).
     pub distance_to_centerline: f64,
-    /// Where the robot stands to place it (level 1).
-    pub robot_pose: Option<Pose2D>,
+    /// Release position of the centre of mass: where the gripper opens
+    /// (Algorithm 1's pose after the push to contact, before settling), m.
+    pub release_position: Vector3<f64>,
+    /// Release orientation: the held orientation (the registered frame)
+    /// turned as the wrist allows.
+    pub release_rotation: UnitQuaternion<f64>,
+    /// Where the robot stands to place it, and the drive there (level 1).
+    pub stand: Option<Stand>,
+}
+
+/// A stand pose the robot can drive to from where it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Stand {
+    /// The pose, m and rad.
+    pub pose: Pose2D,
+    /// Metres driven to get there from the robot's pose.
+    pub drive_length: f64,
 }
 
 impl ValidPose {
     /// A settled pose from candidate `index` = (point, init, mesh sample),
-    /// with its sample point, pose and clearance under u; the filter fields
-    /// start empty.
+    /// with its sample point, release pose, rest pose and clearance under
+    /// u; the filter fields start empty.
     pub fn settled(
         index: u32,
         (point_index, init_index, mesh_sample): (u32, u32, u32),
         sample_point: (f64, f64),
+        release: &Isometry3<f64>,
         pose: &Isometry3<f64>,
         mars_clearance: f64,
     ) -> Self {
@@ -70,7 +86,9 @@ impl ValidPose {
             mars_clearance,
             distance_to_target: 0.0,
             distance_to_centerline: 0.0,
-            robot_pose: None,
+            release_position: release.translation.vector,
+            release_rotation: release.rotation,
+            stand: None,
         }
     }
 }
@@ -90,6 +108,9 @@ pub struct RankedPose {
     pub mean_error: Vector3<f64>,
     /// Mean level-5 rotation error, rad.
     pub mean_rotation_error: f64,
+    /// The lattice poses of the drive from the robot's pose to the stand
+    /// pose (filled by the deposition plan; empty otherwise).
+    pub drive_path: Vec<Pose2D>,
 }
 
 /// Valid Pose Search counts (proto `SearchCounts`). Rejections are

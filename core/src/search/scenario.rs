@@ -18,7 +18,7 @@ use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::candidate::StoneShapes;
+use super::candidate::{Stand, StoneShapes};
 use crate::geom::heightmap::HeightMap;
 use crate::geom::mesh::TriMesh;
 use crate::model::{Pose2D, RobotModel};
@@ -63,10 +63,10 @@ pub struct Scenario {
     pub seed: u64,
 }
 
-/// "The robot can stand anywhere": the stand check for scenarios that test
-/// the planner alone.
-pub fn stand_anywhere(_: &Pose2D) -> bool {
-    true
+/// "The robot can drive anywhere": every stand pose is reachable as it is,
+/// with no drive, for scenarios that test the planner alone.
+pub fn stand_anywhere(p: &Pose2D) -> Option<Stand> {
+    Some(Stand { pose: *p, drive_length: 0.0 })
 }
 
 /// Open ground: the structure `h`, u = h + `headroom` m everywhere, the

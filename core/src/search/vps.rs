@@ -3,11 +3,14 @@
 //! ```text
 //! for t in grid samples of h inside the target volume (stride c_stride):
 //!   for i in 0..c_pose_inits:
-//!     q ~ psi_pose_init(t)          offset along n_t, random stone
-//!                                   orientation, random turn about n_t
+//!     q ~ psi_pose_init(t)          offset along n_t; the stone as held
+//!                                   turned about the vertical (yaw-only
+//!                                   wrist), or a random orientation turned
+//!                                   about n_t (free wrist)
 //!     for j in 0..c_mesh_samples:
 //!       M ~ psi_obj_shape            one of the stone's registered samples
-//!       cast M along -n_t to contact (parry shape cast, not a step loop)
+//!       cast M along -n_t to contact (parry shape cast, not a step loop):
+//!         the release pose, where the gripper opens
 //!       step up to c_iters steps of c_sim_time, stop once settled
 //!       keep the pose if it is valid (below u, in the corridor, ...)
 //! ```
@@ -25,6 +28,7 @@ use crate::rng::{rng_for, stream};
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::{TerrainPatch, isometry};
 use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, penetration_depth, simulate};
+use crate::model::Wrist;
 use crate::params::Params;
 
 /// A resting hull vertex may sit this far below the terrain (bilinear
@@ -65,6 +69,8 @@ pub struct SearchContext<'a> {
     pub init_offset: f64,
     /// How far a valid pose may rise above u, m (`mars.rise_tolerance`).
     pub rise_tolerance: f64,
+    /// The orientations the gripper can make (the default: yaw only).
+    pub wrist: Wrist,
 }
 
 impl<'a> SearchContext<'a> {
@@ -86,6 +92,7 @@ impl<'a> SearchContext<'a> {
             settings: SimSettings::from(&params.search),
             init_offset: params.search.init_offset,
             rise_tolerance: params.mars.rise_tolerance,
+            wrist: Wrist::default(),
         })
     }
 
@@ -97,7 +104,7 @@ impl<'a> SearchContext<'a> {
     /// Classify a simulated stone: the rejection reasons in a fixed order
     /// (off map, fell through, unsettled, outside corridor, above u).
     /// `penetration` is the stone's depth inside the patch surface, m.
-    pub fn classify(&self, stone: &StoneBody, pose: &Isometry3<f64>, end: SimEnd, penetration: f64) -> Outcome {
+    pub fn classify(&self, stone: &StoneBody, release: &Isometry3<f64>, pose: &Isometry3<f64>, end: SimEnd, penetration: f64) -> Outcome {
         let c = pose.translation.vector;
         if end == SimEnd::Stopped {
             return Outcome::Stopped;
@@ -124,7 +131,7 @@ impl<'a> SearchContext<'a> {
         if clearance < -self.rise_tolerance {
             return Outcome::AboveMars;
         }
-        Outcome::Valid { pose: *pose, clearance }
+        Outcome::Valid { release: *release, pose: *pose, clearance }
     }
 
     /// Cast `stone` from `start` along `dir` (at most `max_cast` m) to
@@ -146,9 +153,15 @@ impl<'a> SearchContext<'a> {
             return Settle { outcome: Outcome::NoContact, pose: None, steps: 0 };
         };
         contact.translation.vector -= dir.into_inner() * lift;
-        let r = simulate(stone, &contact, &patch, &self.settings, &|| cancel.is_cancelled());
-        let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, &patch) };
-        Settle { outcome: self.classify(stone, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
+        self.settle_from(stone, &contact, &patch, cancel)
+    }
+
+    /// Simulate `stone` released at `release` to rest on `patch`, and
+    /// classify the result.
+    pub fn settle_from(&self, stone: &StoneBody, release: &Isometry3<f64>, patch: &TerrainPatch, cancel: &CancelToken) -> Settle {
+        let r = simulate(stone, release, patch, &self.settings, &|| cancel.is_cancelled());
+        let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, patch) };
+        Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
     }
 }
 
@@ -168,6 +181,8 @@ pub struct Settle {
 pub enum Outcome {
     /// At rest, on the map, in the corridor, under u.
     Valid {
+        /// Where the stone was let go.
+        release: Isometry3<f64>,
         /// The settled pose.
         pose: Isometry3<f64>,
         /// Least clearance between the hull and u, m (>= -rise_tolerance).
@@ -239,14 +254,26 @@ pub fn random_rotation(rng: &mut impl Rng) -> UnitQuaternion<f64> {
     UnitQuaternion::from_quaternion(q)
 }
 
-/// psi_pose_init(t) for (point, init): a random stone orientation, then a
-/// random turn about n_t. The position is set per mesh sample (see
+/// psi_pose_init(t) for (point, init): the orientation the gripper holds
+/// the stone in at the start of the push. With the yaw-only wrist, the
+/// held orientation (the body frame's own axes: the stone as it lay when
+/// scanned, or the mesh's axes) turned about the vertical by a random
+/// angle; with the free wrist, a random orientation turned about n_t (the
+/// paper's psi_pose_init). The position is set per mesh sample (see
 /// [`initial_pose`]), since the offset must clear that sample's hull.
-pub fn pose_init_rotation(seed: u64, point: u32, init: u32, normal: &Unit<Vector3<f64>>) -> UnitQuaternion<f64> {
+pub fn pose_init_rotation(seed: u64, point: u32, init: u32, normal: &Unit<Vector3<f64>>, wrist: Wrist) -> UnitQuaternion<f64> {
     let mut rng = rng_for(seed, stream::POSE_INIT, &[point as u64, init as u64]);
-    let base = random_rotation(&mut rng);
-    let turn: f64 = rng.random_range(0.0..std::f64::consts::TAU);
-    UnitQuaternion::from_axis_angle(normal, turn) * base
+    match wrist {
+        Wrist::YawOnly => {
+            let turn: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), turn)
+        }
+        Wrist::Free => {
+            let base = random_rotation(&mut rng);
+            let turn: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+            UnitQuaternion::from_axis_angle(normal, turn) * base
+        }
+    }
 }
 
 /// The initial pose: the centre of mass at t + n_t (radius + init_offset),
@@ -281,7 +308,7 @@ pub fn run_candidate(
 ) -> Result<CandidateResult, Cancelled> {
     cancel.check()?;
     let p = &points[point as usize];
-    let rotation = pose_init_rotation(seed, point, init, &p.normal);
+    let rotation = pose_init_rotation(seed, point, init, &p.normal, ctx.wrist);
     let mut rng = rng_for(seed, stream::MESH_SAMPLE, &[point as u64, init as u64, j as u64]);
     let mesh_sample = rng.random_range(0..ctx.stones.len()) as u32;
     let stone = &ctx.stones[mesh_sample as usize];
@@ -331,9 +358,9 @@ pub fn collect_valid(results: &[CandidateResult], points: &[SamplePoint]) -> (Ve
     for (k, r) in results.iter().enumerate() {
         counts.physics_steps += r.steps as u64;
         match r.outcome {
-            Outcome::Valid { pose, clearance } => {
+            Outcome::Valid { release, pose, clearance } => {
                 let p = points[r.point as usize].t;
-                valid.push(ValidPose::settled(k as u32, (r.point, r.init, r.mesh_sample), (p.x, p.y), &pose, clearance));
+                valid.push(ValidPose::settled(k as u32, (r.point, r.init, r.mesh_sample), (p.x, p.y), &release, &pose, clearance));
             }
             Outcome::AboveMars => counts.rejected_above_mars += 1,
             Outcome::OutsideCorridor => counts.rejected_outside_corridor += 1,
@@ -488,7 +515,7 @@ mod tests {
         let n = Unit::new_normalize(Vector3::z());
         for init in 0..3 {
             let t = SamplePoint { t: Point3::new(cx + 0.02, cy + 0.01, 0.0), normal: n };
-            let start = initial_pose(&t, pose_init_rotation(9, 0, init, &n), stone.radius, ctx.init_offset);
+            let start = initial_pose(&t, pose_init_rotation(9, 0, init, &n, Wrist::Free), stone.radius, ctx.init_offset);
             let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (t.t.x, t.t.y), &CancelToken::new());
             let Outcome::Valid { pose, .. } = r.outcome else { panic!("{:?}", r.outcome) };
             let c = pose.translation.vector;

@@ -115,7 +115,7 @@ pub fn navigability_to_pb(st: &SiteState, r: &NavResult, elapsed_ms: f64) -> pb:
 }
 
 fn ranked_pose_to_pb(p: &RankedPose) -> pb::RankedPose {
-    let RankedPose { rank, pose, score, success_probability, mean_error, mean_rotation_error } = p;
+    let RankedPose { rank, pose, score, success_probability, mean_error, mean_rotation_error, drive_path } = p;
     let ValidPose {
         index: _,
         sample_point,
@@ -127,22 +127,27 @@ fn ranked_pose_to_pb(p: &RankedPose) -> pb::RankedPose {
         mars_clearance,
         distance_to_target,
         distance_to_centerline,
-        robot_pose,
+        release_position,
+        release_rotation,
+        stand,
     } = pose;
     pb::RankedPose {
         rank: *rank,
-        pose: Some(pose_to_pb(position, rotation)),
+        rest_pose: Some(pose_to_pb(position, rotation)),
         score: *score,
         success_probability: *success_probability,
         mean_error: Some((*mean_error).into()),
         mars_clearance: *mars_clearance,
         distance_to_target: *distance_to_target,
         distance_to_centerline: *distance_to_centerline,
-        robot_pose: robot_pose.as_ref().map(pb::Pose2D::from),
+        stand_pose: stand.as_ref().map(|s| pb::Pose2D::from(&s.pose)),
         sample_point: Some(pb::Vec2 { x: sample_point.0, y: sample_point.1 }),
         init_index: *init_index,
         mesh_sample: *mesh_sample,
         mean_rotation_error: *mean_rotation_error,
+        release_pose: Some(pose_to_pb(release_position, release_rotation)),
+        drive_length: stand.map_or(0.0, |s| s.drive_length),
+        drive_path: Some(pb::Path { poses: drive_path.iter().map(pb::Pose2D::from).collect(), length: stand.map_or(0.0, |s| s.drive_length) }),
     }
 }
 
@@ -181,8 +186,8 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
-    let PhaseTimings { mars_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
-    pb::PhaseTimings { mars_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
+    let PhaseTimings { mars_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
+    pb::PhaseTimings { mars_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
 }
 
 fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
@@ -202,7 +207,7 @@ fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
 
 /// A deposition plan as a message (id and time are the store's).
 pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPlan {
-    let Deposition { stone_id, plan, attempts, gap, timings, threads } = d;
+    let Deposition { stone_id, plan, attempts, gap, timings, threads, robot_pose } = d;
     let sel = &gap.selection;
     pb::DepositionPlan {
         id: String::new(),
@@ -220,5 +225,6 @@ pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPl
         gap_volume: sel.gap_volume,
         created_at_unix_ms: 0,
         threads: *threads as u32,
+        robot_pose: Some(pb::Pose2D::from(robot_pose)),
     }
 }

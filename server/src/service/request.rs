@@ -287,13 +287,15 @@ pub struct PlanDeposition {
     pub max_results: u32,
     /// Plan only on this structure version.
     pub expected_structure_version: Option<u64>,
+    /// Where the robot is (checked against the map once it is loaded).
+    pub robot_pose: Option<pb::Pose2D>,
 }
 
 impl TryFrom<pb::PlanDepositionRequest> for PlanDeposition {
     type Error = ServiceError;
 
     fn try_from(r: pb::PlanDepositionRequest) -> Result<Self> {
-        let pb::PlanDepositionRequest { site_id, stone_ids, overrides, seed, max_results, expected_structure_version } = r;
+        let pb::PlanDepositionRequest { site_id, stone_ids, overrides, seed, max_results, expected_structure_version, robot_pose } = r;
         if stone_ids.is_empty() {
             return Err(ServiceError::invalid("stone_ids", "name at least one stone"));
         }
@@ -311,7 +313,7 @@ impl TryFrom<pb::PlanDepositionRequest> for PlanDeposition {
             n => validate::count("max_results", n, 1, MAX_RESULTS)?,
         };
         let view = SiteView::new(site_id, None, overrides)?;
-        Ok(Self { view, stone_ids, seed, max_results, expected_structure_version })
+        Ok(Self { view, stone_ids, seed, max_results, expected_structure_version, robot_pose })
     }
 }
 

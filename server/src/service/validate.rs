@@ -5,7 +5,7 @@ use crate::error::ServiceError;
 use cairn_core::geom::{HeightMap, TriMesh};
 use crate::limits::*;
 use cairn_core::params::Bounds;
-use cairn_core::model::{ArmModel, Pose2D, RobotModel};
+use cairn_core::model::{ArmModel, Pose2D, RobotModel, Wrist};
 use cairn_proto::v1 as pb;
 use nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
 
@@ -172,8 +172,14 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
         max_slope,
         arm,
         wheel_radius,
+        wrist,
     } = r;
     let f = |k: &str| format!("{field}.{k}");
+    let wrist = match pb::Wrist::try_from(*wrist) {
+        Ok(pb::Wrist::Unspecified | pb::Wrist::YawOnly) => Wrist::YawOnly,
+        Ok(pb::Wrist::Free) => Wrist::Free,
+        Err(_) => return Err(bad(&f("wrist"), format!("unknown wrist {wrist}; use WRIST_YAW_ONLY (1) or WRIST_FREE (2)"))),
+    };
     let length = positive(&f("length"), *length, 10.0)?;
     let width = positive(&f("width"), *width, 10.0)?;
     if wheel_contacts.len() < 3 {
@@ -248,7 +254,7 @@ pub fn robot(field: &str, r: Option<&pb::RobotModel>) -> Result<(pb::RobotModel,
             ArmModel { mount, min_reach, max_reach, min_height, max_height, max_payload }
         }
     };
-    let model = RobotModel { length, width, wheel_contacts: wheels, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius };
+    let model = RobotModel { length, width, wheel_contacts: wheels, ground_clearance, max_pitch, max_roll, max_step_height, mass, max_slope, arm, wheel_radius, wrist };
     Ok((pb::RobotModel::from(&model), model))
 }
 

@@ -1,0 +1,151 @@
+//! Every pose the robot can drive to from where it is, in one search.
+//!
+//! Filter level 1 asks of dozens of stand poses per deposition pose, and of
+//! thousands of deposition poses, whether the robot can get there from its
+//! current pose. One A* per stand pose would repeat the same search; a
+//! single Dijkstra search over the navigation lattice of [`super::path`]
+//! from the robot's pose marks every reachable lattice node with its cost
+//! and its parent, and the questions are then lookups.
+//!
+//! A stand pose counts as reachable when the lattice node nearest it (its
+//! cell rounded to the lattice, the nearest of the lattice's headings) is
+//! reached; the robot then stands at that node, exactly, so a plan's stand
+//! pose is always a lattice pose the search drove to, and its drive is the
+//! traced path.
+
+use std::borrow::Cow;
+use std::cmp::Reverse;
+use std::collections::BinaryHeap;
+
+use super::path::{Lattice, NavOptions};
+use crate::geom::HeightMap;
+use crate::model::{Pose2D, RobotModel};
+
+/// The surface the robot's wheels roll on: `h` itself for point contacts,
+/// else the wheel surface ([`super::wheel_surface`]). Every navigability
+/// search runs on it.
+pub fn nav_surface<'a>(h: &'a HeightMap, robot: &RobotModel) -> Cow<'a, HeightMap> {
+    if robot.wheel_radius > 0.0 { Cow::Owned(super::wheel::wheel_surface(h, robot.wheel_radius)) } else { Cow::Borrowed(h) }
+}
+
+/// A lattice pose the robot can drive to, with the drive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reached {
+    /// The lattice pose.
+    pub pose: Pose2D,
+    /// Metres driven from the robot's pose (turns in place add nothing).
+    pub length: f64,
+}
+
+/// The result of one search from the robot's pose: which lattice poses it
+/// reaches, at what cost, and the way there.
+pub struct ReachMap<'a> {
+    lat: Lattice<'a>,
+    robot: RobotModel,
+    /// Cost (metres plus turn cost) per node; infinity where not reached.
+    cost: Vec<f64>,
+    /// Metres driven per node.
+    length: Vec<f64>,
+    parent: Vec<u32>,
+    start: usize,
+    /// Nodes the search settled.
+    pub reached: usize,
+}
+
+impl std::fmt::Debug for ReachMap<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReachMap").field("reached", &self.reached).field("start", &self.start).finish()
+    }
+}
+
+impl<'a> ReachMap<'a> {
+    /// Searches from `from` (snapped to the nearest lattice node) over the
+    /// whole lattice of `surface` (the [`nav_surface`] of the structure).
+    /// `Err` names why the robot cannot start: off the map, or not
+    /// navigable where it is.
+    pub fn new(surface: &'a HeightMap, robot: &RobotModel, from: &Pose2D, opts: &NavOptions) -> Result<Self, String> {
+        if surface.is_empty() {
+            return Err("the height map has no cells".into());
+        }
+        let mut lat = Lattice::new(surface, robot, opts);
+        let Some(start) = lat.snap(from) else {
+            return Err(format!("({:.3}, {:.3}) is off the map", from.x, from.y));
+        };
+        if !lat.navigable(start) {
+            let p = lat.pose(start);
+            let why = lat.check(start).reason.map(|r| r.to_string()).unwrap_or_default();
+            return Err(format!("the robot cannot stand at ({:.3}, {:.3}, yaw {:.0} deg): {why}", p.x, p.y, p.yaw.to_degrees()));
+        }
+        let n = lat.len();
+        let mut cost = vec![f64::INFINITY; n];
+        let mut length = vec![f64::INFINITY; n];
+        let mut parent = vec![u32::MAX; n];
+        let mut closed = vec![false; n];
+        let mut heap = BinaryHeap::new();
+        cost[start] = 0.0;
+        length[start] = 0.0;
+        heap.push(Reverse((0u64, start)));
+        let mut reached = 0;
+        while let Some(Reverse((_, id))) = heap.pop() {
+            if closed[id] {
+                continue;
+            }
+            closed[id] = true;
+            reached += 1;
+            if opts.max_expansions.is_some_and(|m| reached >= m) {
+                break;
+            }
+            for (k, (nb, step)) in lat.moves(id, opts.turn_cost).into_iter().enumerate() {
+                let Some(nb) = nb else { continue };
+                let tentative = cost[id] + step;
+                if closed[nb] || tentative >= cost[nb] || !lat.can_move(id, nb, robot) {
+                    continue;
+                }
+                cost[nb] = tentative;
+                // Moves 0 and 1 translate; 2 and 3 turn in place.
+                length[nb] = length[id] + if k < 2 { step } else { 0.0 };
+                parent[nb] = id as u32;
+                heap.push(Reverse((tentative.to_bits(), nb)));
+            }
+        }
+        // Nodes left open have a tentative cost only: not reached.
+        for (i, c) in closed.iter().enumerate() {
+            if !c {
+                cost[i] = f64::INFINITY;
+            }
+        }
+        Ok(Self { lat, robot: robot.clone(), cost, length, parent, start, reached })
+    }
+
+    /// The lattice pose the robot starts from.
+    pub fn start(&self) -> Pose2D {
+        self.lat.pose(self.start)
+    }
+
+    /// The lattice pose nearest `p`, if the robot can drive there.
+    pub fn reach(&self, p: &Pose2D) -> Option<Reached> {
+        let id = self.lat.snap(p)?;
+        self.cost[id].is_finite().then(|| Reached { pose: self.lat.pose(id), length: self.length[id] })
+    }
+
+    /// The lattice poses from the start to the node nearest `p`, both
+    /// included; empty when it is not reached.
+    pub fn path_to(&self, p: &Pose2D) -> Vec<Pose2D> {
+        let Some(id) = self.lat.snap(p).filter(|&id| self.cost[id].is_finite()) else { return Vec::new() };
+        let mut ids = vec![id];
+        while let Some(&last) = ids.last() {
+            let up = self.parent[last];
+            if up == u32::MAX {
+                break;
+            }
+            ids.push(up as usize);
+        }
+        ids.reverse();
+        ids.iter().map(|&i| self.lat.pose(i)).collect()
+    }
+
+    /// The robot model searched for.
+    pub fn robot(&self) -> &RobotModel {
+        &self.robot
+    }
+}
