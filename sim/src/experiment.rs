@@ -28,7 +28,9 @@ pub struct Spec {
     pub sim: SimConfig,
     /// The rover as the site describes it to the planner.
     pub rover: RobotModel,
-    /// What the simulated rover can really do when it drives.
+    /// What the simulated rover can really do when it drives: by default
+    /// exactly what the site tells the planner ([`sim_rover`]), no hidden
+    /// margin.
     pub true_rover: RobotModel,
     /// The planner parameters stored as the site's defaults.
     pub parameters: pb::Parameters,
@@ -58,21 +60,6 @@ pub fn fast_parameters() -> pb::Parameters {
 /// stone's height, so the last stones can fill a gap thinner than a stone.
 pub const RISE_TOLERANCE: f64 = 0.012;
 
-/// What the simulated rover can really do, a margin beyond the limits its
-/// sites give the planner ([`sim_rover`]): 3 cm steps on the wheel
-/// surface, 33 deg pitch, 23 deg roll, 3.3 cm clearance. The planner plans
-/// on a scan with 1 mm noise; without the margin a path found on the scan
-/// can fail on the true surface by a fraction of a millimetre.
-pub fn sim_rover_capability() -> RobotModel {
-    RobotModel {
-        max_step_height: 0.03,
-        max_pitch: 33f64.to_radians(),
-        max_roll: 23f64.to_radians(),
-        ground_clearance: 0.033,
-        ..sim_rover()
-    }
-}
-
 /// The simulated rover: the default body and arm, on wheels of 4 cm
 /// radius with suspension (the paper's rover has it, III): 2.5 cm steps on
 /// the wheel surface (about a 4 cm step on the terrain), 3 cm of
@@ -98,7 +85,7 @@ impl Spec {
             site_name: format!("experiment-{}-seed-{seed}", kind.number()),
             sim: SimConfig { seed, ..SimConfig::default() },
             rover: sim_rover(),
-            true_rover: sim_rover_capability(),
+            true_rover: sim_rover(),
             parameters: fast_parameters(),
             budget: Budget { max_steps: 200, max_time: Duration::from_secs(1800), ..Budget::default() },
             report_dir: None,
@@ -278,6 +265,9 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
                     state.message = if nav.reachable { "path found, driving".into() } else { format!("gap {:.2} l", gap.gap_volume * 1e3) };
                     last_gap = Some(gap.clone());
                     last_nav = Some(nav.clone());
+                }
+                Event::DriveFailed { final_drive, why } => {
+                    state.message = format!("{} drive failed, back to building: {why}", if final_drive { "the final" } else { "a" });
                 }
                 Event::Step { log, plan, report } => {
                     state.steps += 1;

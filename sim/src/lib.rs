@@ -28,14 +28,14 @@ pub mod terrain;
 pub mod world;
 
 use anyhow::{Context, Result};
-use cairn_client::construct::{Deposition, Pickup, QuarryStone, Robot};
+use cairn_client::construct::{Deposition, Pickup, Placement, QuarryStone, Robot};
 use cairn_core::geom::HeightMap;
 use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
 use cairn_core::nav::{PoseChecker, wheel_step};
 use cairn_core::stone::scanner;
 use cairn_proto::domain::{isometry_from_pb, isometry_to_pb};
 use cairn_proto::v1 as pb;
-use nalgebra::{Isometry3, Point3, Quaternion, Translation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use quarry::{Quarry, TrueStone};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -67,17 +67,25 @@ pub struct SimConfig {
     pub structure_noise: f64,
     /// Stone scanner range noise sigma, m.
     pub stone_noise: f64,
-    /// Release position noise sigma per axis, m.
+    /// Gripper: release position noise sigma per horizontal axis, m.
     pub release_position_sigma: f64,
-    /// Release orientation noise sigma, rad.
+    /// Gripper: release height noise sigma, m (above the release pose the
+    /// stone drops; below it the arm stops at contact).
+    pub release_height_sigma: f64,
+    /// Gripper: release orientation noise sigma, rad.
     pub release_rotation_sigma: f64,
-    /// A stone that comes to rest further than this from the intended pose
-    /// is a failed deposition, m.
+    /// Robot: stand pose position error sigma per axis after a drive, m.
+    pub stand_position_sigma: f64,
+    /// Robot: stand pose heading error sigma after a drive, rad.
+    pub stand_yaw_sigma: f64,
+    /// A stone that comes to rest further than this from the predicted
+    /// rest pose is a failed deposition, m.
     pub deposition_tolerance: f64,
 }
 
 impl Default for SimConfig {
-    /// 1 mm scanners (IV-A's sensor), 2 mm and 3 deg release noise, 24
+    /// 1 mm scanners (IV-A's sensor), 2 mm and 3 deg gripper noise, 3 mm
+    /// and 0.6 deg of stand pose error after each drive, 24
     /// stones in view (the overhead camera sees a patch of the quarry),
     /// each left behind after 8 scans, 2000 in all; a deposition fails beyond 2 cm, about
     /// half a stone.
@@ -92,7 +100,10 @@ impl Default for SimConfig {
             structure_noise: 0.001,
             stone_noise: scanner::DEFAULT_NOISE_SIGMA_M,
             release_position_sigma: 0.002,
+            release_height_sigma: 0.002,
             release_rotation_sigma: 3f64.to_radians(),
+            stand_position_sigma: 0.003,
+            stand_yaw_sigma: 0.01,
             deposition_tolerance: 0.02,
         }
     }
@@ -121,8 +132,13 @@ pub struct SimStats {
     pub deposited_mass: f64,
     /// Placements that moved an earlier stone by more than 5 mm.
     pub disturbing_placements: u32,
-    /// Distance from the intended to the resting pose, m, per deposition.
+    /// Distance from the predicted rest pose to where the stone came to
+    /// rest, m, per deposition.
     pub deviations: Vec<f64>,
+    /// Drives that did not arrive: to a stand pose (the stone went back to
+    /// the quarry) or to the target.
+    #[serde(default)]
+    pub failed_drives: u32,
 }
 
 /// A placed stone in the robot's saved state.
@@ -172,6 +188,10 @@ struct State {
     held: Option<String>,
     /// Why the last drive failed.
     drive_failure: Option<String>,
+    /// Where the last stone was let go (its body frame), for checks.
+    last_release: Option<Isometry3<f64>>,
+    /// Why the robot cannot get back to the quarry, if it cannot.
+    stranded: Option<String>,
     /// Quarry scans each stone has been in view for.
     passed: HashMap<String, u32>,
     /// Each stone's partial scan, taken once: a stone in the quarry does not
@@ -262,6 +282,13 @@ impl SimRobot {
         self.lock().drive_failure.clone()
     }
 
+    /// Where the gripper let the last stone go: the pose of its registered
+    /// body frame (in the plan's terms), after the robot's and the
+    /// gripper's errors and the arm stopping at contact.
+    pub fn last_release(&self) -> Option<Isometry3<f64>> {
+        self.lock().last_release
+    }
+
     /// The terrain it started from.
     pub fn terrain(&self) -> Terrain {
         self.lock().terrain.clone()
@@ -321,6 +348,8 @@ impl State {
             in_quarry: Vec::new(),
             held: None,
             drive_failure: None,
+            last_release: None,
+            stranded: None,
             passed: HashMap::new(),
             scans: HashMap::new(),
             stats: SimStats::default(),
@@ -428,21 +457,31 @@ impl State {
     }
 
     fn why_not_drivable(&self, path: &[Pose2D]) -> Option<String> {
-        let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
-        let checker = PoseChecker::new(&self.rover, surface.cell);
         let Some(last) = path.last() else { return Some("an empty path".into()) };
         let (x0, y0, x1, y1) = self.terrain.target;
-        let half = 0.5 * surface.cell + 1e-9;
+        let half = 0.5 * self.terrain.ground.cell + 1e-9;
         if !(last.x >= x0 - half && last.x <= x1 + half && last.y >= y0 - half && last.y <= y1 + half) {
             return Some(format!("the path ends at ({:.3}, {:.3}), not over the target", last.x, last.y));
         }
-        if let Some((p, c)) = path.iter().map(|p| (p, checker.check(&surface, p))).find(|(_, c)| !c.navigable) {
-            return Some(format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason));
-        }
-        for w in path.windows(2) {
-            let (step, at) = wheel_step(&surface, &self.rover, &w[0], &w[1]);
-            if step > self.rover.max_step_height + 1e-12 {
-                return Some(format!("a wheel faces a {:.1} mm step at ({:.3}, {:.3})", step * 1e3, at.0, at.1));
+        self.blocked(path).map(|(_, why)| why)
+    }
+
+    /// Where the rover cannot follow `path` on the true surface, with
+    /// exactly the planner's capability (its own robot model): the index
+    /// of the first pose it cannot stand at or move to, and why.
+    fn blocked(&self, path: &[Pose2D]) -> Option<(usize, String)> {
+        let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
+        let checker = PoseChecker::new(&self.rover, surface.cell);
+        for (i, p) in path.iter().enumerate() {
+            let c = checker.check(&surface, p);
+            if !c.navigable {
+                return Some((i, format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason)));
+            }
+            if i > 0 {
+                let (step, at) = wheel_step(&surface, &self.rover, &path[i - 1], p);
+                if step > self.rover.max_step_height + 1e-12 {
+                    return Some((i, format!("a wheel faces a {:.1} mm step at ({:.3}, {:.3})", step * 1e3, at.0, at.1)));
+                }
             }
         }
         None
@@ -481,6 +520,9 @@ impl State {
     }
 
     fn pick(&mut self, handle: &str) -> Result<Pickup> {
+        if let Some(why) = &self.stranded {
+            anyhow::bail!("the robot is stranded away from the quarry: {why}");
+        }
         anyhow::ensure!(self.held.is_none(), "the gripper already holds {:?}", self.held);
         anyhow::ensure!(self.in_quarry.iter().any(|h| h == handle), "stone '{handle}' is not in the quarry");
         let p = pickup_failure_probability(&self.stones[handle]);
@@ -493,44 +535,101 @@ impl State {
         Ok(Pickup::Picked)
     }
 
-    /// Places the held stone, its registered centre of mass `c`, at
-    /// `pose`.
-    fn place(&mut self, c: Vector3<f64>, pose: &pb::Pose) -> Result<Deposition> {
-        let handle = self.held.take().context("place without a stone in the gripper")?;
+    /// Carries out a plan with the held stone, its registered centre of
+    /// mass `c` (see the crate docs for frames):
+    /// 1. drives from the quarry (the start) along the plan's drive path,
+    ///    every pose and move checked on the true surface with the
+    ///    planner's own robot model; where it cannot go on, it backs out
+    ///    the way it came and puts the stone back in the quarry;
+    /// 2. stands at the stand pose with its localisation error, and moves
+    ///    the arm to the planned release pose in its own frame, so the
+    ///    release moves rigidly with the robot's error; the gripper adds
+    ///    its own error (horizontal, height, orientation); the arm lowers
+    ///    the stone from above to that pose, stopping early at contact, and
+    ///    opens: physics settles the stone on the true pile;
+    /// 3. compares where it came to rest with the predicted rest pose, and
+    ///    drives back to the quarry along the reversed path (checked again:
+    ///    the new stone may now be in the way, and then the robot is
+    ///    stranded).
+    fn place(&mut self, c: Vector3<f64>, plan: &pb::RankedPose) -> Result<Placement> {
+        let handle = self.held.clone().context("place without a stone in the gripper")?;
+        let path: Vec<Pose2D> = plan.drive_path.as_ref().map(|p| p.poses.iter().map(Pose2D::from).collect()).unwrap_or_default();
+        let stand = plan.stand_pose.as_ref().map(Pose2D::from).context("a plan without a stand pose")?;
+        let release = isometry_from_pb(plan.release_pose.as_ref().context("a plan without a release pose")?);
+        let predicted = isometry_from_pb(plan.rest_pose.as_ref().context("a plan without a rest pose")?);
+        let path = if path.is_empty() { vec![stand] } else { path };
+        if let Some((i, why)) = self.blocked(&path) {
+            // It stopped before the move it cannot make, backs out along the
+            // poses it drove (drivable, as it just drove them) and returns
+            // the stone to the quarry.
+            let why = format!("on the way to the stand pose, after {i} of {} poses: {why}", path.len());
+            tracing::warn!(%why, "the drive to the stand pose failed on the true surface");
+            self.held = None;
+            self.in_quarry.push(handle);
+            self.stats.failed_drives += 1;
+            self.drive_failure = Some(why.clone());
+            return Ok(Placement::NotReached(why));
+        }
+        self.held = None;
         let truth = self.stones[&handle].clone();
-        let intended = isometry_from_pb(pose);
-        // The true mesh frame where the plan wants it, then the gripper's
-        // noise: a small rotation about the centre of mass and an offset.
-        let mesh_pose = intended * Translation3::from(-c);
-        let pos = Normal::new(0.0, self.cfg.release_position_sigma.max(0.0)).context("release noise")?;
-        let rot = Normal::new(0.0, self.cfg.release_rotation_sigma.max(0.0)).context("release noise")?;
-        let axis = Unit::new_normalize(Vector3::new(pos.sample(&mut self.rng), pos.sample(&mut self.rng), pos.sample(&mut self.rng)) + Vector3::new(1e-9, 0.0, 0.0));
-        let turn = UnitQuaternion::from_axis_angle(&axis, rot.sample(&mut self.rng));
-        let dp = Vector3::new(pos.sample(&mut self.rng), pos.sample(&mut self.rng), 0.0);
-        let about = intended.translation.vector;
-        let noisy = Translation3::from(about + dp) * turn * Translation3::from(-about) * mesh_pose;
+        let gauss = |rng: &mut ChaCha8Rng, sigma: f64| if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(rng)) } else { 0.0 };
+        let (sx, sy, syaw) = (
+            gauss(&mut self.rng, self.cfg.stand_position_sigma),
+            gauss(&mut self.rng, self.cfg.stand_position_sigma),
+            gauss(&mut self.rng, self.cfg.stand_yaw_sigma),
+        );
+        let about = Vector3::new(stand.x, stand.y, 0.0);
+        let moved = Translation3::from(about + Vector3::new(sx, sy, 0.0))
+            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
+            * Translation3::from(-about)
+            * release;
+        let (dx, dy, dz) = (
+            gauss(&mut self.rng, self.cfg.release_position_sigma),
+            gauss(&mut self.rng, self.cfg.release_position_sigma),
+            gauss(&mut self.rng, self.cfg.release_height_sigma),
+        );
+        let sigma = self.cfg.release_rotation_sigma;
+        let w = Vector3::new(gauss(&mut self.rng, sigma), gauss(&mut self.rng, sigma), gauss(&mut self.rng, sigma));
+        let target = Isometry3::from_parts(
+            Translation3::from(moved.translation.vector + Vector3::new(dx, dy, dz)),
+            UnitQuaternion::from_scaled_axis(w) * moved.rotation,
+        );
         let shape = World::hull(&truth.mesh).context("a stone without a convex hull")?;
-        let start = self.world.lower_to_contact(&shape, &noisy);
-        let release = self.world.release(&handle, &truth.mesh, DEFAULT_DENSITY, &start);
+        let target_mesh = target * Translation3::from(-c);
+        let contact = self.world.lower_to_contact(&shape, &target_mesh);
+        // The arm goes down to the target and no further; it stops early
+        // where the true stone touches something first.
+        let start = if contact.translation.vector.z > target_mesh.translation.vector.z { contact } else { target_mesh };
+        self.last_release = Some(start * Translation3::from(c));
+        let outcome = self.world.release(&handle, &truth.mesh, DEFAULT_DENSITY, &start);
         self.stats.deposited_mass += truth.mass;
-        if !release.disturbed.is_empty() {
+        if !outcome.disturbed.is_empty() {
             self.stats.disturbing_placements += 1;
         }
-        let Some(rest) = release.rest else {
-            self.stats.failed_depositions += 1;
-            return Ok(Deposition { observed: None, outcome: pb::PlacementOutcome::FailedDeposition });
+        let deposition = match outcome.rest {
+            None => {
+                self.stats.failed_depositions += 1;
+                Deposition { observed: None, outcome: pb::PlacementOutcome::FailedDeposition }
+            }
+            Some(rest) => {
+                let observed = rest * Translation3::from(c);
+                let deviation = (observed.translation.vector - predicted.translation.vector).norm();
+                self.stats.deviations.push(deviation);
+                let outcome = if deviation > self.cfg.deposition_tolerance {
+                    self.stats.failed_depositions += 1;
+                    pb::PlacementOutcome::FailedDeposition
+                } else {
+                    self.stats.placed += 1;
+                    pb::PlacementOutcome::Placed
+                };
+                Deposition { observed: Some(isometry_to_pb(&observed)), outcome }
+            }
         };
-        let observed = rest * Translation3::from(c);
-        let deviation = (observed.translation.vector - intended.translation.vector).norm();
-        self.stats.deviations.push(deviation);
-        let outcome = if deviation > self.cfg.deposition_tolerance {
-            self.stats.failed_depositions += 1;
-            pb::PlacementOutcome::FailedDeposition
-        } else {
-            self.stats.placed += 1;
-            pb::PlacementOutcome::Placed
-        };
-        Ok(Deposition { observed: Some(isometry_to_pb(&observed)), outcome })
+        let back: Vec<Pose2D> = path.iter().rev().copied().collect();
+        if let Some((i, why)) = self.blocked(&back) {
+            self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}", back.len()));
+        }
+        Ok(Placement::Released(deposition))
     }
 
     fn drive(&mut self, poses: &[Pose2D]) -> Result<bool> {
@@ -539,6 +638,7 @@ impl State {
             Some(why) => {
                 tracing::warn!(%why, "the drive failed on the true surface");
                 self.drive_failure = Some(why);
+                self.stats.failed_drives += 1;
                 Ok(false)
             }
         }
@@ -589,9 +689,16 @@ impl Robot for SimRobot {
         self.blocking(move |s| s.pick(&handle)).await
     }
 
-    async fn place(&mut self, stone: &pb::Stone, pose: &pb::Pose) -> Result<Deposition> {
-        let (c, pose) = (centre(stone), *pose);
-        self.blocking(move |s| s.place(c, &pose)).await
+    async fn place(&mut self, stone: &pb::Stone, plan: &pb::RankedPose) -> Result<Placement> {
+        let (c, plan) = (centre(stone), plan.clone());
+        self.blocking(move |s| s.place(c, &plan)).await
+    }
+
+    /// At the quarry beside the start: it picks there, and comes back there
+    /// after every placement.
+    async fn pose(&mut self) -> Result<Option<pb::Pose2D>> {
+        let start = self.lock().terrain.start;
+        Ok(Some(pb::Pose2D::from(&start)))
     }
 
     async fn drive(&mut self, path: &pb::Path) -> Result<bool> {
@@ -654,7 +761,15 @@ mod tests {
     }
 
     fn quiet() -> SimConfig {
-        SimConfig { structure_noise: 0.0, release_position_sigma: 0.0, release_rotation_sigma: 0.0, ..SimConfig::default() }
+        SimConfig {
+            structure_noise: 0.0,
+            release_position_sigma: 0.0,
+            release_height_sigma: 0.0,
+            release_rotation_sigma: 0.0,
+            stand_position_sigma: 0.0,
+            stand_yaw_sigma: 0.0,
+            ..SimConfig::default()
+        }
     }
 
     #[test]
@@ -670,37 +785,84 @@ mod tests {
         assert!((0.0..=0.5).contains(&pickup_failure_probability(&long)));
     }
 
-    /// The frame mapping: a pose asking for the stone's body frame (origin
-    /// at its centre of mass c, scan axes) to sit where the true stone rests
-    /// on flat ground, with no gripper noise, puts it there: placed, and the
-    /// observed pose is the intended one.
+    /// A plan for a robot standing at `stand` (no drive) with the given
+    /// release and predicted rest poses.
+    fn plan_at(stand: Pose2D, release: &Isometry3<f64>, rest: &Isometry3<f64>) -> pb::RankedPose {
+        pb::RankedPose {
+            release_pose: Some(isometry_to_pb(release)),
+            rest_pose: Some(isometry_to_pb(rest)),
+            stand_pose: Some(pb::Pose2D::from(&stand)),
+            drive_path: Some(pb::Path { poses: vec![pb::Pose2D::from(&stand)], length: 0.0 }),
+            ..Default::default()
+        }
+    }
+
+    async fn pick_one(robot: &mut SimRobot, handle: &str) {
+        while robot.pick(handle).await.unwrap() == Pickup::Failed {
+            robot.lock().in_quarry.push(handle.to_string());
+        }
+    }
+
+    /// The frame mapping and the release: with no noise, the gripper opens
+    /// exactly at the plan's release pose (the stone's body frame, origin
+    /// at its centre of mass c, scan axes), 5 mm above flat ground, and the
+    /// stone falls and rests below it. A deposition is judged against the
+    /// plan's predicted rest pose: placed when that is where it rests, and
+    /// failed when the plan predicted a rest 5 cm away, although the
+    /// release was the same.
     #[tokio::test]
-    async fn a_noiseless_placement_lands_where_it_was_planned() {
+    async fn the_stone_is_released_at_the_release_pose_and_judged_against_the_rest_pose() {
         let terrain = terrain::small(0.04);
+        let start = terrain.start;
         let mut robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
         let view = robot.scan_quarry().await.unwrap();
         assert_eq!(view.len(), robot.lock().cfg.visible);
-        let handle = view[0].handle.clone();
-        let truth = robot.stone(&handle).unwrap();
-        let c = truth.mesh.mass_properties(DEFAULT_DENSITY).center_of_mass.coords;
-        let mut picked = robot.pick(&handle).await.unwrap();
-        while picked == Pickup::Failed {
-            robot.lock().in_quarry.push(handle.clone());
-            picked = robot.pick(&handle).await.unwrap();
+        let (a, b) = (view[0].handle.clone(), view[1].handle.clone());
+        // Beyond the robot's front (it stands at x = 0.12, 12 cm long each
+        // way), so that it can drive back to the quarry.
+        for (handle, y, offset, expect) in [(&a, 0.1, 0.0, pb::PlacementOutcome::Placed), (&b, 0.2, 0.05, pb::PlacementOutcome::FailedDeposition)] {
+            let truth = robot.stone(handle).unwrap();
+            let c = truth.mesh.mass_properties(DEFAULT_DENSITY).center_of_mass.coords;
+            pick_one(&mut robot, handle).await;
+            let release = Isometry3::translation(0.3, y, 0.005) * Translation3::from(c);
+            let rest = Isometry3::translation(0.3 + offset, y, 0.0) * Translation3::from(c);
+            let Placement::Released(d) = robot.place(&stone_msg(handle, c), &plan_at(start, &release, &rest)).await.unwrap() else { panic!("not reached") };
+            let at = robot.last_release().unwrap();
+            assert!((at.translation.vector - release.translation.vector).norm() < 1e-9 && at.rotation.angle_to(&release.rotation) < 1e-9, "{at:?}");
+            assert_eq!(d.outcome, expect, "{d:?} lost {:?}", robot.world().lost());
+            let observed = isometry_from_pb(&d.observed.unwrap());
+            let fell = observed.translation.vector - release.translation.vector;
+            assert!(fell.xy().norm() < 3e-3 && (-0.02..0.0).contains(&fell.z), "fell by {fell:?}");
         }
-        let intended = Isometry3::translation(0.2, 0.15, 0.0) * Translation3::from(c);
-        let d = robot.place(&stone_msg(&handle, c), &isometry_to_pb(&intended)).await.unwrap();
-        assert_eq!(d.outcome, pb::PlacementOutcome::Placed, "{d:?} {:?} lost {:?}", intended, robot.world().lost());
-        let observed = isometry_from_pb(&d.observed.unwrap());
-        assert!((observed.translation.vector - intended.translation.vector).norm() < 2e-3, "{observed:?} vs {intended:?}");
-        assert!(observed.rotation.angle_to(&intended.rotation) < 0.05);
-        // The rescan shows the stone's top over its centre.
+        // The rescan shows the first stone's top over its centre.
+        let truth = robot.stone(&a).unwrap();
         let m = robot.scan_structure().await.unwrap();
-        let ix = ((0.2 - m.origin_x) / m.cell).round() as usize;
-        let iy = ((0.15 - m.origin_y) / m.cell).round() as usize;
+        let ix = ((0.3 - m.origin_x) / m.cell).round() as usize;
+        let iy = ((0.1 - m.origin_y) / m.cell).round() as usize;
         let top = m.heights[iy * m.nx as usize + ix];
         assert!(top > 0.5 * truth.extents.z && top < truth.extents.z + 2e-3, "{top} vs {}", truth.extents.z);
-        assert!(robot.pick(&handle).await.is_err(), "a deposited stone is no longer in the quarry");
+        assert!(robot.pick(&a).await.is_err(), "a deposited stone is no longer in the quarry");
+    }
+
+    /// A drive to a stand pose that the true surface does not allow (up a
+    /// 4 cm step, where the body grounds first): not reached, counted, and the stone is back in the
+    /// quarry, nothing deposited.
+    #[tokio::test]
+    async fn a_stand_pose_the_robot_cannot_reach_sends_the_stone_back() {
+        let terrain = terrain::small(0.04);
+        let start = terrain.start;
+        let mut robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
+        let handle = robot.scan_quarry().await.unwrap()[0].handle.clone();
+        pick_one(&mut robot, &handle).await;
+        let mut plan = plan_at(start, &Isometry3::translation(0.4, 0.15, 0.05), &Isometry3::translation(0.4, 0.15, 0.05));
+        let up: Vec<pb::Pose2D> = (0..=38).map(|i| pb::Pose2D { x: 0.12 + 0.01 * i as f64, y: 0.15, yaw: 0.0 }).collect();
+        plan.stand_pose = up.last().copied();
+        plan.drive_path = Some(pb::Path { poses: up, length: 0.38 });
+        let r = robot.place(&stone_msg(&handle, Vector3::zeros()), &plan).await.unwrap();
+        assert!(matches!(&r, Placement::NotReached(why) if why.contains("stand pose")), "{r:?}");
+        assert_eq!(robot.stats().failed_drives, 1);
+        assert_eq!(robot.world().stone_count(), 0);
+        assert!(robot.lock().in_quarry.contains(&handle) && robot.lock().held.is_none());
     }
 
     /// The construction loop with the simulated robot can run on a
