@@ -304,8 +304,13 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
     assert 1 <= len(plan.poses) <= 5
     assert [p.rank for p in plan.poses] == list(range(1, len(plan.poses) + 1))
     for p in plan.poses:
-        q = convert.to_array(p.pose.orientation)
+        q = convert.to_array(p.rest_pose.orientation)
         assert abs(np.linalg.norm(q) - 1) < 1e-6
+        # The default wrist turns the held stone about the vertical only.
+        r = p.release_pose.orientation
+        assert math.hypot(r.x, r.y) < 1e-9
+        assert p.drive_path.poses[-1] == p.stand_pose
+        assert p.drive_length == p.drive_path.length
         assert 0.0 <= p.success_probability <= 1.0
         assert math.isfinite(p.score) and p.score >= 0
     assert plan.parameters.search.point_stride == 0.02

@@ -57,6 +57,21 @@ fn update(f: impl Fn(&mut pb::UpdateStructureRequest) + Send + Sync + 'static) -
     })
 }
 
+/// A complete robot message (the server's default rover).
+fn default_robot() -> pb::RobotModel {
+    pb::RobotModel {
+        length: 0.24,
+        width: 0.16,
+        wheel_contacts: [(0.09, 0.07), (0.09, -0.07), (-0.09, 0.07), (-0.09, -0.07)].iter().map(|&(x, y)| pb::Vec2 { x, y }).collect(),
+        ground_clearance: 0.025,
+        max_pitch: 0.3,
+        max_roll: 0.25,
+        max_step_height: 0.02,
+        mass: 2.0,
+        ..Default::default()
+    }
+}
+
 fn mesh_file(data: &str) -> pb::register_stone_request::Shape {
     pb::register_stone_request::Shape::MeshFile(pb::MeshFile { format: pb::mesh_file::Format::Obj as i32, data: data.as_bytes().to_vec(), scale: None })
 }
@@ -87,6 +102,28 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
         ("NaN start", create(|r| r.start = Some(pb::Pose2D { x: f64::NAN, y: 0.0, yaw: 0.0 })), Code::InvalidArgument, "start.x"),
         ("no start", create(|r| r.start = None), Code::InvalidArgument, "start"),
         ("no target", create(|r| r.target = None), Code::InvalidArgument, "target"),
+        (
+            "unknown wrist",
+            create(|r| r.robot = Some(pb::RobotModel { wrist: 7, ..r.robot.clone().unwrap_or_else(default_robot) })),
+            Code::InvalidArgument,
+            "robot.wrist",
+        ),
+        (
+            "robot pose off the map",
+            Box::new(|mut c, s| {
+                Box::pin(async move {
+                    let req = pb::PlanDepositionRequest {
+                        site_id: s,
+                        stone_ids: vec!["stone-x".into()],
+                        robot_pose: Some(pb::Pose2D { x: 5.0, y: 0.0, yaw: 0.0 }),
+                        ..Default::default()
+                    };
+                    c.plan_deposition(req).await.unwrap_err()
+                })
+            }),
+            Code::InvalidArgument,
+            "robot_pose",
+        ),
         (
             "target off the map",
             create(|r| {

@@ -28,6 +28,7 @@ fn request(site: &str, stone: &str, threads: u32) -> pb::PlanDepositionRequest {
         seed: 7,
         max_results: 5,
         expected_structure_version: Some(1),
+        robot_pose: None,
     }
 }
 
@@ -46,7 +47,16 @@ async fn plans_are_ranked_under_mars_stored_and_deterministic() {
         assert!(p.mars_clearance >= -1e-3, "pose {i} rises above u by {}", -p.mars_clearance);
         // The centre of mass sits on the terrain side of the gap: inside
         // the corridor, in a cell the gap covers.
-        let pos = p.pose.as_ref().unwrap().position.unwrap();
+        let pos = p.rest_pose.as_ref().unwrap().position.unwrap();
+        // What the robot must do: the default wrist releases the stone as
+        // held, turned about the vertical; the drive ends at the stand pose.
+        let q = p.release_pose.as_ref().unwrap().orientation.unwrap();
+        assert!(q.x.hypot(q.y) < 1e-9, "pose {i} released tilted: {q:?}");
+        let stand = p.stand_pose.unwrap();
+        let drive = p.drive_path.as_ref().unwrap();
+        assert_eq!(drive.poses.last(), Some(&stand));
+        assert_eq!(drive.poses.first(), plan.robot_pose.as_ref());
+        assert!((drive.length - p.drive_length).abs() < 1e-12);
         let (ix, iy) = ((pos.x / 0.01).round() as u32, (pos.y / 0.01).round() as u32);
         assert!(gap.corridor.as_ref().unwrap().cells.contains(&(iy * 80 + ix)), "pose {i} at {pos:?} outside the corridor");
     }

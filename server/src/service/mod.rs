@@ -230,8 +230,8 @@ impl Planner for PlannerService {
             let req = PlanDeposition::try_from(message.clone())?;
             let st = state::load(&self.store, &req.view).await?;
             state::expect_version(&st, req.expected_structure_version)?;
-            let stones = state::stone_candidates(&self.store, &st, &req.stone_ids).await?;
             let robot_pose = req.robot_pose.as_ref().map(|p| validate::pose2d_on_map("robot_pose", p, &st.map)).transpose()?;
+            let stones = state::stone_candidates(&self.store, &st, &req.stone_ids).await?;
             let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose };
             let (st, pool, job_token) = (Arc::new(st), self.pool.clone(), token.clone());
             let st2 = st.clone();
