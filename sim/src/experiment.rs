@@ -90,6 +90,9 @@ pub fn sim_rover() -> RobotModel {
     }
 }
 
+/// The most time an experiment run may take ([`Spec::experiment`]).
+pub const RUN_TIME_BUDGET: Duration = Duration::from_secs(1800);
+
 impl Spec {
     /// Experiment `kind` with terrain seed `seed`, fast planner settings.
     pub fn experiment(kind: Kind, seed: u64) -> Self {
@@ -100,7 +103,7 @@ impl Spec {
             rover: sim_rover(),
             true_rover: sim_rover_capability(),
             parameters: fast_parameters(),
-            budget: Budget { max_steps: 200, max_time: Duration::from_secs(1800), ..Budget::default() },
+            budget: Budget { max_steps: 200, max_time: RUN_TIME_BUDGET, ..Budget::default() },
             report_dir: None,
             placement_pictures: false,
         }
@@ -158,8 +161,22 @@ pub struct Outcome {
     pub failed_depositions: u32,
     /// Target height, m.
     pub target_height: f64,
-    /// MARS-gap lower bound on stones at the start.
+    /// MARS-gap lower bound on stones at the start: the initial
+    /// structure's gap volume over ([`Self::mean_deposited_volume`] x
+    /// [`Self::packing_density`]), from the server's GetMarsGap on structure
+    /// version 1 after the run; NaN when nothing was deposited.
     pub stone_lower_bound: f64,
+    /// Mean volume of the stones this site's placements deposited (placed
+    /// or failed depositions; failed pickups are not depositions), m^3;
+    /// NaN when there were none.
+    pub mean_deposited_volume: f64,
+    /// The packing density of the bound.
+    pub packing_density: f64,
+    /// Drives that did not arrive, after which the robot went back to
+    /// building ([`drive_counters`]).
+    pub failed_drives: u32,
+    /// Stones moved under the final drive ([`drive_counters`]).
+    pub moved_by_final_drive: u32,
     /// Initial gap volume, litres.
     pub initial_gap_litres: f64,
     /// Median planner time per step, ms.
@@ -177,6 +194,29 @@ impl Outcome {
     pub fn ratio(&self) -> f64 {
         if self.stone_lower_bound > 0.0 { self.depositions as f64 / self.stone_lower_bound } else { f64::NAN }
     }
+}
+
+/// The counters of the drives: (failed drives, stones moved under the
+/// final drive). A failed drive is one that did not arrive, after which
+/// the robot went back to building. The simulated world does not count
+/// either yet, so this is (0, 0) until [`SimStats`] has them.
+pub fn drive_counters(stats: &SimStats) -> (u32, u32) {
+    let _ = stats;
+    (0, 0)
+}
+
+/// The `p`-th percentile (0 to 100) of a list by nearest rank: the
+/// smallest value with at least `p` % of the list at or below it (NaN when
+/// empty; non-finite values are left out).
+pub fn percentile(v: &[f64], p: f64) -> f64 {
+    let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+    if s.is_empty() {
+        return f64::NAN;
+    }
+    s.sort_by(f64::total_cmp);
+    // (Less a hair, so that 90 % of 20 is rank 18 despite rounding.)
+    let rank = (p * s.len() as f64 / 100.0 - 1e-9).ceil().max(0.0) as usize;
+    s[rank.clamp(1, s.len()) - 1]
 }
 
 /// Median of a list (NaN when empty).
@@ -321,7 +361,34 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
             row.mass = s.mass;
         }
     }
+    // The lower bound in the stones this run deposited: the site's
+    // placements name them (resumed runs included), the server's stones
+    // carry their volumes, and GetMarsGap on the initial structure with
+    // that mean gives the bound.
+    let placed = cairn_client::construct::placements(c, &site.id).await?;
+    let deposited: Vec<f64> = placed
+        .iter()
+        .filter(|p| matches!(p.outcome(), pb::PlacementOutcome::Placed | pb::PlacementOutcome::FailedDeposition))
+        .filter_map(|p| stones.iter().find(|s| s.id == p.stone_id))
+        .map(|s| s.volume)
+        .collect();
+    let mean_deposited_volume = if deposited.is_empty() { f64::NAN } else { deposited.iter().sum::<f64>() / deposited.len() as f64 };
+    let (stone_lower_bound, packing_density) = if mean_deposited_volume > 0.0 {
+        let overrides = pb::Parameters {
+            mars: Some(pb::MarsParameters { mean_stone_volume: Some(mean_deposited_volume), ..Default::default() }),
+            ..Default::default()
+        };
+        let g = c
+            .get_mars_gap(pb::GetMarsGapRequest { site_id: site.id.clone(), structure_version: Some(1), overrides: Some(overrides) })
+            .await
+            .context("the lower bound in the deposited stones")?
+            .into_inner();
+        (g.stone_lower_bound, g.packing_density)
+    } else {
+        (f64::NAN, first_gap.packing_density)
+    };
     let stats = robot.stats();
+    let (failed_drives, moved_by_final_drive) = drive_counters(&stats);
     let goal_reached = report.stop == Stop::GoalReached;
     let outcome = Outcome {
         experiment: spec.terrain.kind.number(),
@@ -335,7 +402,11 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         failed_pickups: stats.failed_pickups,
         failed_depositions: stats.failed_depositions,
         target_height: spec.terrain.target_height,
-        stone_lower_bound: first_gap.stone_lower_bound,
+        stone_lower_bound,
+        mean_deposited_volume,
+        packing_density,
+        failed_drives,
+        moved_by_final_drive,
         initial_gap_litres: first_gap.gap_volume * 1e3,
         plan_ms_median: median(&rows.iter().map(|r| r.plan_ms).collect::<Vec<_>>()),
         wall_s: t0.elapsed().as_secs_f64(),
@@ -350,7 +421,6 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
         site_picture(&d.join("after.png"), map, &ov)?;
         site_picture(&d.join("after-true.png"), &pb::HeightMap::from(&robot.true_surface()), &Overlays { nav: last_nav.as_ref(), ..Overlays::default() })?;
         if spec.placement_pictures {
-            let placed = cairn_client::construct::placements(c, &site.id).await?;
             for (seq, plan, gap) in &pending {
                 let version = placed.iter().find(|p| p.sequence == *seq).map(|p| p.structure_version);
                 let map = c.get_structure(pb::GetStructureRequest { site_id: site.id.clone(), version }).await?.into_inner();
@@ -387,8 +457,9 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
     );
     let _ = writeln!(
         s,
-        "- Initial MARS gap: {:.2} l; lower bound on stones: {:.1}; depositions over the bound: {:.2}.",
+        "- Initial MARS gap: {:.2} l; lower bound on stones in the mean deposited stone ({:.1} cm^3): {:.1}; depositions over the bound: {:.2}.",
         o.initial_gap_litres,
+        o.mean_deposited_volume * 1e6,
         o.stone_lower_bound,
         o.ratio()
     );
@@ -422,4 +493,734 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
         let _ = writeln!(s, "| {} | {} | {:.0} | {} | {:.0} | {:.3} | {:.2} |{pic}", r.step, r.stone, r.mass * 1e3, r.outcome, r.plan_ms, r.gap_litres, r.success);
     }
     s
+}
+
+// docs/EXPERIMENTS.md, from the outcomes of `cairn-sim experiments`.
+
+/// One row of the paper's Table I.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PaperRow {
+    /// Depositions.
+    pub depositions: u32,
+    /// Their total weight, kg.
+    pub total_weight: f64,
+    /// Failed pickups.
+    pub failed_pickups: u32,
+    /// Failed depositions.
+    pub failed_depositions: u32,
+    /// Target height, cm.
+    pub target_cm: u32,
+    /// Whether the robot reached the target.
+    pub goal_reached: bool,
+}
+
+impl PaperRow {
+    /// Total weight over depositions, kg.
+    pub fn kg_per_stone(&self) -> f64 {
+        self.total_weight / self.depositions as f64
+    }
+}
+
+const fn paper(depositions: u32, total_weight: f64, failed_pickups: u32, failed_depositions: u32, target_cm: u32, goal_reached: bool) -> PaperRow {
+    PaperRow { depositions, total_weight, failed_pickups, failed_depositions, target_cm, goal_reached }
+}
+
+/// The paper's Table I, experiments 1 to 5.
+pub const PAPER: [PaperRow; 5] =
+    [paper(72, 7.0, 2, 2, 13, true), paper(44, 4.37, 1, 4, 13, true), paper(74, 7.2, 1, 6, 18, false), paper(45, 4.028, 2, 2, 13, true), paper(21, 1.691, 3, 2, 13, true)];
+
+/// How the runs of a doc were made, besides their outcomes.
+#[derive(Debug, Clone, Default)]
+pub struct DocMeta {
+    /// The command as run, `cairn-sim experiments --runs 3`.
+    pub command: String,
+    /// The git commit the binary was built from: `abc1234`, `abc1234-dirty`
+    /// or `unknown`.
+    pub commit: String,
+    /// The build profile, `release` or `dev`.
+    pub profile: String,
+    /// Cores the process could use.
+    pub cores: usize,
+    /// The processor and the system, in words.
+    pub machine: String,
+    /// When the runs started, UTC.
+    pub date: String,
+    /// Wall-clock time of the whole command, s.
+    pub wall_s: f64,
+    /// Runs per kind (seeds 1..=runs).
+    pub runs: u32,
+    /// Most placement attempts per run.
+    pub max_steps: u32,
+    /// The server the runs used, in words.
+    pub server: String,
+}
+
+/// The median and the range (min to max) of a quantity over runs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spread {
+    /// Median.
+    pub median: f64,
+    /// Smallest.
+    pub min: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Spread {
+    /// Over the finite values of `v` (all NaN when there are none).
+    pub fn of(v: &[f64]) -> Self {
+        let f: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if f.is_empty() {
+            return Self { median: f64::NAN, min: f64::NAN, max: f64::NAN };
+        }
+        Self { median: median(&f), min: f.iter().copied().fold(f64::INFINITY, f64::min), max: f.iter().copied().fold(f64::NEG_INFINITY, f64::max) }
+    }
+}
+
+impl Outcome {
+    /// Total weight over depositions, kg (NaN without depositions).
+    pub fn kg_per_stone(&self) -> f64 {
+        if self.depositions > 0 { self.total_weight / self.depositions as f64 } else { f64::NAN }
+    }
+}
+
+/// One kind's runs, summarised.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KindSummary {
+    /// Experiment number.
+    pub experiment: u32,
+    /// Runs of the kind.
+    pub runs: usize,
+    /// Runs that reached the goal.
+    pub reached: usize,
+    /// Target height, m.
+    pub target_height: f64,
+    /// Depositions.
+    pub depositions: Spread,
+    /// Total weight, kg.
+    pub total_weight: Spread,
+    /// Each run's kg per deposition.
+    pub kg_per_stone: Spread,
+    /// Failed depositions.
+    pub failed_depositions: Spread,
+    /// Failed pickups.
+    pub failed_pickups: Spread,
+    /// Each run's median plan time per step, s.
+    pub plan_s: Spread,
+    /// Failed drives.
+    pub failed_drives: Spread,
+    /// Stones moved under the final drive.
+    pub moved_by_final_drive: Spread,
+    /// Median distance from the intended to the resting pose over all the
+    /// kind's depositions, m.
+    pub deviation_median: f64,
+    /// Its 90th percentile, m.
+    pub deviation_p90: f64,
+}
+
+/// The outcomes by kind, in experiment order.
+pub fn kind_summaries(outcomes: &[Outcome]) -> Vec<KindSummary> {
+    let mut kinds: Vec<u32> = outcomes.iter().map(|o| o.experiment).collect();
+    kinds.sort_unstable();
+    kinds.dedup();
+    kinds
+        .into_iter()
+        .map(|k| {
+            let os: Vec<&Outcome> = outcomes.iter().filter(|o| o.experiment == k).collect();
+            let over = |f: &dyn Fn(&Outcome) -> f64| Spread::of(&os.iter().map(|o| f(o)).collect::<Vec<_>>());
+            let deviations: Vec<f64> = os.iter().flat_map(|o| o.stats.deviations.iter().copied()).collect();
+            KindSummary {
+                experiment: k,
+                runs: os.len(),
+                reached: os.iter().filter(|o| o.goal_reached).count(),
+                target_height: os[0].target_height,
+                depositions: over(&|o| o.depositions as f64),
+                total_weight: over(&|o| o.total_weight),
+                kg_per_stone: over(&|o| o.kg_per_stone()),
+                failed_depositions: over(&|o| o.failed_depositions as f64),
+                failed_pickups: over(&|o| o.failed_pickups as f64),
+                plan_s: over(&|o| o.plan_ms_median / 1e3),
+                failed_drives: over(&|o| o.failed_drives as f64),
+                moved_by_final_drive: over(&|o| o.moved_by_final_drive as f64),
+                deviation_median: median(&deviations),
+                deviation_p90: percentile(&deviations, 90.0),
+            }
+        })
+        .collect()
+}
+
+/// The numbers of the doc's Overall line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Overall {
+    /// Depositions over all runs.
+    pub depositions: u32,
+    /// Runs.
+    pub runs: usize,
+    /// Failed depositions over all runs.
+    pub failed_depositions: u32,
+    /// Runs that reached the goal.
+    pub reached: usize,
+}
+
+impl Overall {
+    /// Over `outcomes`.
+    pub fn of(outcomes: &[Outcome]) -> Self {
+        Self {
+            depositions: outcomes.iter().map(|o| o.depositions).sum(),
+            runs: outcomes.len(),
+            failed_depositions: outcomes.iter().map(|o| o.failed_depositions).sum(),
+            reached: outcomes.iter().filter(|o| o.goal_reached).count(),
+        }
+    }
+
+    /// Failed depositions over depositions, % (0 without depositions).
+    pub fn failed_percent(&self) -> f64 {
+        if self.depositions > 0 { 100.0 * self.failed_depositions as f64 / self.depositions as f64 } else { 0.0 }
+    }
+
+    /// `Overall: N depositions over R runs, M failed depositions (X %), G of R reached the goal`.
+    pub fn line(&self) -> String {
+        format!(
+            "Overall: {} depositions over {} runs, {} failed depositions ({:.1} %), {} of {} reached the goal",
+            self.depositions,
+            self.runs,
+            self.failed_depositions,
+            self.failed_percent(),
+            self.reached,
+            self.runs
+        )
+    }
+}
+
+/// A goal of the issue, what was measured against it, and whether it was met.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verdict {
+    /// The goal, in words.
+    pub goal: String,
+    /// The measurement, in words.
+    pub measured: String,
+    /// Met.
+    pub met: bool,
+}
+
+/// The goals: every kind reaches its goal in at least 2 of 3 seeds (two
+/// thirds of its runs, rounded up, for other counts); failed depositions
+/// at most 10 % over all runs; per kind median depositions at most the
+/// paper's in at least 3 of 5 kinds (three fifths of the kinds run,
+/// rounded up, when fewer ran).
+pub fn goals(outcomes: &[Outcome]) -> Vec<Verdict> {
+    let kinds = kind_summaries(outcomes);
+    let mut out = Vec::new();
+
+    let per_kind = |k: &KindSummary| (2 * k.runs).div_ceil(3);
+    let all_three = kinds.iter().all(|k| k.runs == 3);
+    out.push(Verdict {
+        goal: format!(
+            "every kind reaches its goal in at least 2 of 3 seeds{}",
+            if all_three || kinds.is_empty() { String::new() } else { " (two thirds of its runs, rounded up)".to_string() }
+        ),
+        measured: if kinds.is_empty() {
+            "no runs".to_string()
+        } else {
+            kinds.iter().map(|k| format!("{}: {} of {}", k.experiment, k.reached, k.runs)).collect::<Vec<_>>().join(", ")
+        },
+        met: !kinds.is_empty() && kinds.iter().all(|k| k.reached >= per_kind(k)),
+    });
+
+    let all = Overall::of(outcomes);
+    let (paper_failed, paper_deps) = PAPER.iter().fold((0, 0), |(f, d), p| (f + p.failed_depositions, d + p.depositions));
+    out.push(Verdict {
+        goal: format!(
+            "failed depositions at most 10 % over all runs (paper: {paper_failed} of {paper_deps}, {:.1} %)",
+            100.0 * paper_failed as f64 / paper_deps as f64
+        ),
+        measured: if all.depositions > 0 {
+            format!("{} of {} = {:.1} %", all.failed_depositions, all.depositions, all.failed_percent())
+        } else {
+            "no depositions".to_string()
+        },
+        met: all.depositions > 0 && 10 * all.failed_depositions <= all.depositions,
+    });
+
+    let compared: Vec<(u32, f64, u32)> = kinds
+        .iter()
+        .filter_map(|k| PAPER.get((k.experiment as usize).checked_sub(1)?).map(|p| (k.experiment, k.depositions.median, p.depositions)))
+        .collect();
+    let within = compared.iter().filter(|(_, m, p)| *m <= *p as f64).count();
+    let need = (3 * compared.len()).div_ceil(5);
+    out.push(Verdict {
+        goal: format!(
+            "stones used at most the paper's count in at least 3 of 5 kinds (per kind median depositions vs the paper's){}",
+            if compared.len() == 5 || compared.is_empty() { String::new() } else { format!("; {} kind(s) ran: at least {need}", compared.len()) }
+        ),
+        measured: if compared.is_empty() {
+            "no runs".to_string()
+        } else {
+            format!(
+                "{within} of {} kinds: {}",
+                compared.len(),
+                compared.iter().map(|(k, m, p)| format!("{k}: {} {} {p}", count(*m), if *m <= *p as f64 { "<=" } else { ">" })).collect::<Vec<_>>().join(", ")
+            )
+        },
+        met: !compared.is_empty() && within >= need,
+    });
+    out
+}
+
+/// `x` with `d` decimals, or `-` when it is not finite.
+fn num(x: f64, d: usize) -> String {
+    if x.is_finite() { format!("{x:.d$}") } else { "-".to_string() }
+}
+
+/// A count, or a median of counts (one decimal when it falls between).
+fn count(x: f64) -> String {
+    if !x.is_finite() {
+        "-".to_string()
+    } else if x.fract() == 0.0 {
+        format!("{x:.0}")
+    } else {
+        format!("{x:.1}")
+    }
+}
+
+/// `median (min-max)`, or the median alone when the runs agree (as
+/// written).
+fn spread(s: Spread, f: &dyn Fn(f64) -> String) -> String {
+    let (lo, hi) = (f(s.min), f(s.max));
+    if !s.median.is_finite() || lo == hi { f(s.median) } else { format!("{} ({lo}-{hi})", f(s.median)) }
+}
+
+fn yes(b: bool) -> &'static str {
+    if b { "Yes" } else { "No" }
+}
+
+/// `cairn-sim experiments`'s command as `cargo run` gives it from a checkout.
+fn cargo_command(command: &str, profile: &str) -> String {
+    let release = if profile == "release" { "--release " } else { "" };
+    match command.strip_prefix("cairn-sim ") {
+        Some(rest) => format!("cargo run {release}-p cairn-sim -- {rest}"),
+        None => command.to_string(),
+    }
+}
+
+/// docs/EXPERIMENTS.md: the runs, per kind the median and the range, the
+/// paper's Table I beside it, the goals' verdicts and the Overall line,
+/// then how to read it. A pure function of the outcomes and `meta`.
+pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
+    let mut s = String::new();
+    let mut rows: Vec<&Outcome> = outcomes.iter().collect();
+    rows.sort_by_key(|o| (o.experiment, o.seed));
+    let kinds = kind_summaries(outcomes);
+    let kind_list = kinds.iter().map(|k| k.experiment.to_string()).collect::<Vec<_>>().join(", ");
+
+    let _ = writeln!(s, "# Experiments: the simulated Table I\n");
+    let _ = writeln!(s, "Written by `cairn-sim experiments` (`experiment::experiments_doc`); rerun the command below rather than edit it.\n");
+    let _ = writeln!(s, "- Command: `{}` ({} build; from a checkout: `{}`)", meta.command, meta.profile, cargo_command(&meta.command, &meta.profile));
+    let _ = writeln!(s, "- Commit: `{}`", meta.commit);
+    let _ = writeln!(s, "- Machine: {} cores; {}", meta.cores, meta.machine);
+    let _ = writeln!(s, "- Date: {} (start)", meta.date);
+    let _ = writeln!(
+        s,
+        "- Total wall time: {:.1} min ({} run(s): kind(s) {kind_list}, {} each, at most {} placement attempts per run)",
+        meta.wall_s / 60.0,
+        outcomes.len(),
+        if meta.runs == 1 { "seed 1".to_string() } else { format!("seeds 1 to {}", meta.runs) },
+        meta.max_steps
+    );
+    let _ = writeln!(s, "- Server: {}\n", meta.server);
+
+    let sim = crate::SimConfig::default();
+    let p = fast_parameters();
+    let search = p.search.unwrap_or_default();
+    let filter = p.filter.unwrap_or_default();
+    let mars = p.mars.unwrap_or_default();
+    let rover = sim_rover();
+    let _ = writeln!(
+        s,
+        "Each run is a fresh site with the simulated robot of `sim/src` (docs/ARCHITECTURE.md): real stone meshes from \
+         `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
+         tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
+         {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
+         {} pose inits, {} level-5 samples, `mars.rise_tolerance` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
+         reaches the goal, after {} placement attempts or after {:.0} min.\n",
+        sim.visible,
+        sim.release_position_sigma * 1e3,
+        sim.release_rotation_sigma.to_degrees(),
+        sim.structure_noise * 1e3,
+        rover.wheel_radius * 1e2,
+        search.point_stride.unwrap_or(f64::NAN) * 1e2,
+        search.pose_inits.map_or("-".to_string(), |n| n.to_string()),
+        filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
+        mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,
+        rover.max_slope.atan().to_degrees(),
+        meta.max_steps,
+        RUN_TIME_BUDGET.as_secs_f64() / 60.0
+    );
+
+    let _ = writeln!(s, "## Runs\n");
+    let _ = writeln!(
+        s,
+        "| exp | seed | depositions | total weight (kg) | kg per stone | failed pickups | failed depositions | failed drives | \
+         moved by final drive | rest deviation, median (mm) | rest deviation, p90 (mm) | target height (cm) | goal reached | \
+         plan time per step, median (s) | mean deposited stone (cm^3) | MARS lower bound (stones) | depositions / bound | \
+         wall clock (s) | stop |"
+    );
+    let _ = writeln!(s, "|{}", "---|".repeat(19));
+    for o in &rows {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {:.0} | {} |",
+            o.experiment,
+            o.seed,
+            o.depositions,
+            o.total_weight,
+            num(o.kg_per_stone(), 3),
+            o.failed_pickups,
+            o.failed_depositions,
+            o.failed_drives,
+            o.moved_by_final_drive,
+            num(median(&o.stats.deviations) * 1e3, 1),
+            num(percentile(&o.stats.deviations, 90.0) * 1e3, 1),
+            o.target_height * 100.0,
+            yes(o.goal_reached),
+            num(o.plan_ms_median / 1e3, 2),
+            num(o.mean_deposited_volume * 1e6, 1),
+            num(o.stone_lower_bound, 1),
+            num(o.ratio(), 2),
+            o.wall_s,
+            o.stop
+        );
+    }
+
+    let _ = writeln!(s, "\n## Per kind: median (min-max over the seeds)\n");
+    let _ = writeln!(
+        s,
+        "| exp | runs | depositions | total weight (kg) | kg per stone | failed depositions | failed pickups | goal reached | \
+         plan time per step (s) | failed drives | moved by final drive | rest deviation, median (mm) | rest deviation, p90 (mm) |"
+    );
+    let _ = writeln!(s, "|{}", "---|".repeat(13));
+    let kg = |x: f64| num(x, 3);
+    let secs = |x: f64| num(x, 2);
+    for k in &kinds {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} |",
+            k.experiment,
+            k.runs,
+            spread(k.depositions, &count),
+            spread(k.total_weight, &kg),
+            spread(k.kg_per_stone, &kg),
+            spread(k.failed_depositions, &count),
+            spread(k.failed_pickups, &count),
+            k.reached,
+            k.runs,
+            spread(k.plan_s, &secs),
+            spread(k.failed_drives, &count),
+            spread(k.moved_by_final_drive, &count),
+            num(k.deviation_median * 1e3, 1),
+            num(k.deviation_p90 * 1e3, 1)
+        );
+    }
+
+    let _ = writeln!(s, "\n## Beside the paper's Table I\n");
+    let _ = writeln!(s, "Cairn's figures are the per-kind medians above; the paper ran each experiment once.\n");
+    let _ = writeln!(
+        s,
+        "| exp | target height (cm) | depositions: paper | Cairn | total weight (kg): paper | Cairn | kg per stone: paper | Cairn | \
+         failed pickups: paper | Cairn | failed depositions: paper | Cairn | goal reached: paper | Cairn |"
+    );
+    let _ = writeln!(s, "|{}", "---|".repeat(14));
+    for (i, p) in PAPER.iter().enumerate() {
+        let k = kinds.iter().find(|k| k.experiment as usize == i + 1);
+        let c = |f: &dyn Fn(&KindSummary) -> String| k.map_or("-".to_string(), f);
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} |",
+            i + 1,
+            p.target_cm,
+            p.depositions,
+            c(&|k| count(k.depositions.median)),
+            p.total_weight,
+            c(&|k| kg(k.total_weight.median)),
+            p.kg_per_stone(),
+            c(&|k| kg(k.kg_per_stone.median)),
+            p.failed_pickups,
+            c(&|k| count(k.failed_pickups.median)),
+            p.failed_depositions,
+            c(&|k| count(k.failed_depositions.median)),
+            yes(p.goal_reached),
+            c(&|k| format!("{} of {}", k.reached, k.runs))
+        );
+    }
+
+    let _ = writeln!(s, "\n## Against the goals\n");
+    let _ = writeln!(s, "| goal | measured | verdict |\n|---|---|---|");
+    for g in goals(outcomes) {
+        let _ = writeln!(s, "| {} | {} | {} |", g.goal, g.measured, if g.met { "met" } else { "not met" });
+    }
+    let _ = writeln!(s, "\n{}\n", Overall::of(outcomes).line());
+
+    let _ = writeln!(s, "## Reading the tables\n");
+    let _ = writeln!(
+        s,
+        "- A deposition is a stone put on the structure; a **failed deposition** is one that came to rest more than {:.0} cm \
+         from its intended pose (or off the map) in the true physics. Failed pickups are not depositions. **Goal reached**: \
+         the robot drove over the target on the true surface.\n\
+         - **Spread**: per kind, the median of the runs and in brackets the smallest and the largest run (min-max, not an IQR: \
+         with 3 seeds an IQR would say little more); a lone figure when the runs agree or there is one. A median of counts \
+         over an even number of runs can end in .5.\n\
+         - **kg per stone** is the total weight over the depositions, per run (per kind, the median of the runs'; the \
+         paper's from its Table I).\n\
+         - **Rest deviation** is the distance from the intended (predicted rest) pose to where the stone came to rest in \
+         the true physics, per deposition; the median and the 90th percentile (nearest rank) of a run's depositions, per \
+         kind of all its runs' depositions pooled.\n\
+         - **Failed drives** (a drive that did not arrive, after which the robot went back to building) and **moved by \
+         final drive** (stones the final drive moved) read 0 until the simulated world counts them \
+         (`experiment::drive_counters`).\n\
+         - **MARS lower bound** is the server's `stone_lower_bound` for the initial structure in the stones this run \
+         deposited: the gap volume over (the mean volume of the deposited stones x packing {}). The target can become \
+         reachable before the gap is filled to u, so a ratio under 1 is no contradiction: the bound estimates the material \
+         for the full MARS, not what this loop needs.\n\
+         - **Plan time** is the server's PlanDeposition total per step, the median of a run (per kind, the median and range \
+         of the runs' medians); the per-step wall-clock split (gap and navigability, registration, planning, robot, report) \
+         is in each run's `summary.md` in the report folder.",
+        sim.deposition_tolerance * 1e2,
+        rows.iter().map(|o| o.packing_density).find(|p| p.is_finite() && *p > 0.0).map_or("-".to_string(), |p| format!("{p}"))
+    );
+    s
+}
+
+/// `unix_s` seconds after 1970 as `YYYY-MM-DD HH:MM UTC`.
+pub fn utc_datetime(unix_s: i64) -> String {
+    let (days, secs) = (unix_s.div_euclid(86_400), unix_s.rem_euclid(86_400));
+    // Days to the civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!("{year:04}-{month:02}-{day:02} {:02}:{:02} UTC", secs / 3600, secs % 3600 / 60)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A hand-made outcome: `deps` depositions of 50 g, `failed` of them failed.
+    fn outcome(experiment: u32, seed: u64, deps: u32, failed: u32, reached: bool) -> Outcome {
+        Outcome {
+            experiment,
+            seed,
+            site_id: format!("site-{experiment}-{seed}"),
+            stop: if reached { "GoalReached".into() } else { "MaxSteps".into() },
+            goal_reached: reached,
+            drive_failure: None,
+            depositions: deps,
+            total_weight: 0.05 * deps as f64,
+            failed_pickups: seed as u32,
+            failed_depositions: failed,
+            target_height: if experiment == 3 { 0.18 } else { 0.13 },
+            stone_lower_bound: 100.0,
+            mean_deposited_volume: 2e-5,
+            packing_density: 0.6,
+            failed_drives: 0,
+            moved_by_final_drive: 0,
+            initial_gap_litres: 1.2,
+            plan_ms_median: 1000.0 * seed as f64,
+            wall_s: 60.0,
+            stats: SimStats { deviations: (1..=10).map(|i| i as f64 * 1e-3).collect(), ..SimStats::default() },
+            steps: Vec::new(),
+        }
+    }
+
+    fn meta() -> DocMeta {
+        DocMeta {
+            command: "cairn-sim experiments --runs 3".into(),
+            commit: "abc1234".into(),
+            profile: "release".into(),
+            cores: 2,
+            machine: "test cpu; linux x86_64".into(),
+            date: "2024-01-02 03:04 UTC".into(),
+            wall_s: 600.0,
+            runs: 3,
+            max_steps: 200,
+            server: "embedded".into(),
+        }
+    }
+
+    /// Five kinds, three seeds each. Kind 1: 50, 60, 70 depositions, all
+    /// reached; kind 2: 40, 45, 50, one reached; kinds 3 to 5: 80, 80, 80,
+    /// all reached. Failed: 2 per run.
+    fn fifteen() -> Vec<Outcome> {
+        let mut v = Vec::new();
+        // Out of order on purpose: the doc sorts by kind and seed.
+        for k in (1..=5).rev() {
+            for seed in [3, 1, 2] {
+                let (deps, reached) = match k {
+                    1 => (40 + 10 * seed as u32, true),
+                    2 => (35 + 5 * seed as u32, seed == 2),
+                    _ => (80, true),
+                };
+                v.push(outcome(k, seed, deps, 2, reached));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn percentile_is_by_nearest_rank() {
+        let v: Vec<f64> = (1..=20).map(f64::from).collect();
+        assert_eq!(percentile(&v, 90.0), 18.0);
+        assert_eq!(percentile(&v, 50.0), 10.0);
+        assert_eq!(percentile(&v, 100.0), 20.0);
+        assert_eq!(percentile(&v, 0.0), 1.0);
+        assert_eq!(percentile(&[3.0], 90.0), 3.0);
+        assert!(percentile(&[], 90.0).is_nan());
+    }
+
+    #[test]
+    fn the_overall_line_counts_every_run() {
+        let o = Overall::of(&fifteen());
+        // 50+60+70 + 40+45+50 + 3*3*80 = 180 + 135 + 720 = 1035; 30 failed.
+        assert_eq!(o, Overall { depositions: 1035, runs: 15, failed_depositions: 30, reached: 13 });
+        assert_eq!(o.line(), "Overall: 1035 depositions over 15 runs, 30 failed depositions (2.9 %), 13 of 15 reached the goal");
+        assert_eq!(Overall::of(&[]).line(), "Overall: 0 depositions over 0 runs, 0 failed depositions (0.0 %), 0 of 0 reached the goal");
+    }
+
+    #[test]
+    fn kinds_have_medians_and_ranges() {
+        let k = kind_summaries(&fifteen());
+        assert_eq!(k.iter().map(|k| k.experiment).collect::<Vec<_>>(), [1, 2, 3, 4, 5]);
+        assert_eq!(k[0].depositions, Spread { median: 60.0, min: 50.0, max: 70.0 });
+        assert_eq!(k[1].depositions, Spread { median: 45.0, min: 40.0, max: 50.0 });
+        assert_eq!((k[0].reached, k[0].runs, k[1].reached), (3, 3, 1));
+        assert_eq!(k[0].failed_pickups, Spread { median: 2.0, min: 1.0, max: 3.0 });
+        assert_eq!(k[0].plan_s, Spread { median: 2.0, min: 1.0, max: 3.0 });
+        assert!((k[0].kg_per_stone.median - 0.05).abs() < 1e-12);
+        // Deviations 1..=10 mm in each of 3 runs, pooled: median 5.5 mm, p90 9 mm.
+        assert!((k[0].deviation_median - 5.5e-3).abs() < 1e-12);
+        assert!((k[0].deviation_p90 - 9e-3).abs() < 1e-12);
+        assert_eq!(k[2].target_height, 0.18);
+    }
+
+    #[test]
+    fn goals_give_verdicts() {
+        let g = goals(&fifteen());
+        assert_eq!(g.len(), 3);
+        // Kind 2 reached its goal in 1 of 3.
+        assert!(!g[0].met, "{:?}", g[0]);
+        assert!(g[0].measured.contains("2: 1 of 3"), "{}", g[0].measured);
+        // 30 of 1035 failed.
+        assert!(g[1].met);
+        assert_eq!(g[1].measured, "30 of 1035 = 2.9 %");
+        assert!(g[1].goal.contains("16 of 256"), "{}", g[1].goal);
+        // Medians 60 <= 72, 45 > 44, 80 > 74, 80 > 45, 80 > 21: 1 of 5.
+        assert!(!g[2].met);
+        assert!(g[2].measured.starts_with("1 of 5 kinds: 1: 60 <= 72, 2: 45 > 44"), "{}", g[2].measured);
+
+        // Every kind 2 of 3, 10 % failed exactly, 3 kinds within the paper's.
+        let mut v = Vec::new();
+        for k in 1..=5u32 {
+            for seed in 1..=3u64 {
+                let deps = if k <= 3 { PAPER[k as usize - 1].depositions } else { 100 };
+                v.push(outcome(k, seed, deps, deps / 10, seed != 3));
+            }
+        }
+        let total: u32 = v.iter().map(|o| o.depositions).sum();
+        let failed: u32 = v.iter().map(|o| o.failed_depositions).sum();
+        assert!(10 * failed <= total);
+        let g = goals(&v);
+        assert!(g.iter().all(|g| g.met), "{g:?}");
+        assert!(g[2].measured.starts_with("3 of 5 kinds"), "{}", g[2].measured);
+
+        // Over 10 % fails.
+        let g = goals(&[outcome(1, 1, 10, 2, true)]);
+        assert!(!g[1].met);
+        // One seed of one kind: 1 of 1 is enough, and 1 of 1 kinds within.
+        assert!(g[0].met && g[2].met, "{g:?}");
+        assert!(g[2].goal.contains("1 kind(s) ran: at least 1"), "{}", g[2].goal);
+        assert!(goals(&[]).iter().all(|g| !g.met));
+    }
+
+    #[test]
+    fn the_doc_has_a_row_per_run_medians_the_paper_and_one_overall_line() {
+        let doc = experiments_doc(&fifteen(), &meta());
+        assert!(doc.contains("- Command: `cairn-sim experiments --runs 3` (release build; from a checkout: `cargo run --release -p cairn-sim -- experiments --runs 3`)"));
+        assert!(doc.contains("- Commit: `abc1234`"));
+        assert!(doc.contains("- Machine: 2 cores; test cpu"));
+        assert!(doc.contains("- Date: 2024-01-02 03:04 UTC"));
+        assert!(doc.contains("- Total wall time: 10.0 min (15 run(s): kind(s) 1, 2, 3, 4, 5, seeds 1 to 3 each, at most 200 placement attempts per run)"), "{doc}");
+
+        let section = |title: &str| -> Vec<String> {
+            let start = doc.find(title).unwrap_or_else(|| panic!("no {title}"));
+            doc[start..].lines().skip(1).skip_while(|l| !l.starts_with('|')).take_while(|l| l.starts_with('|')).skip(2).map(String::from).collect()
+        };
+        let runs = section("## Runs");
+        assert_eq!(runs.len(), 15);
+        // Sorted by kind, then seed; kind 1 seed 1: 50 depositions, 2.5 kg.
+        assert!(runs[0].starts_with("| 1 | 1 | 50 | 2.500 | 0.050 | 1 | 2 | 0 | 0 | 5.5 | 9.0 | 13 | Yes | 1.00 | 20.0 | 100.0 | 0.50 | 60 | GoalReached |"), "{}", runs[0]);
+        assert!(runs[1].starts_with("| 1 | 2 | 60 |"), "{}", runs[1]);
+        assert!(runs[14].starts_with("| 5 | 3 | 80 |"), "{}", runs[14]);
+        for r in &runs {
+            assert_eq!(r.matches('|').count(), 20, "{r}");
+        }
+
+        let kinds = section("## Per kind");
+        assert_eq!(kinds.len(), 5);
+        assert!(kinds[0].starts_with("| 1 | 3 | 60 (50-70) | 3.000 (2.500-3.500) | 0.050 | 2 | 2 (1-3) | 3 of 3 | 2.00 (1.00-3.00) | 0 | 0 | 5.5 | 9.0 |"), "{}", kinds[0]);
+        assert!(kinds[1].starts_with("| 2 | 3 | 45 (40-50) |"), "{}", kinds[1]);
+        assert!(kinds[1].contains("| 1 of 3 |"), "{}", kinds[1]);
+
+        let paper = section("## Beside the paper");
+        assert_eq!(paper.len(), 5);
+        assert!(paper[0].starts_with("| 1 | 13 | 72 | 60 | 7 | 3.000 | 0.097 | 0.050 | 2 | 2 | 2 | 2 | Yes | 3 of 3 |"), "{}", paper[0]);
+        assert!(paper[2].starts_with("| 3 | 18 | 74 | 80 |"), "{}", paper[2]);
+
+        let goals = section("## Against the goals");
+        assert_eq!(goals.len(), 3);
+        assert!(goals[0].ends_with("| not met |") && goals[1].ends_with("| met |") && goals[2].ends_with("| not met |"), "{goals:?}");
+
+        assert_eq!(doc.matches("Overall:").count(), 1);
+        let overall = doc.lines().find(|l| l.starts_with("Overall:")).unwrap_or_default();
+        assert_eq!(overall, "Overall: 1035 depositions over 15 runs, 30 failed depositions (2.9 %), 13 of 15 reached the goal");
+        // The Overall line ends the results: only the notes follow it.
+        let after = &doc[doc.find("Overall:").unwrap_or_default()..];
+        assert!(after.contains("## Reading the tables") && !after.contains("\n|"), "{after}");
+    }
+
+    #[test]
+    fn kinds_not_run_leave_the_paper_row_and_dashes() {
+        let doc = experiments_doc(&[outcome(2, 1, 10, 0, true)], &DocMeta { runs: 1, command: "cairn-sim experiments --runs 1 --kind 2".into(), profile: "dev".into(), ..meta() });
+        assert!(doc.contains("from a checkout: `cargo run -p cairn-sim -- experiments --runs 1 --kind 2`"));
+        assert!(doc.contains("| 1 | 13 | 72 | - | 7 | - | 0.097 | - |"), "{doc}");
+        assert!(doc.contains("| 2 | 13 | 44 | 10 | 4.37 | 0.500 |"), "{doc}");
+        assert!(doc.contains("Overall: 10 depositions over 1 runs, 0 failed depositions (0.0 %), 1 of 1 reached the goal"));
+    }
+
+    #[test]
+    fn no_depositions_make_dashes_not_nan() {
+        let mut o = outcome(1, 1, 0, 0, false);
+        o.stats.deviations.clear();
+        o.mean_deposited_volume = f64::NAN;
+        o.stone_lower_bound = f64::NAN;
+        let doc = experiments_doc(&[o], &meta());
+        assert!(!doc.contains("NaN") && !doc.contains("inf"), "{doc}");
+    }
+
+    #[test]
+    fn utc_dates() {
+        assert_eq!(utc_datetime(0), "1970-01-01 00:00 UTC");
+        assert_eq!(utc_datetime(951_782_400), "2000-02-29 00:00 UTC");
+        assert_eq!(utc_datetime(1_700_000_000), "2023-11-14 22:13 UTC");
+        assert_eq!(utc_datetime(1_709_251_199), "2024-02-29 23:59 UTC");
+    }
+
+    #[test]
+    fn drive_counters_are_zero_until_the_world_counts_them() {
+        assert_eq!(drive_counters(&SimStats::default()), (0, 0));
+    }
 }

@@ -6,11 +6,10 @@
 use anyhow::Context;
 use cairn_client::construct::Budget;
 use cairn_sim::EmbeddedServer;
-use cairn_sim::experiment::{self, Outcome, Progress, Spec, median};
+use cairn_sim::experiment::{self, DocMeta, Outcome, Progress, Spec};
 use cairn_sim::terrain::Kind;
 use clap::{Args, Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -70,7 +69,7 @@ async fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Demo(a) => demo(cli.server, a).await,
         Command::Experiments(a) => {
-            let line = std::iter::once("cairn-sim".to_string()).chain(std::env::args().skip(1)).collect::<Vec<_>>().join(" ");
+            let line = std::iter::once("cairn-sim".to_string()).chain(std::env::args().skip(1).map(|a| shell_word(&a))).collect::<Vec<_>>().join(" ");
             experiments(cli.server, a, line).await
         }
         Command::Scan(a) => virtual_scan(&a, cli.json),
@@ -143,10 +142,12 @@ struct ExperimentsArgs {
     /// Runs of each kind (seeds 1..=N).
     #[arg(long, default_value_t = 1)]
     runs: u32,
-    /// Only these kinds (repeat the flag), default all five.
+    /// Only these kinds (repeat the flag), default all five; run in
+    /// ascending order.
     #[arg(long = "kind")]
     kinds: Vec<u32>,
-    /// Where the table goes.
+    /// Where the doc goes (the run table, the medians per kind, the
+    /// paper's Table I, the goals).
     #[arg(long, default_value = "docs/EXPERIMENTS.md")]
     out: PathBuf,
     /// Report folders of the runs.
@@ -261,22 +262,25 @@ fn one_line(o: &Outcome) -> String {
     )
 }
 
-/// The paper's Table I: (depositions, kg, failed pickups, failed
-/// depositions, target cm, goal reached).
-const PAPER: [(u32, f64, u32, u32, u32, &str); 5] =
-    [(72, 7.0, 2, 2, 13, "Yes"), (44, 4.37, 1, 4, 13, "Yes"), (74, 7.2, 1, 6, 18, "No"), (45, 4.028, 2, 2, 13, "Yes"), (21, 1.691, 3, 2, 13, "Yes")];
-
 /// `cairn-sim experiments`.
 async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
     let kinds: Vec<Kind> = if a.kinds.is_empty() {
         Kind::ALL.to_vec()
     } else {
-        a.kinds.iter().map(|&n| Kind::from_number(n).ok_or_else(|| anyhow::anyhow!("--kind must be 1 to 5, got {n}"))).collect::<anyhow::Result<_>>()?
+        let mut numbers = a.kinds.clone();
+        numbers.sort_unstable();
+        numbers.dedup();
+        numbers.iter().map(|&n| Kind::from_number(n).ok_or_else(|| anyhow::anyhow!("--kind must be 1 to 5, got {n}"))).collect::<anyhow::Result<_>>()?
     };
     anyhow::ensure!(a.runs >= 1, "--runs must be at least 1");
-    let srv = server(addr, &a.database).await?;
-    let mut c = cairn_client::connect(&srv.addr).await?;
     let t0 = std::time::Instant::now();
+    let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() as i64);
+    let srv = server(addr, &a.database).await?;
+    let server_words = match &srv.embedded {
+        Some(_) => format!("embedded, on {}", a.database.display()),
+        None => format!("{} (--server or CAIRN_SERVER)", srv.addr),
+    };
+    let mut c = cairn_client::connect(&srv.addr).await?;
     let mut outcomes = Vec::new();
     for kind in &kinds {
         for seed in 1..=a.runs as u64 {
@@ -300,84 +304,41 @@ async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: Str
     if let Some(dir) = a.out.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir)?;
     }
-    std::fs::write(&a.out, table(&outcomes, a.runs, &command_line, t0.elapsed().as_secs_f64()))?;
+    let (cores, machine) = machine();
+    let meta = DocMeta {
+        command: command_line,
+        commit: env!("CAIRN_GIT_COMMIT").to_string(),
+        profile: if cfg!(debug_assertions) { "dev" } else { "release" }.to_string(),
+        cores,
+        machine,
+        date: experiment::utc_datetime(started),
+        wall_s: t0.elapsed().as_secs_f64(),
+        runs: a.runs,
+        max_steps: a.max_steps,
+        server: server_words,
+    };
+    std::fs::write(&a.out, experiment::experiments_doc(&outcomes, &meta)).with_context(|| format!("writing {}", a.out.display()))?;
+    println!("{}", experiment::Overall::of(&outcomes).line());
     println!("wrote {}", a.out.display());
     Ok(())
 }
 
-fn table(outcomes: &[Outcome], runs: u32, command_line: &str, wall_s: f64) -> String {
-    let mut s = String::new();
-    let _ = writeln!(s, "# Experiments: the simulated Table I\n");
-    let _ = writeln!(
-        s,
-        "Produced by `{command_line}` ({runs} run(s) per kind, seeds 1..={runs}; {:.0} min in all) on {}. \
-         Each run is a fresh site with the simulated robot of `sim/src` (see docs/ARCHITECTURE.md): \
-         real stone meshes from `data/stones` scaled to the paper's sizes, scanned by the virtual camera, \
-         placed with gripper noise into a rapier world at 10 ms steps, rescanned with 1 mm noise. \
-         The planner uses the sites' stored fast settings (`point_stride` 2 cm, 2 pose inits, 4 level-5 samples).\n",
-        wall_s / 60.0,
-        machine()
-    );
-    let _ = writeln!(s, "## Cairn (simulated)\n");
-    let _ = writeln!(
-        s,
-        "| exp | seed | depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached | plan time per step, median (s) | MARS lower bound (stones) | depositions / bound | stop |"
-    );
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|---|---|---|---|---|");
-    for o in outcomes {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {:.3} | {} | {} | {:.0} | {} | {:.2} | {:.1} | {:.2} | {} |",
-            o.experiment,
-            o.seed,
-            o.depositions,
-            o.total_weight,
-            o.failed_pickups,
-            o.failed_depositions,
-            o.target_height * 100.0,
-            if o.goal_reached { "Yes" } else { "No" },
-            o.plan_ms_median / 1e3,
-            o.stone_lower_bound,
-            o.ratio(),
-            o.stop
-        );
+/// An argument as a shell would need it: single-quoted when it holds
+/// anything but plain characters.
+fn shell_word(a: &str) -> String {
+    if !a.is_empty() && a.chars().all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@%".contains(c)) {
+        a.to_string()
+    } else {
+        format!("'{}'", a.replace('\'', "'\\''"))
     }
-    let reached = outcomes.iter().filter(|o| o.goal_reached).count();
-    let deps: u32 = outcomes.iter().map(|o| o.depositions).sum();
-    let failed: u32 = outcomes.iter().map(|o| o.failed_depositions).sum();
-    let ratios: Vec<f64> = outcomes.iter().map(|o| o.ratio()).collect();
-    let _ = writeln!(s, "\n## Against the goals\n");
-    let _ = writeln!(s, "| goal | measured |\n|---|---|");
-    let _ = writeln!(s, "| every kind reaches the goal | {reached} of {} runs |", outcomes.len());
-    let _ = writeln!(s, "| stones used at most 1.5 x the MARS-gap lower bound | median ratio {:.2}, worst {:.2} |", median(&ratios), ratios.iter().copied().fold(f64::NAN, f64::max));
-    let _ = writeln!(
-        s,
-        "| failed depositions under 10 % | {failed} of {deps} = {:.1} % |",
-        if deps > 0 { 100.0 * failed as f64 / deps as f64 } else { 0.0 }
-    );
-    let _ = writeln!(s, "\n## Reading the table\n");
-    let _ = writeln!(
-        s,
-        "- A deposition is a stone put on the structure; a **failed deposition** is one that came to rest more than 2 cm \
-         from its intended pose (or off the map) in the true physics. Failed pickups are not depositions.\n\
-         - **MARS lower bound** is the server's `stone_lower_bound` for the initial structure: the gap volume over \
-         (mean registered stone volume x packing 0.6). The robot picks the largest stones in view (largest first, as \
-         in the paper), which are several times the mean, and the target becomes reachable before the gap is filled to u, \
-         so the ratio is well under 1: the bound is an estimate of the material for a full MARS, not a bound on what \
-         this loop uses.\n\
-         - Planning time is the server's PlanDeposition total per step (median); the per-step wall-clock split is in \
-         each run's `summary.md` under the report folder."
-    );
-    let _ = writeln!(s, "\n## The paper's Table I\n");
-    let _ = writeln!(s, "| exp | depositions | total weight (kg) | failed pickups | failed depositions | target height (cm) | goal reached |");
-    let _ = writeln!(s, "|---|---|---|---|---|---|---|");
-    for (i, (n, kg, fp, fd, h, g)) in PAPER.iter().enumerate() {
-        let _ = writeln!(s, "| {} | {n} | {kg} | {fp} | {fd} | {h} | {g} |", i + 1);
-    }
-    s
 }
 
-fn machine() -> String {
+/// The cores this process may use, and the processor and system in words.
+fn machine() -> (usize, String) {
     let cores = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
-    format!("a {cores}-core machine")
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| t.lines().find(|l| l.starts_with("model name")).and_then(|l| l.split_once(':')).map(|(_, v)| v.trim().to_string()))
+        .unwrap_or_else(|| "processor unknown".to_string());
+    (cores, format!("{cpu}; {} {}", std::env::consts::OS, std::env::consts::ARCH))
 }
