@@ -184,12 +184,10 @@ impl Outcome {
 }
 
 /// The counters of the drives: (failed drives, stones moved under the
-/// final drive). A failed drive is one that did not arrive, after which
-/// the robot went back to building. The simulated world does not count
-/// either yet, so this is (0, 0) until [`SimStats`] has them.
+/// final drive). A failed drive is one that did not arrive (to a stand
+/// pose or to the target), after which the robot went back to building.
 pub fn drive_counters(stats: &SimStats) -> (u32, u32) {
-    let _ = stats;
-    (0, 0)
+    (stats.failed_drives, stats.moved_by_final_drive)
 }
 
 /// The `p`-th percentile (0 to 100) of a list by nearest rank: the
@@ -1210,7 +1208,9 @@ mod tests {
     }
 
     #[test]
-    fn drive_counters_are_zero_until_the_world_counts_them() {
+    fn drive_counters_come_from_the_robots_stats() {
         assert_eq!(drive_counters(&SimStats::default()), (0, 0));
+        let stats = SimStats { failed_drives: 3, moved_by_final_drive: 2, ..SimStats::default() };
+        assert_eq!(drive_counters(&stats), (3, 2));
     }
 }

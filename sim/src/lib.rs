@@ -139,6 +139,10 @@ pub struct SimStats {
     /// the quarry) or to the target.
     #[serde(default)]
     pub failed_drives: u32,
+    /// Stones that moved more than 5 mm under the rover on its final
+    /// drive to the target.
+    #[serde(default)]
+    pub moved_by_final_drive: u32,
 }
 
 /// A placed stone in the robot's saved state.
