@@ -5,11 +5,23 @@
 //! meshes repeat), laid at rest on its broad face, possibly flipped, and
 //! turned by a random yaw, then scaled per axis to a size drawn around the
 //! paper's mean of 3.628 x 2.764 x 3.1 cm (III-A): a common log-normal size
-//! factor (sigma 0.2) times a per-axis one (sigma 0.1), and dropped onto
+//! factor (median [`SIZE_MEDIAN`], sigma [`SIZE_SIGMA`]) times a per-axis
+//! one (sigma 0.1), and dropped onto
 //! flat ground in the true physics to rest as it would. A stone over the
 //! arm's 200 g payload is scaled down to it. The shipped meshes are flatter
 //! than the paper's pebbles, so the per-axis scale makes them rounder: the
 //! set's mean extents match the paper's, the shapes keep their outlines.
+//!
+//! Masses: Table I's depositions weigh 80 to 99 g each
+//! ([`PAPER_MASS_PER_DEPOSITION`]), more than a box of the mean extents
+//! (71 g): the robot took the largest stones first. The shipped meshes
+//! fill 41 % of their boxes, so with the size factor at the paper's mean
+//! (median 1, sigma 0.2) the quarry's stones averaged 37 g and the sim's
+//! deposited ones 63 g. The size factor is now a little larger (median
+//! 1.06) and wider (sigma 0.3), which keeps the mean extents within 10 %
+//! of the paper's and puts the quarry's mean mass at Table I's
+//! per-deposition mass over the deposited-to-quarry ratio the sim showed
+//! ([`DEPOSITED_OVER_QUARRY`]); the payload cap still holds.
 
 use crate::world::World;
 use anyhow::{Context, Result};
@@ -21,6 +33,21 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, LogNormal};
 use std::path::Path;
+
+/// The common size factor's median over the paper's mean extents.
+pub const SIZE_MEDIAN: f64 = 1.06;
+/// The common size factor's log-normal sigma.
+pub const SIZE_SIGMA: f64 = 0.3;
+
+/// Table I: kg per deposition in the paper's five experiments (7.0 / 72,
+/// 4.37 / 44, 7.2 / 74, 4.028 / 45, 1.691 / 21), kg.
+pub const PAPER_MASS_PER_DEPOSITION: [f64; 5] = [7.0 / 72.0, 4.37 / 44.0, 7.2 / 74.0, 4.028 / 45.0, 1.691 / 21.0];
+
+/// The sim's deposited stones weighed 1.7 times the quarry's mean (63 g
+/// deposited from a quarry of 37 g stones before these sizes): the
+/// planner prefers large stones and the robot passes over small ones.
+/// The quarry's mean is aimed at Table I's per-deposition mass over this.
+pub const DEPOSITED_OVER_QUARRY: f64 = 63.0 / 36.7;
 
 /// The arm's safe payload, kg (IV-A).
 pub const PAYLOAD_KG: f64 = 0.2;
@@ -93,7 +120,7 @@ impl Quarry {
     pub fn draw(&mut self) -> TrueStone {
         let rng = &mut self.rng;
         let (source, rested) = &self.meshes[rng.random_range(0..self.meshes.len())];
-        let size = self.scale * LogNormal::new(0.0, 0.2).expect("finite").sample(rng);
+        let size = self.scale * SIZE_MEDIAN * LogNormal::new(0.0, SIZE_SIGMA).expect("finite").sample(rng);
         let axis = LogNormal::new(0.0, 0.1).expect("finite");
         let e = rested.extents();
         let s = Vector3::new(
@@ -135,7 +162,7 @@ fn settle_on_flat_ground(mesh: &TriMesh) -> TriMesh {
     let c = mesh.mass_properties(DEFAULT_DENSITY).center_of_mass;
     let start = Isometry3::translation(0.15 - c.x, 0.15 - c.y, 0.005 - lo.z);
     let mut world = World::new(HeightMap::flat(30, 30, 0.01, 0.0));
-    let rest = world.release("q", mesh, DEFAULT_DENSITY, &start).rest.unwrap_or(start);
+    let rest = world.release_as_hull("q", mesh, DEFAULT_DENSITY, &start).rest.unwrap_or(start);
     TriMesh { vertices: mesh.vertices.iter().map(|p| rest * p).collect(), triangles: mesh.triangles.clone() }
 }
 
@@ -166,6 +193,12 @@ mod tests {
         for k in 0..3 {
             assert!((sorted[k] / paper[k] - 1.0).abs() < 0.15, "axis {k}: {} vs {}", sorted[k], paper[k]);
         }
+        // The mean mass: Table I's per-deposition range (80.5 to 99.3 g)
+        // over the sim's deposited-to-quarry ratio, within 10 %.
+        let mean = stones.iter().map(|s| s.mass).sum::<f64>() / stones.len() as f64;
+        let lo = PAPER_MASS_PER_DEPOSITION.iter().copied().fold(f64::INFINITY, f64::min) / DEPOSITED_OVER_QUARRY;
+        let hi = PAPER_MASS_PER_DEPOSITION.iter().copied().fold(0.0, f64::max) / DEPOSITED_OVER_QUARRY;
+        assert!(mean > 0.9 * lo && mean < 1.1 * hi, "mean {:.1} g, not in {:.1}..{:.1} g", mean * 1e3, lo * 1e3, hi * 1e3);
         let handles: std::collections::HashSet<_> = stones.iter().map(|s| s.handle.clone()).collect();
         assert_eq!(handles.len(), stones.len());
     }
@@ -175,5 +208,31 @@ mod tests {
         let a = Quarry::shipped(9).unwrap().draw();
         let b = Quarry::shipped(9).unwrap().draw();
         assert_eq!(a.mesh.vertices, b.mesh.vertices);
+    }
+}
+
+#[cfg(test)]
+mod mass_probe {
+    use super::*;
+
+    #[test]
+    #[ignore]
+    fn mass_stats() {
+        let mut q = Quarry::shipped(5).unwrap();
+        let stones: Vec<TrueStone> = (0..300).map(|_| q.draw()).collect();
+        let mean = stones.iter().map(|s| s.mass).sum::<f64>() / stones.len() as f64;
+        let mut m: Vec<f64> = stones.iter().map(|s| s.mass).collect();
+        m.sort_by(f64::total_cmp);
+        let fill: f64 = stones.iter().map(|s| s.mesh.signed_volume() / (s.extents.x * s.extents.y * s.extents.z)).sum::<f64>() / stones.len() as f64;
+        println!("mean {:.1} g, median {:.1} g, p90 {:.1} g, max {:.1} g, fill {fill:.2}", mean * 1e3, m[150] * 1e3, m[270] * 1e3, m[299] * 1e3);
+        // Largest first from a view of 24.
+        let mut view: Vec<TrueStone> = (0..24).map(|_| q.draw()).collect();
+        let mut picked = Vec::new();
+        for _ in 0..100 {
+            let i = (0..view.len()).max_by(|&a, &b| view[a].mass.total_cmp(&view[b].mass)).unwrap();
+            picked.push(view.remove(i).mass);
+            view.push(q.draw());
+        }
+        println!("largest of 24 first: mean {:.1} g", picked.iter().sum::<f64>() / picked.len() as f64 * 1e3);
     }
 }

@@ -16,7 +16,18 @@
 //! 4. [`Kind::FlatNoSupport`]: flat ground, nothing beside the ramp to hold
 //!    stones in; target 13 cm.
 //! 5. [`Kind::UnevenWithSupports`]: rougher ground with a wall on either
-//!    side of the approach, 30 cm apart, that stones can lean on; 13 cm.
+//!    side of the approach that stones can lean on; 13 cm. See
+//!    [`wall_height`]: each wall's foot is on the edge of the ramp's
+//!    corridor (the rover's half-width plus the 1 cm margin of the
+//!    experiment sites, 9 cm off the approach's centre line y = 0.25 m),
+//!    so stones deposited at the corridor's edge rest against the wall,
+//!    as in the paper's experiment 5. The wall rises at 45 deg from its
+//!    foot to 4 cm, 13 cm off the centre line, and from there is a
+//!    vertical face 2 cm above the target: the rover's 16 cm footprint
+//!    fits between the feet with 1 cm either side, and the sim rover's
+//!    4 cm sphere wheels (at 7 cm off its centre line) clear the 45 deg
+//!    faces by 2.4 mm when it drives on the centre line, and the vertical
+//!    faces always. A rover off the centre line rubs a wheel on a wall.
 //!
 //! The terrain is deterministic under its seed.
 
@@ -99,6 +110,28 @@ pub const CELL: f64 = 0.01;
 /// Where the platform's front face is (before the ragged edge), m.
 pub const PLATFORM_X: f64 = 0.70;
 
+/// The centre line of experiment 5's approach between its walls, m.
+pub const WALL_CENTRE_Y: f64 = 0.25;
+/// Where each wall's foot is off the centre line, m: the default rover's
+/// half-width (8 cm) plus the experiment sites' 1 cm corridor margin.
+pub const WALL_FOOT: f64 = 0.09;
+/// Where the 45 deg foot of a wall meets its vertical face, m off the
+/// centre line: beyond the sim rover's sphere wheels (7 + 4 cm).
+pub const WALL_FACE: f64 = 0.13;
+
+/// Experiment 5's side walls: their height `d` metres off the approach's
+/// centre line, for a target `target_height` high. Zero inside the foot,
+/// then 45 deg up to [`WALL_FACE`], then 2 cm above the target.
+pub fn wall_height(d: f64, target_height: f64) -> f64 {
+    if d <= WALL_FOOT {
+        0.0
+    } else if d < WALL_FACE {
+        d - WALL_FOOT
+    } else {
+        target_height + 0.02
+    }
+}
+
 /// A sum of Gaussian bumps: (x, y, amplitude, radius).
 fn bumps(rng: &mut ChaCha8Rng, count: usize, amplitude: f64, radius: (f64, f64)) -> Vec<(f64, f64, f64, f64)> {
     (0..count)
@@ -172,8 +205,8 @@ pub fn generate(kind: Kind, seed: u64) -> Terrain {
                         }
                     }
                     // Walls either side of the approach, from x = 0.35.
-                    Kind::UnevenWithSupports if x >= 0.35 && !(0.10..=0.40).contains(&y) => {
-                        z = z.max(h + 0.02);
+                    Kind::UnevenWithSupports if x >= 0.35 => {
+                        z = z.max(wall_height((y - WALL_CENTRE_Y).abs(), h));
                     }
                     _ => {}
                 }
@@ -247,6 +280,54 @@ mod tests {
         let (ix, _) = t.ground.cell_of(0.5, 0.25).unwrap();
         assert!(t.ground.at(ix, 2) > 0.14);
         assert!(t.ground.at(ix, 25) < 0.06);
+    }
+
+    /// The walls are within the corridor's reach: the ramp's corridor
+    /// (the rover's half-width plus the sites' 1 cm margin) includes the
+    /// last cell before each wall's foot, and the next cell out is wall;
+    /// and the rover's footprint fits between the feet, at every x along
+    /// the walls, at any ramp height.
+    #[test]
+    fn the_side_walls_are_at_the_corridors_edge_and_the_rover_fits_between_them() {
+        let rover = cairn_core::model::RobotModel::default();
+        let corridor = rover.half_width() + 0.01;
+        let t = generate(Kind::UnevenWithSupports, 3);
+        let g = &t.ground;
+        let mut checked = 0;
+        for ix in 0..g.nx {
+            let (x, _) = g.cell_center(ix, 0);
+            if !(0.36..PLATFORM_X - 0.03).contains(&x) {
+                continue;
+            }
+            for side in [-1.0, 1.0] {
+                // The cell centres just inside and just outside the
+                // corridor's edge.
+                let inside = WALL_CENTRE_Y + side * (corridor - 0.5 * CELL);
+                let outside = WALL_CENTRE_Y + side * (corridor + 0.5 * CELL);
+                let (_, i_in) = g.cell_of(x, inside).unwrap();
+                let (_, i_out) = g.cell_of(x, outside).unwrap();
+                assert!((g.cell_center(ix, i_in).1 - WALL_CENTRE_Y).abs() <= corridor + 1e-9);
+                assert!(wall_height((g.cell_center(ix, i_in).1 - WALL_CENTRE_Y).abs(), t.target_height) == 0.0);
+                assert!(g.at(ix, i_out) >= wall_height(corridor + 0.5 * CELL, t.target_height) - 0.01);
+                assert!(wall_height(corridor + 0.5 * CELL, t.target_height) > 0.0);
+                // Far out, the wall stands 2 cm above the target.
+                let (_, i_far) = g.cell_of(x, WALL_CENTRE_Y + side * (WALL_FACE + 0.02)).unwrap();
+                assert!(g.at(ix, i_far) > t.target_height + 0.01, "{}", g.at(ix, i_far));
+                checked += 1;
+            }
+        }
+        assert!(checked > 50);
+        // The footprint's half-width is inside the feet, and the wall is
+        // zero under the whole footprint.
+        assert!(rover.half_width() < WALL_FOOT);
+        assert!((0..=80).all(|k| wall_height(k as f64 * 0.001, 0.13) == 0.0));
+        // The sim rover's sphere wheels (4 cm, 7 cm off its centre line)
+        // clear the 45 deg face: distance from the wheel's centre to the
+        // face's plane.
+        let r = crate::experiment::sim_rover();
+        let (wy, wr) = (r.wheel_contacts[0].y.abs(), r.wheel_radius);
+        let gap = (wr - wy + WALL_FOOT) / std::f64::consts::SQRT_2 - wr;
+        assert!(gap > 0.0 && wy + wr < WALL_FACE, "gap {gap}");
     }
 
 }

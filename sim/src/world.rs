@@ -3,22 +3,39 @@
 //! The physics is finer than the planner's: a step of 10 ms (the planner's
 //! is 90 ms), 8 solver iterations, 2 mm of contact prediction, and every
 //! placed stone stays a dynamic body, so a stone dropped onto the pile can
-//! push the ones already there (and they settle again). Each stone is the
-//! convex hull of its true mesh (the meshes are only mildly concave; see
-//! `docs/ARCHITECTURE.md`). A stone that falls off the map is taken out.
+//! push the ones already there (and they settle again). A stone that falls
+//! off the map is taken out.
+//!
+//! - [`shape`]: each stone collides as its real mesh: a convex
+//!   decomposition where the mesh is concave, its hull where it is nearly
+//!   convex; its mass properties are the mesh's own.
+//! - [`rover`]: [`World::drive`], the rover as a rigid body that drives on
+//!   the true pile, its weight on the stones.
+//! - [`camera`]: [`World::camera_scan`], the structure rescanned from a
+//!   depth camera, cells hidden behind stones keeping what was last known.
+
+pub mod camera;
+pub mod rover;
+pub mod shape;
+
+pub use camera::{Camera, CameraScan, camera_for};
+pub use rover::DriveOutcome;
 
 use cairn_core::geom::{HeightMap, TriMesh};
 use cairn_core::physics::frame::TerrainPatch;
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::query::{self, Ray, ShapeCastOptions};
+use parry3d_f64::mass_properties::MassProperties;
 use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::{
     BroadPhaseBvh, CCDSolver, ColliderBuilder, ColliderHandle, ColliderSet, ImpulseJointSet, IntegrationParameters, IslandManager,
-    MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle, RigidBodySet,
+    MultibodyJointSet, NarrowPhase, PhysicsHooks, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle, RigidBodySet,
 };
 
 /// Step, s.
 pub const DT: f64 = 0.01;
+/// m/s^2.
+pub const GRAVITY: f64 = 9.81;
 /// Longest settling time after a release, s.
 pub const MAX_SETTLE_S: f64 = 4.0;
 /// Friction of stone on stone and on the ground.
@@ -151,9 +168,17 @@ impl World {
         pose
     }
 
-    /// The collision shape of a true stone: its mesh's convex hull.
+    /// The collision shape of a true stone: see [`shape`].
+    /// Cached by the mesh's content, so the lowering and the release of one
+    /// stone decompose it once.
+    pub fn shape(mesh: &TriMesh) -> Option<SharedShape> {
+        shape::cached(mesh)
+    }
+
+    /// The old name of [`World::shape`] (it was the convex hull; it is now
+    /// the convex decomposition where the mesh is concave).
     pub fn hull(mesh: &TriMesh) -> Option<SharedShape> {
-        SharedShape::convex_hull(&mesh.vertices)
+        Self::shape(mesh)
     }
 
     /// Handles of the stones on the map.
@@ -162,10 +187,21 @@ impl World {
     }
 
     fn insert(&mut self, handle: &str, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> bool {
-        let Some(shape) = Self::hull(mesh) else { return false };
+        let Some(shape) = Self::shape(mesh) else { return false };
+        self.insert_shape(handle, shape, mesh, density, pose)
+    }
+
+    fn insert_shape(&mut self, handle: &str, shape: SharedShape, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> bool {
+        // The mesh's own mass properties: the decomposition's parts may
+        // overlap, and the hull is larger than the stone.
+        let m = mesh.mass_properties(density);
+        let props = MassProperties::with_inertia_matrix(m.center_of_mass, m.mass, m.inertia);
         let body = self.bodies.insert(RigidBodyBuilder::dynamic().pose(*pose).angular_damping(0.5).linear_damping(0.05).build());
-        let collider =
-            self.colliders.insert_with_parent(ColliderBuilder::new(shape).density(density).friction(FRICTION).build(), body, &mut self.bodies);
+        let collider = self.colliders.insert_with_parent(
+            ColliderBuilder::new(shape).mass_properties(props).friction(FRICTION).build(),
+            body,
+            &mut self.bodies,
+        );
         self.stones.push(Placed { handle: handle.to_string(), body, collider });
         true
     }
@@ -181,8 +217,22 @@ impl World {
     /// Releases a stone (its mesh in its own frame) at `pose` and steps the
     /// world until every stone rests, or [`MAX_SETTLE_S`].
     pub fn release(&mut self, handle: &str, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> Release {
+        let shape = Self::shape(mesh);
+        self.release_shape(handle, shape, mesh, density, pose)
+    }
+
+    /// [`World::release`] with the stone colliding as its convex hull: for
+    /// a stone dropped alone on flat ground (the quarry), where the hull
+    /// rests exactly as the mesh does (a body on a plane stands on its
+    /// hull) and a decomposition would only cost time.
+    pub fn release_as_hull(&mut self, handle: &str, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> Release {
+        let shape = SharedShape::convex_hull(&mesh.vertices);
+        self.release_shape(handle, shape, mesh, density, pose)
+    }
+
+    fn release_shape(&mut self, handle: &str, shape: Option<SharedShape>, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> Release {
         let before: Vec<(String, Isometry3<f64>)> = self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].position())).collect();
-        if !self.insert(handle, mesh, density, pose) {
+        if !shape.is_some_and(|s| self.insert_shape(handle, s, mesh, density, pose)) {
             return Release { rest: None, disturbed: Vec::new(), settle_s: 0.0 };
         }
         let settle_s = self.settle();
@@ -197,39 +247,13 @@ impl World {
     /// Steps until rest; returns the simulated time. Stones off the map are
     /// removed.
     fn settle(&mut self) -> f64 {
-        let gravity = Vector3::new(0.0, 0.0, -9.81);
-        let (x0, y0, x1, y1) = self.ground.bounds();
-        let floor = self.ground.heights.iter().copied().fold(f64::INFINITY, f64::min) - 0.05;
         let mut calm = 0;
         let mut steps = 0u32;
         let max_steps = (MAX_SETTLE_S / DT) as u32;
         while steps < max_steps {
-            self.pipeline.step(
-                &gravity,
-                &self.params,
-                &mut self.islands,
-                &mut self.broad,
-                &mut self.narrow,
-                &mut self.bodies,
-                &mut self.colliders,
-                &mut self.joints,
-                &mut self.multibody,
-                &mut self.ccd,
-                &(),
-                &(),
-            );
+            self.step(&());
             steps += 1;
-            let off: Vec<usize> = (0..self.stones.len())
-                .filter(|&i| {
-                    let p = self.bodies[self.stones[i].body].translation();
-                    p.x < x0 || p.x > x1 || p.y < y0 || p.y > y1 || p.z < floor
-                })
-                .collect();
-            for i in off.into_iter().rev() {
-                let s = self.stones.remove(i);
-                self.bodies.remove(s.body, &mut self.islands, &mut self.colliders, &mut self.joints, &mut self.multibody, true);
-                self.lost.push(s.handle);
-            }
+            self.drop_lost();
             let resting = self.stones.iter().all(|s| {
                 let b = &self.bodies[s.body];
                 b.is_sleeping() || (b.linvel().norm() < REST_LINEAR && b.angvel().norm() < REST_ANGULAR)
@@ -240,6 +264,43 @@ impl World {
             }
         }
         steps as f64 * DT
+    }
+
+    /// One step of [`DT`] under gravity, with `hooks` (the rover's wheels).
+    fn step(&mut self, hooks: &dyn PhysicsHooks) {
+        let gravity = Vector3::new(0.0, 0.0, -GRAVITY);
+        self.pipeline.step(
+            &gravity,
+            &self.params,
+            &mut self.islands,
+            &mut self.broad,
+            &mut self.narrow,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.joints,
+            &mut self.multibody,
+            &mut self.ccd,
+            hooks,
+            &(),
+        );
+    }
+
+    /// Takes out the stones that left the map (over its edge or below its
+    /// lowest cell).
+    fn drop_lost(&mut self) {
+        let (x0, y0, x1, y1) = self.ground.bounds();
+        let floor = self.ground.heights.iter().copied().fold(f64::INFINITY, f64::min) - 0.05;
+        let off: Vec<usize> = (0..self.stones.len())
+            .filter(|&i| {
+                let p = self.bodies[self.stones[i].body].translation();
+                p.x < x0 || p.x > x1 || p.y < y0 || p.y > y1 || p.z < floor
+            })
+            .collect();
+        for i in off.into_iter().rev() {
+            let s = self.stones.remove(i);
+            self.bodies.remove(s.body, &mut self.islands, &mut self.colliders, &mut self.joints, &mut self.multibody, true);
+            self.lost.push(s.handle);
+        }
     }
 
     /// The true surface on the terrain's grid: the terrain, raised to the
@@ -314,5 +375,31 @@ mod tests {
         assert!(r.rest.is_none());
         assert_eq!(w.lost(), ["x".to_string()]);
         assert_eq!(w.stone_count(), 0);
+    }
+
+    /// A small box lowered into the notch of a U rests on the notch's
+    /// floor, lower than it could on the U's hull (the notch's top).
+    #[test]
+    fn a_box_lowered_into_a_us_notch_rests_lower_than_on_its_hull() {
+        let a = 0.02;
+        let u = shape::tests::u_mesh(a, 0.04);
+        let bx = TriMesh::cuboid(0.006, 0.006, 0.005);
+        let held = Isometry3::translation(1.5 * a + 0.1, 0.12, 0.1);
+        let mut w = World::new(HeightMap::flat(40, 40, 0.01, 0.0));
+        w.insert_at_rest("u", &u, 2300.0, &Isometry3::translation(0.1, 0.1, 0.0));
+        let pose = w.lower_to_contact(&World::shape(&bx).unwrap(), &held);
+        let r = w.release("box", &bx, 2300.0, &pose);
+        let rest = r.rest.unwrap().translation.vector.z;
+        // The notch's floor is at a, its top (the hull) at 2a; the box's
+        // centre rests 5 mm above either.
+        assert!((pose.translation.vector.z - (a + 0.005)).abs() < 2e-3, "{pose:?}");
+        assert!((rest - (a + 0.005)).abs() < 2e-3, "{rest}");
+        // The oracle: on the hull the same box stops at the top.
+        let hull = SharedShape::convex_hull(&u.vertices).unwrap();
+        let mut h = World::new(HeightMap::flat(40, 40, 0.01, 0.0));
+        h.colliders.insert(ColliderBuilder::new(hull).position(Isometry3::translation(0.1, 0.1, 0.0)).build());
+        let on_hull = h.lower_to_contact(&World::shape(&bx).unwrap(), &held);
+        assert!((on_hull.translation.vector.z - (2.0 * a + 0.005)).abs() < 1e-3, "{on_hull:?}");
+        assert!(rest < on_hull.translation.vector.z - 0.015);
     }
 }
