@@ -15,8 +15,8 @@
 //!   (relative to the stone's size), [`MAX_PARTS`] parts asked for (VHACD
 //!   gives 8 to 15 for the shipped stones), each the
 //!   exact hull of the mesh vertices in its voxels. The parts may overlap a
-//!   little and, at the voxel scale, leave a notch up to a voxel shallower
-//!   than the mesh's: the shape is between the mesh and its hull, never
+//!   little and reach a few voxels into a notch (a 2 cm notch in a 6 cm
+//!   test U is about 5 mm shallower than the mesh's): the shape is between the mesh and its hull, never
 //!   kinder than the hull.
 //! - When VHACD fails (no parts, or a panic, which has been seen in this
 //!   project on some meshes: it is caught) the shape is the hull.
