@@ -475,7 +475,7 @@ impl World {
                 continue;
             }
             for m in &pair.manifolds {
-                for c in m.data.solver_contacts.iter().filter(|c| c.dist < TOUCH) {
+                if let Some(c) = m.data.solver_contacts.iter().find(|c| c.dist < TOUCH) {
                     let what = if other == self.terrain {
                         "the terrain".to_string()
                     } else {
