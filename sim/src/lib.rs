@@ -164,6 +164,9 @@ struct Saved {
     /// The stones in view, with the scans each has been in view for.
     in_quarry: Vec<(String, u32)>,
     stats: SimStats,
+    /// The robot's last view of the structure (heights on the site grid).
+    #[serde(default)]
+    last_known: Option<Vec<f64>>,
 }
 
 /// The simulated robot.
@@ -196,6 +199,9 @@ struct State {
     last_release: Option<Isometry3<f64>>,
     /// Why the robot cannot get back to the quarry, if it cannot.
     stranded: Option<String>,
+    /// The structure as the robot last saw it: what its camera cannot see
+    /// keeps this height.
+    last_known: HeightMap,
     /// Quarry scans each stone has been in view for.
     passed: HashMap<String, u32>,
     /// Each stone's partial scan, taken once: a stone in the quarry does not
@@ -341,6 +347,7 @@ impl State {
         }
         .with_scale(cfg.stone_scale);
         let world = World::new(terrain.ground.clone());
+        let last_known = world.ground().clone();
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x005E_ED0F_5100);
         Ok(Self {
             cfg,
@@ -354,6 +361,7 @@ impl State {
             drive_failure: None,
             last_release: None,
             stranded: None,
+            last_known,
             passed: HashMap::new(),
             scans: HashMap::new(),
             stats: SimStats::default(),
@@ -392,6 +400,11 @@ impl State {
         self.passed = saved.in_quarry.iter().cloned().collect();
         self.stats = saved.stats.clone();
         self.step = saved.step;
+        match &saved.last_known {
+            Some(h) if h.len() == self.last_known.heights.len() => self.last_known.heights.clone_from(h),
+            // An older state file: the robot looks again from scratch.
+            _ => self.last_known = self.world.surface(),
+        }
         self.rng = ChaCha8Rng::seed_from_u64(self.cfg.seed ^ saved.step.wrapping_mul(0x9E37_79B9));
         Ok(())
     }
@@ -405,7 +418,15 @@ impl State {
             .filter_map(|h| self.world.pose(&h).map(|p| SavedStone { handle: h, pose: iso_to_array(&p) }))
             .collect();
         let in_quarry = self.in_quarry.iter().map(|h| (h.clone(), self.passed.get(h).copied().unwrap_or(0))).collect();
-        let saved = Saved { site_id: self.site_id.clone(), drawn: self.quarry.drawn(), step: self.step, stones, in_quarry, stats: self.stats.clone() };
+        let saved = Saved {
+            site_id: self.site_id.clone(),
+            drawn: self.quarry.drawn(),
+            step: self.step,
+            stones,
+            in_quarry,
+            stats: self.stats.clone(),
+            last_known: Some(self.last_known.heights.clone()),
+        };
         let tmp = path.with_extension("tmp");
         std::fs::write(&tmp, serde_json::to_vec_pretty(&saved)?)?;
         std::fs::rename(&tmp, path)?;
@@ -514,13 +535,17 @@ impl State {
         Ok(fresh.iter().map(|h| self.scan_stone(h)).collect())
     }
 
+    /// The rescan from the robot's own camera, where it stands (at the
+    /// quarry beside the start, facing the site): cells it sees get the
+    /// true height plus the scanner's noise; cells it cannot see (hidden
+    /// behind stones or the terrain, out of the field of view or range)
+    /// keep the height the robot last knew.
     fn scan_structure(&mut self) -> Result<pb::HeightMap> {
-        let mut m = self.true_surface();
-        let noise = Normal::new(0.0, self.cfg.structure_noise.max(0.0)).context("structure noise")?;
-        for z in &mut m.heights {
-            *z += noise.sample(&mut self.rng);
-        }
-        Ok(pb::HeightMap::from(&m))
+        let at = self.terrain.start;
+        let camera = world::camera_for(&at, self.terrain.ground.sample(at.x, at.y));
+        let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
+        self.last_known = scan.map;
+        Ok(pb::HeightMap::from(&self.last_known))
     }
 
     fn pick(&mut self, handle: &str) -> Result<Pickup> {
@@ -636,11 +661,27 @@ impl State {
         Ok(Placement::Released(deposition))
     }
 
+    /// The final drive to the target, and the goal test: the path must
+    /// pass the pose and step checks on the true surface with the
+    /// planner's own robot model, and the rover, a rigid body with its
+    /// weight on the pile, must drive it in physics. Stones that move under
+    /// it are counted (and stay moved).
     fn drive(&mut self, poses: &[Pose2D]) -> Result<bool> {
-        match self.why_not_drivable(poses) {
+        let why = match self.why_not_drivable(poses) {
+            Some(why) => Some(why),
+            None => {
+                let out = self.world.drive(&self.rover, poses);
+                self.stats.moved_by_final_drive += out.moved_stones.len() as u32;
+                if !out.moved_stones.is_empty() {
+                    tracing::info!(moved = out.moved_stones.len(), "stones moved under the rover");
+                }
+                out.reason.filter(|_| !out.arrived).or_else(|| (!out.arrived).then(|| "the rover did not arrive".to_string()))
+            }
+        };
+        match why {
             None => Ok(true),
             Some(why) => {
-                tracing::warn!(%why, "the drive failed on the true surface");
+                tracing::warn!(%why, "the drive failed in the true world");
                 self.drive_failure = Some(why);
                 self.stats.failed_drives += 1;
                 Ok(false)

@@ -68,8 +68,9 @@ async fn small_scenario_reaches_the_goal_and_the_server_holds_the_clients_log() 
             _ => {}
         }
     }
-    // The last structure version is the robot's last rescan.
-    let deposited = steps.iter().filter(|s| s["outcome"] != "failed pickup").count() as u64;
+    // The last structure version is the robot's last rescan: one per
+    // deposition, and one after each drive that did not arrive.
+    let deposited = steps.iter().filter(|s| s["outcome"] != "failed pickup").count() as u64 + o["failed_drives"].as_u64().unwrap();
     let mut c = server.client().await;
     let st = c.get_structure(pb::GetStructureRequest { site_id, version: None }).await.unwrap().into_inner();
     assert_eq!(st.version, 1 + deposited);

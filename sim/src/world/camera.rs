@@ -10,8 +10,12 @@
 //! rover or beyond the range is. [`Camera::overhead`] is the paper's fixed
 //! camera, for comparison.
 //!
-//! The camera has the Kinect's field of view (57 x 43 deg) and near-mode
-//! range (0.4 to 3.0 m). For each cell centre, the true surface point (the
+//! The mast camera is a short-range depth camera of the RealSense class
+//! (87 x 58 deg, 0.15 to 3.0 m; [`Camera::depth`]) tilted 45 deg down, so
+//! that the robot, standing at the quarry beside the start, sees the
+//! ground from about 15 cm ahead of it to beyond the target; a Kinect
+//! ([`Camera::kinect`], 57 x 43 deg, 0.4 to 3.0 m) on the mast would not
+//! see the first 33 cm, where the first stones go on a short site. For each cell centre, the true surface point (the
 //! top of the terrain or of the stone over the centre, [`World::surface`])
 //! is seen when it lies in the field of view and range and a ray from the
 //! camera to it first meets the terrain or a stone within [`SEEN_TOLERANCE`]
@@ -37,9 +41,10 @@ use rand_distr::{Distribution, Normal};
 pub const SEEN_TOLERANCE: f64 = 0.003;
 /// The mast camera's height above the ground under the rover, m.
 pub const MAST_HEIGHT: f64 = 0.5;
-/// The mast camera's tilt below the horizontal, rad (35 deg: the view
-/// starts about 0.33 m ahead of the rover on flat ground).
-pub const MAST_TILT: f64 = 35.0 * std::f64::consts::PI / 180.0;
+/// The mast camera's tilt below the horizontal, rad (45 deg: with the
+/// depth camera's 58 deg, the view starts about 0.14 m ahead of the rover
+/// on flat ground).
+pub const MAST_TILT: f64 = 45.0 * std::f64::consts::PI / 180.0;
 
 /// A depth camera.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,6 +70,13 @@ impl Camera {
     /// `yaw`, tilted `tilt` below the horizontal.
     pub fn kinect(position: Point3<f64>, yaw: f64, tilt: f64) -> Self {
         Self { position, yaw, tilt, hfov: 57f64.to_radians(), vfov: 43f64.to_radians(), min_range: 0.4, max_range: 3.0 }
+    }
+
+    /// A short-range depth camera (87 x 58 deg, 0.15 to 3.0 m, the
+    /// RealSense D435's depth stream) at `position` looking along `yaw`,
+    /// tilted `tilt` below the horizontal.
+    pub fn depth(position: Point3<f64>, yaw: f64, tilt: f64) -> Self {
+        Self { position, yaw, tilt, hfov: 87f64.to_radians(), vfov: 58f64.to_radians(), min_range: 0.15, max_range: 3.0 }
     }
 
     /// The paper's fixed overhead Kinect: `height` above (x, y), looking
@@ -95,11 +107,11 @@ impl Camera {
     }
 }
 
-/// The mast camera of a rover at `rover_pose` standing on ground at
+/// The mast depth camera of a rover at `rover_pose` standing on ground at
 /// `ground_z`: [`MAST_HEIGHT`] over the rover's centre, looking along its
 /// heading, [`MAST_TILT`] down.
 pub fn camera_for(rover_pose: &Pose2D, ground_z: f64) -> Camera {
-    Camera::kinect(Point3::new(rover_pose.x, rover_pose.y, ground_z + MAST_HEIGHT), rover_pose.yaw, MAST_TILT)
+    Camera::depth(Point3::new(rover_pose.x, rover_pose.y, ground_z + MAST_HEIGHT), rover_pose.yaw, MAST_TILT)
 }
 
 /// A rescan.
