@@ -5,7 +5,7 @@
 //! the job of `cairn-sim`'s robot; this checks the loop's steps, its
 //! reports, its budget and resuming.
 
-use cairn_client::construct::{build, Budget, Deposition, Pickup, QuarryStone, Robot, Stop};
+use cairn_client::construct::{build, Budget, Deposition, Pickup, Placement, QuarryStone, Robot, Stop};
 use cairn_proto::v1 as pb;
 use cairn_tests::{box_mesh, platform_site, TestServer};
 
@@ -98,11 +98,15 @@ impl Robot for ExactRobot {
         self.held = Some(handle.to_string());
         Ok(Pickup::Picked)
     }
-    async fn place(&mut self, _stone: &pb::Stone, pose: &pb::Pose) -> anyhow::Result<Deposition> {
+    /// Puts the stone exactly at its predicted rest pose: this robot
+    /// checks the loop, not the physics.
+    async fn place(&mut self, _stone: &pb::Stone, plan: &pb::RankedPose) -> anyhow::Result<Placement> {
         let handle = self.held.take().expect("place without a stone in the gripper");
-        self.draw(pose);
-        self.placed.push((handle, *pose));
-        Ok(Deposition { observed: Some(*pose), outcome: pb::PlacementOutcome::Placed })
+        let pose = plan.rest_pose.expect("a plan with a rest pose");
+        assert!(plan.stand_pose.is_some() && plan.release_pose.is_some(), "the plan says what to do");
+        self.draw(&pose);
+        self.placed.push((handle, pose));
+        Ok(Placement::Released(Deposition { observed: Some(pose), outcome: pb::PlacementOutcome::Placed }))
     }
     async fn drive(&mut self, path: &pb::Path) -> anyhow::Result<bool> {
         self.drove = !path.poses.is_empty();
