@@ -92,11 +92,17 @@ pub fn stand_poses(robot: &RobotModel, x: f64, y: f64, towards: f64) -> Vec<Pose
     out
 }
 
-/// "The robot can drive from where it is to (near) this stand pose": the
-/// lattice pose it would stand at and the drive there, or `None`. The
-/// planner answers it from one search over the navigation lattice
-/// ([`crate::nav::ReachMap`]).
-pub type StandFn<'a> = dyn Fn(&Pose2D) -> Option<Stand> + Sync + 'a;
+/// "The robot can drive from where it is to (near) this stand pose, and
+/// no pose of that drive covers this disc (x, y, radius) of the ground":
+/// the lattice pose it would stand at and the drive there, or `None`. The
+/// disc is where the stone will lie: the robot must not have it under its
+/// body when it backs out the way it came. The planner answers it from one
+/// search over the navigation lattice ([`crate::nav::ReachMap`]).
+pub type StandFn<'a> = dyn Fn(&Pose2D, (f64, f64, f64)) -> Option<Stand> + Sync + 'a;
+
+/// The robot's footprint must stay this far from a stone it has placed,
+/// on every pose of its drive, m.
+pub const STONE_CLEARANCE: f64 = 0.01;
 
 /// Whether the arm of a robot standing at `stand` reaches a release at
 /// `(x, y, z)`: the horizontal distance from the arm's mount within the
@@ -139,15 +145,30 @@ pub fn level1_kinematics(
                 return None;
             }
             let towards = start.map_or(std::f64::consts::PI, |s| (s.1 - y).atan2(s.0 - x));
+            let disc = stone_disc(ctx, &v);
             let found = stand_poses(robot, x, y, towards)
                 .iter()
-                .find_map(|p| stand(p).filter(|s| arm_reaches(ctx.h, robot, &s.pose, (x, y, z))))?;
+                .find_map(|p| stand(p, disc).filter(|s| arm_reaches(ctx.h, robot, &s.pose, (x, y, z))))?;
             v.stand = Some(found);
             Some(v)
         })
         .collect();
     kept.truncate(keep_count(kept.len(), share));
     kept
+}
+
+/// The ground the stone covers, at its release and at rest: a disc
+/// around the midpoint of the two positions that holds every hull vertex
+/// of both, grown by [`STONE_CLEARANCE`].
+fn stone_disc(ctx: &SearchContext, v: &ValidPose) -> (f64, f64, f64) {
+    let stone = &ctx.stones[v.mesh_sample as usize];
+    let (cx, cy) = (0.5 * (v.release_position.x + v.position.x), 0.5 * (v.release_position.y + v.position.y));
+    let r = [isometry(v.release_position, v.release_rotation), isometry(v.position, v.rotation)]
+        .iter()
+        .flat_map(|pose| stone.world_vertices(pose))
+        .map(|w| (w.x - cx).hypot(w.y - cy))
+        .fold(0.0, f64::max);
+    (cx, cy, r + STONE_CLEARANCE)
 }
 
 /// Top-down approach of the two-finger pinch gripper (paper III-C): for
@@ -454,14 +475,14 @@ mod tests {
         assert_eq!(all.len(), 6);
         // The first stand pose tried lies towards the corridor's start (-x).
         assert!(all.iter().all(|v| v.stand.unwrap().pose.x < v.position.x));
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D| None, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D, _| None, 1.0).is_empty());
         assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, 1.0).is_empty());
         // The robot would really stand 1 m further off (the drive ends
         // at another lattice pose): out of the arm's reach, so dropped.
-        let far = |p: &Pose2D| Some(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
+        let far = |p: &Pose2D, _| Some(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
         assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &far, 1.0).is_empty());
         // Only stand poses with y > 0.3 allowed: found, and recorded.
-        let north = |p: &Pose2D| (p.y > 0.3).then_some(Stand { pose: *p, drive_length: 0.0 });
+        let north = |p: &Pose2D, _| (p.y > 0.3).then_some(Stand { pose: *p, drive_length: 0.0 });
         let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, 1.0);
         assert_eq!(kept.len(), 6);
         assert!(kept.iter().all(|v| v.stand.unwrap().pose.y > 0.3));

@@ -144,6 +144,30 @@ impl<'a> ReachMap<'a> {
         ids.iter().map(|&i| self.lat.pose(i)).collect()
     }
 
+    /// Whether the robot's footprint, grown by `margin`, stays clear of
+    /// the disc at `(cx, cy)` of radius `r` at every pose of the drive to
+    /// the node nearest `p` (the start and the stand pose included): a
+    /// stone set down there will not be under the robot on its way back.
+    /// False when the node is not reached.
+    pub fn drive_clear_of(&self, p: &Pose2D, (cx, cy, r): (f64, f64, f64), margin: f64) -> bool {
+        let Some(mut id) = self.lat.snap(p).filter(|&id| self.cost[id].is_finite()) else { return false };
+        let (hl, hw) = (0.5 * self.robot.length + margin, 0.5 * self.robot.width + margin);
+        loop {
+            let q = self.lat.pose(id);
+            let (s, c) = q.yaw.sin_cos();
+            let (dx, dy) = (cx - q.x, cy - q.y);
+            let (fx, fy) = ((c * dx + s * dy).abs(), (-s * dx + c * dy).abs());
+            // Distance from the disc's centre to the rectangle.
+            if (fx - hl).max(0.0).hypot((fy - hw).max(0.0)) <= r {
+                return false;
+            }
+            match self.parent[id] {
+                u32::MAX => return true,
+                up => id = up as usize,
+            }
+        }
+    }
+
     /// The robot model searched for.
     pub fn robot(&self) -> &RobotModel {
         &self.robot

@@ -175,6 +175,19 @@ fn assert_reachable(st: &SiteState, d: &Deposition, from: Pose2D) {
             length += (w[1].x - w[0].x).hypot(w[1].y - w[0].y);
         }
         assert!((length - stand.drive_length).abs() < 1e-9, "{length} vs {}", stand.drive_length);
+        // No pose of the drive has the stone, at rest, under the robot: it
+        // can back out the way it came.
+        let mesh = &candidate("a").shapes.samples[p.pose.mesh_sample as usize];
+        let rest = crate::physics::frame::isometry(p.pose.position, p.pose.rotation);
+        for w in path {
+            let (s, c) = w.yaw.sin_cos();
+            for v in &mesh.vertices {
+                let q = rest * v;
+                let (dx, dy) = (q.x - w.x, q.y - w.y);
+                let inside = (c * dx + s * dy).abs() <= 0.5 * st.robot.length && (-s * dx + c * dy).abs() <= 0.5 * st.robot.width;
+                assert!(!inside, "the stone at rest lies under the robot at {w:?} on its drive");
+            }
+        }
     }
 }
 

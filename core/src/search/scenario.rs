@@ -65,7 +65,7 @@ pub struct Scenario {
 
 /// "The robot can drive anywhere": every stand pose is reachable as it is,
 /// with no drive, for scenarios that test the planner alone.
-pub fn stand_anywhere(p: &Pose2D) -> Option<Stand> {
+pub fn stand_anywhere(p: &Pose2D, _stone: (f64, f64, f64)) -> Option<Stand> {
     Some(Stand { pose: *p, drive_length: 0.0 })
 }
 
