@@ -656,7 +656,15 @@ impl State {
         };
         let back: Vec<Pose2D> = path.iter().rev().copied().collect();
         if let Some((i, why)) = self.blocked(&back) {
-            self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}", back.len()));
+            // The way it came is blocked (the stone rolled under it): it
+            // plans a way back on its own last view of the site, which
+            // must then work on the true surface.
+            let start = self.terrain.start;
+            let goal: Vec<usize> = self.last_known.cell_of(start.x, start.y).map(|(ix, iy)| self.last_known.index(ix, iy)).into_iter().collect();
+            let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &cairn_core::nav::NavOptions::default());
+            if !replanned.reachable || self.blocked(&replanned.path).is_some() {
+                self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len()));
+            }
         }
         Ok(Placement::Released(deposition))
     }
