@@ -324,7 +324,9 @@ mod tests {
         // The sim rover's sphere wheels (4 cm, 7 cm off its centre line)
         // clear the 45 deg face: distance from the wheel's centre to the
         // face's plane.
-        let r = crate::experiment::sim_rover();
+        // The experiment sites' rover body (`experiment::sim_rover`): the
+        // default footprint and wheels, on 4 cm wheels.
+        let r = cairn_core::model::RobotModel { wheel_radius: 0.04, ..cairn_core::model::RobotModel::default() };
         let (wy, wr) = (r.wheel_contacts[0].y.abs(), r.wheel_radius);
         let gap = (wr - wy + WALL_FOOT) / std::f64::consts::SQRT_2 - wr;
         assert!(gap > 0.0 && wy + wr < WALL_FACE, "gap {gap}");

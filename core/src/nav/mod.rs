@@ -14,8 +14,8 @@ pub mod wheel;
 
 pub use path::{NavOptions, NavResult, find_path, wheel_step};
 pub use pose::{PoseCheck, PoseChecker, PoseFailure, pose_check};
-pub use reach::{ReachMap, Reached, nav_surface};
-pub use wheel::wheel_surface;
+pub use reach::{ReachMap, Reached};
+pub use wheel::{nav_surface, wheel_surface};
 
 #[cfg(test)]
 mod tests;

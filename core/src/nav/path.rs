@@ -163,7 +163,7 @@ const GOOD: u8 = 1;
 const BAD: u8 = 2;
 
 /// The (x, y, yaw) lattice with its pose cache.
-pub(super) struct Lattice<'a> {
+pub(crate) struct Lattice<'a> {
     h: &'a HeightMap,
     checker: PoseChecker,
     stride: usize,
@@ -186,7 +186,7 @@ pub(super) struct Lattice<'a> {
 }
 
 impl<'a> Lattice<'a> {
-    pub(super) fn new(h: &'a HeightMap, robot: &RobotModel, opts: &NavOptions) -> Self {
+    pub(crate) fn new(h: &'a HeightMap, robot: &RobotModel, opts: &NavOptions) -> Self {
         let k = match opts.headings {
             0..=4 => 4,
             5..=8 => 8,
@@ -233,7 +233,7 @@ impl<'a> Lattice<'a> {
         }
     }
 
-    pub(super) fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.cache.len()
     }
 
@@ -250,17 +250,17 @@ impl<'a> Lattice<'a> {
         self.h.cell_center(i * self.stride, j * self.stride)
     }
 
-    pub(super) fn pose(&self, id: usize) -> Pose2D {
+    pub(crate) fn pose(&self, id: usize) -> Pose2D {
         let (i, j, k) = self.decode(id);
         let (x, y) = self.xy(i, j);
         Pose2D { x, y, yaw: self.yaws[k] }
     }
 
-    pub(super) fn check(&self, id: usize) -> PoseCheck {
+    pub(crate) fn check(&self, id: usize) -> PoseCheck {
         self.checker.check(self.h, &self.pose(id))
     }
 
-    pub(super) fn navigable(&mut self, id: usize) -> bool {
+    pub(crate) fn navigable(&mut self, id: usize) -> bool {
         if self.cache[id] == UNKNOWN {
             let ok = self.checker.navigable_below(self.h, &self.pose(id), self.terrain_max[id / self.k]);
             self.cache[id] = if ok { GOOD } else { BAD };
@@ -273,7 +273,7 @@ impl<'a> Lattice<'a> {
     /// The four moves from `id` and their costs: forward, backward, and a
     /// turn in place to either neighbouring heading (`turn_cost` m/rad).
     /// `None` where a move leaves the lattice.
-    pub(super) fn moves(&self, id: usize, turn_cost: f64) -> [(Option<usize>, f64); 4] {
+    pub(crate) fn moves(&self, id: usize, turn_cost: f64) -> [(Option<usize>, f64); 4] {
         let k = id % self.k;
         let (dx, dy) = self.dirs[k];
         let step_len = self.h.cell * self.stride as f64 * ((dx * dx + dy * dy) as f64).sqrt();
@@ -289,7 +289,7 @@ impl<'a> Lattice<'a> {
     /// Whether the robot may move from node `id` to its neighbour `nb`:
     /// `nb` is navigable and no wheel faces a step over the limit on the
     /// way (traced only where the cell's step bound says it could).
-    pub(super) fn can_move(&mut self, id: usize, nb: usize, robot: &RobotModel) -> bool {
+    pub(crate) fn can_move(&mut self, id: usize, nb: usize, robot: &RobotModel) -> bool {
         if !self.navigable(nb) {
             return false;
         }
@@ -299,7 +299,7 @@ impl<'a> Lattice<'a> {
 
     /// The node nearest a pose (cell rounded to the lattice, nearest
     /// heading); `None` off the map.
-    pub(super) fn snap(&self, p: &Pose2D) -> Option<usize> {
+    pub(crate) fn snap(&self, p: &Pose2D) -> Option<usize> {
         let (sx, sy) = self.h.cell_of(p.x, p.y)?;
         let round = |v: usize, n: usize| (((v as f64) / self.stride as f64).round() as usize).min(n - 1);
         Some(self.node(round(sx, self.lx), round(sy, self.ly), self.heading_of(p.yaw)))
@@ -330,7 +330,7 @@ impl<'a> Lattice<'a> {
 /// lattice count). See the module docs.
 pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &[usize], opts: &NavOptions) -> NavResult {
     // With wheels of a radius, everything below runs on the wheel surface.
-    let surface = super::reach::nav_surface(h, robot);
+    let surface = super::wheel::nav_surface(h, robot);
     let h: &HeightMap = &surface;
     if h.is_empty() {
         return NavResult {

@@ -13,20 +13,12 @@
 //! pose is always a lattice pose the search drove to, and its drive is the
 //! traced path.
 
-use std::borrow::Cow;
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use super::path::{Lattice, NavOptions};
 use crate::geom::HeightMap;
 use crate::model::{Pose2D, RobotModel};
-
-/// The surface the robot's wheels roll on: `h` itself for point contacts,
-/// else the wheel surface ([`super::wheel_surface`]). Every navigability
-/// search runs on it.
-pub fn nav_surface<'a>(h: &'a HeightMap, robot: &RobotModel) -> Cow<'a, HeightMap> {
-    if robot.wheel_radius > 0.0 { Cow::Owned(super::wheel::wheel_surface(h, robot.wheel_radius)) } else { Cow::Borrowed(h) }
-}
 
 /// A lattice pose the robot can drive to, with the drive.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -60,7 +52,7 @@ impl std::fmt::Debug for ReachMap<'_> {
 
 impl<'a> ReachMap<'a> {
     /// Searches from `from` (snapped to the nearest lattice node) over the
-    /// whole lattice of `surface` (the [`nav_surface`] of the structure).
+    /// whole lattice of `surface` (the [`super::nav_surface`] of the structure).
     /// `Err` names why the robot cannot start: off the map, or not
     /// navigable where it is.
     pub fn new(surface: &'a HeightMap, robot: &RobotModel, from: &Pose2D, opts: &NavOptions) -> Result<Self, String> {

@@ -1,6 +1,9 @@
 //! The wheel surface: what a wheel of a radius rolls on.
 
+use std::borrow::Cow;
+
 use crate::geom::HeightMap;
+use crate::model::RobotModel;
 
 /// The surface a wheel of `radius` metres touches as it rolls over `h`:
 /// `w(x) = max over |d| <= radius of h(x + d) + sqrt(radius^2 - |d|^2) - radius`,
@@ -39,4 +42,11 @@ pub fn wheel_surface(h: &HeightMap, radius: f64) -> HeightMap {
         }
     }
     w
+}
+
+/// The surface the robot's wheels roll on: `h` itself for point contacts,
+/// else the wheel surface ([`wheel_surface`]). Every navigability
+/// search runs on it.
+pub fn nav_surface<'a>(h: &'a HeightMap, robot: &RobotModel) -> Cow<'a, HeightMap> {
+    if robot.wheel_radius > 0.0 { Cow::Owned(wheel_surface(h, robot.wheel_radius)) } else { Cow::Borrowed(h) }
 }

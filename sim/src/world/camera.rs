@@ -27,7 +27,7 @@
 //! stones); the noise does not grow with the distance (the Kinect's does:
 //! a real far cell is worse); no missing returns on dark or steep faces.
 
-use super::World;
+use super::bodies::World;
 use anyhow::{Result, ensure};
 use cairn_core::geom::HeightMap;
 use cairn_core::model::Pose2D;

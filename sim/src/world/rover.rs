@@ -67,7 +67,7 @@
 //! Cost (dev profile, dependencies at opt-level 3, this machine shared
 //! with other builds): see [`COST_NOTE`].
 
-use super::{DT, World};
+use super::bodies::{DT, FRICTION, World};
 use cairn_core::model::{Pose2D, RobotModel};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::query::{self, ShapeCastOptions};
@@ -113,7 +113,7 @@ pub const MOVED: f64 = 0.005;
 
 /// The measured cost of a drive; kept in the docs.
 pub const COST_NOTE: &str = "flat ground, 0.5 m: 0.37 s wall for 5.9 s simulated; over a pile of 60 shipped stones: 2.3 s wall for 4.1 s simulated \
-    (about 0.55 s per simulated second, so a 1 m drive at 0.1 m/s, about 11 s simulated, takes about 6 s; ignored test drive_cost)";
+    (about 0.55 s per simulated second, so a 1 m drive at 0.1 m/s, about 11 s simulated, takes about 6 s)";
 
 /// How a drive went.
 #[derive(Debug, Clone, PartialEq)]
@@ -286,7 +286,7 @@ impl World {
             ColliderBuilder::cuboid(0.5 * rover.length, 0.5 * rover.width, 0.5 * CHASSIS_HEIGHT)
                 .translation(Vector3::new(0.0, 0.0, rover.ground_clearance + 0.5 * CHASSIS_HEIGHT))
                 .mass(rover.mass * (1.0 - WHEEL_MASS_FRACTION))
-                .friction(super::FRICTION)
+                .friction(FRICTION)
                 .build(),
             body,
             &mut self.bodies,
@@ -300,7 +300,7 @@ impl World {
                     ColliderBuilder::ball(r)
                         .translation(centre)
                         .mass(rover.mass * WHEEL_MASS_FRACTION / n)
-                        .friction(super::FRICTION)
+                        .friction(FRICTION)
                         .active_hooks(ActiveHooks::MODIFY_SOLVER_CONTACTS)
                         .build(),
                     body,
@@ -591,39 +591,5 @@ mod tests {
         assert!(!out.arrived, "{out:?}");
         let why = out.reason.unwrap();
         assert!(why.contains("step") || why.contains("chassis") || why.contains("behind"), "{why}");
-    }
-
-    /// The cost figure in the module docs: `cargo test -p cairn-sim --lib
-    /// drive_cost -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn drive_cost() {
-        let mut q = crate::quarry::Quarry::shipped(3).unwrap();
-        let mut w = World::new(HeightMap::flat(120, 50, 0.01, 0.0));
-        let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(4);
-        let t = std::time::Instant::now();
-        let mut release_s = Vec::new();
-        for i in 0..60 {
-            let s = q.draw();
-            let x = rand::Rng::random_range(&mut rng, 0.35..0.85);
-            let y = rand::Rng::random_range(&mut rng, 0.13..0.37);
-            let held = Isometry3::translation(x, y, 0.12);
-            let shape = World::shape(&s.mesh).unwrap();
-            let p = w.lower_to_contact(&shape, &held);
-            let r0 = std::time::Instant::now();
-            w.release(&format!("s{i}"), &s.mesh, 2300.0, &p);
-            release_s.push(r0.elapsed().as_secs_f64());
-        }
-        release_s.sort_by(f64::total_cmp);
-        println!(
-            "60 stones placed in {:.1} s; release median {:.3} s, max {:.3} s",
-            t.elapsed().as_secs_f64(),
-            release_s[30],
-            release_s[59]
-        );
-        let rover = RobotModel { max_step_height: 1.0, max_pitch: 1.5, max_roll: 1.5, ..rover() };
-        let t = std::time::Instant::now();
-        let out = w.drive(&rover, &straight(0.1, 1.1, 0.25));
-        println!("1 m drive over the pile: {:.1} s wall, {:.1} s simulated: {out:?}", t.elapsed().as_secs_f64(), out.sim_s);
     }
 }
