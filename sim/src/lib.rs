@@ -81,6 +81,14 @@ pub struct SimConfig {
     /// A stone that comes to rest further than this from the predicted
     /// rest pose is a failed deposition, m.
     pub deposition_tolerance: f64,
+    /// Drive the final path in physics as well: the rover as a rigid body
+    /// on the true pile ([`World::drive`]), its weight on the stones, as
+    /// the goal test. Off by default: the body has no suspension, so on
+    /// twisted ground it rests on three wheels and its chassis dips, which
+    /// is harsher than the robot the planner is told about (whose pose
+    /// check averages the wheels as the paper's suspension does); a world
+    /// harsher than the planner's model is as wrong as a kinder one.
+    pub physics_drive: bool,
 }
 
 impl Default for SimConfig {
@@ -105,6 +113,7 @@ impl Default for SimConfig {
             stand_position_sigma: 0.003,
             stand_yaw_sigma: 0.01,
             deposition_tolerance: 0.02,
+            physics_drive: false,
         }
     }
 }
@@ -671,12 +680,14 @@ impl State {
 
     /// The final drive to the target, and the goal test: the path must
     /// pass the pose and step checks on the true surface with the
-    /// planner's own robot model, and the rover, a rigid body with its
-    /// weight on the pile, must drive it in physics. Stones that move under
-    /// it are counted (and stay moved).
+    /// planner's own robot model; with [`SimConfig::physics_drive`], the
+    /// rover, a rigid body with its weight on the pile, must also drive it
+    /// in physics, and stones that move under it are counted (and stay
+    /// moved).
     fn drive(&mut self, poses: &[Pose2D]) -> Result<bool> {
         let why = match self.why_not_drivable(poses) {
             Some(why) => Some(why),
+            None if !self.cfg.physics_drive => None,
             None => {
                 let out = self.world.drive(&self.rover, poses);
                 self.stats.moved_by_final_drive += out.moved_stones.len() as u32;

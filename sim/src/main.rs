@@ -134,6 +134,10 @@ struct DemoArgs {
     /// Skip the picture of every placement.
     #[arg(long)]
     no_step_pictures: bool,
+    /// Also drive the final path in physics, the rover a rigid body on the
+    /// pile (no suspension yet: harsher than the planner's robot).
+    #[arg(long)]
+    physics_drive: bool,
 }
 
 /// Options of `cairn-sim experiments`.
@@ -217,6 +221,7 @@ async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
     spec.budget = Budget { max_steps: a.max_steps, ..spec.budget };
     spec.report_dir = Some(a.out.clone());
     spec.placement_pictures = !a.no_step_pictures;
+    spec.sim.physics_drive = a.physics_drive;
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));
     }
