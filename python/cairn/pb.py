@@ -41,7 +41,17 @@ from cairn.v1.plan_pb2 import (
     StoneAttempt,
 )
 from cairn.v1.planner_pb2_grpc import PlannerStub
-from cairn.v1.robot_pb2 import ArmModel, CellSet, Polygon, RobotModel, TargetArea
+from cairn.v1.robot_pb2 import (
+    WRIST_FREE,
+    WRIST_UNSPECIFIED,
+    WRIST_YAW_ONLY,
+    ArmModel,
+    CellSet,
+    Polygon,
+    RobotModel,
+    TargetArea,
+    Wrist,
+)
 from cairn.v1.site_pb2 import (
     STRUCTURE_CAUSE_INITIAL_SCAN,
     STRUCTURE_CAUSE_PLACEMENT,
@@ -95,6 +105,7 @@ __all__ = [
     "SearchCounts", "StoneAttempt",
     # robot
     "ArmModel", "CellSet", "Polygon", "RobotModel", "TargetArea",
+    "Wrist", "WRIST_UNSPECIFIED", "WRIST_YAW_ONLY", "WRIST_FREE",
     # site
     "STRUCTURE_CAUSE_UNSPECIFIED", "STRUCTURE_CAUSE_INITIAL_SCAN", "STRUCTURE_CAUSE_PLACEMENT",
     "STRUCTURE_CAUSE_RESCAN",

@@ -291,7 +291,7 @@ def test_check_navigability(client, make_site) -> None:
 # --- where to put a stone ----------------------------------------------------------
 
 
-FAST = {"search.point_stride": 0.02, "search.pose_inits": 1, "filter.dyn_samples": 2}
+FAST = {"search.point_stride": 0.02, "search.pose_inits": 1, "filter.dyn_samples": 2, "mars.rise_tolerance": 0.012}
 
 
 def test_plan_deposition_and_get_plan(client, make_site) -> None:
@@ -300,7 +300,7 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
     stone = client.register_stone(site.id, mesh_file=path, scale=stone_scale(path), seed=1)
     plan = client.plan_deposition(site.id, [stone.id], overrides=FAST, seed=5, max_results=5, expected_structure_version=1)
     assert plan.id and plan.site_id == site.id and plan.structure_version == 1 and plan.seed == 5
-    assert plan.stone_id == stone.id
+    assert plan.stone_id == stone.id, plan.attempts
     assert 1 <= len(plan.poses) <= 5
     assert [p.rank for p in plan.poses] == list(range(1, len(plan.poses) + 1))
     for p in plan.poses:

@@ -118,7 +118,8 @@ pub fn arm_reaches(h: &crate::geom::HeightMap, robot: &RobotModel, stand: &Pose2
 }
 
 /// Level 1, kinematics: keep the poses for which the robot can drive
-/// (`stand`) to one of the [`stand_poses`] around the release point from
+/// (`stand`) to one of the [`stand_poses`] around the release point, or
+/// failing those stay where it is (`here`, its own pose), from
 /// which the arm reaches the release ([`arm_reaches`], checked at the pose
 /// the robot would really stand at), the stone within the arm's payload,
 /// with room for a top-down approach ([`GRIPPER_CLEARANCE`]) at the
@@ -131,6 +132,7 @@ pub fn level1_kinematics(
     stone_mass: f64,
     centerline: &[(f64, f64)],
     stand: &StandFn,
+    here: Option<Pose2D>,
     share: f64,
 ) -> Vec<ValidPose> {
     if stone_mass > robot.arm.max_payload {
@@ -148,6 +150,7 @@ pub fn level1_kinematics(
             let disc = stone_disc(ctx, &v);
             let found = stand_poses(robot, x, y, towards)
                 .iter()
+                .chain(here.iter())
                 .find_map(|p| stand(p, disc).filter(|s| arm_reaches(ctx.h, robot, &s.pose, (x, y, z))))?;
             v.stand = Some(found);
             Some(v)
@@ -471,47 +474,56 @@ mod tests {
         }
         let robot = RobotModel::default();
         let line = [(0.0, 0.2), (0.4, 0.2)];
-        let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0);
+        let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0);
         assert_eq!(all.len(), 6);
         // The first stand pose tried lies towards the corridor's start (-x).
         assert!(all.iter().all(|v| v.stand.unwrap().pose.x < v.position.x));
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D, _| None, 1.0).is_empty());
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D, _| None, None, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, None, 1.0).is_empty());
         // The robot would really stand 1 m further off (the drive ends
         // at another lattice pose): out of the arm's reach, so dropped.
         let far = |p: &Pose2D, _| Some(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &far, 1.0).is_empty());
+        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &far, None, 1.0).is_empty());
+        // None of the ring's stand poses can be reached, but the robot
+        // reaches the first pose from where it already is: kept, standing
+        // there with no drive.
+        let here = Pose2D { x: poses[0].release_position.x - 0.25, y: 0.2, yaw: 0.0 };
+        let only_here = |p: &Pose2D, _| (*p == here).then_some(Stand { pose: *p, drive_length: 0.0 });
+        let kept = level1_kinematics(poses[..1].to_vec(), &ctx, &robot, 0.031, &line, &only_here, Some(here), 1.0);
+        assert_eq!(kept.len(), 1);
+        assert_eq!(kept[0].stand.unwrap().pose, here);
+        assert!(level1_kinematics(poses[..1].to_vec(), &ctx, &robot, 0.031, &line, &only_here, None, 1.0).is_empty());
         // Only stand poses with y > 0.3 allowed: found, and recorded.
         let north = |p: &Pose2D, _| (p.y > 0.3).then_some(Stand { pose: *p, drive_length: 0.0 });
-        let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, 1.0);
+        let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, None, 1.0);
         assert_eq!(kept.len(), 6);
         assert!(kept.iter().all(|v| v.stand.unwrap().pose.y > 0.3));
         // Out of the arm's height range: a deposition 0.5 m up.
         let mut high = poses.clone();
         high.iter_mut().for_each(|v| v.release_position.z = 0.5);
-        assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
+        assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0).is_empty());
         // A stone at the bottom of a narrow shaft: no room for the fingers.
         let shaft = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).hypot(y - 0.2) < 0.025 { 0.0 } else { 0.1 });
         let s2 = open_ground(shaft, 0.05);
         let ctx2 = SearchContext::new(&s2.h, &s2.u, &s2.corridor, &s2.stone, &s2.params).unwrap();
         let mut deep = poses[..1].to_vec();
         deep[0].release_position = Vector3::new(0.2, 0.2, z);
-        assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, 1.0).is_empty());
-        assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, None, 1.0).is_empty());
+        assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
         // Against a ledge (higher than the stone, right beside it on +x):
         // the fingers close along the ledge, so the pose is kept.
         let ledge = HeightMap::from_fn(80, 80, 0.005, |x, _| if x > 0.222 { 0.1 } else { 0.0 });
         let s3 = open_ground(ledge, 0.05);
         let ctx3 = SearchContext::new(&s3.h, &s3.u, &s3.corridor, &s3.stone, &s3.params).unwrap();
-        assert_eq!(level1_kinematics(deep.clone(), &ctx3, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        assert_eq!(level1_kinematics(deep.clone(), &ctx3, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
         // In a trench as narrow as the shaft across x but long along y: the
         // fingers close along the trench.
         let slot = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).abs() < 0.025 && (y - 0.2).abs() < 0.1 { 0.0 } else { 0.1 });
         let s4 = open_ground(slot, 0.05);
         let ctx4 = SearchContext::new(&s4.h, &s4.u, &s4.corridor, &s4.stone, &s4.params).unwrap();
-        assert_eq!(level1_kinematics(deep, &ctx4, &robot, 0.031, &line, &stand_anywhere, 1.0).len(), 1);
+        assert_eq!(level1_kinematics(deep, &ctx4, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
         // The share applies after the check.
-        assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, 0.5).len(), 3);
+        assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, None, 0.5).len(), 3);
     }
 
     /// A V-shaped valley (slopes 0.4) and a ridge (a 2 cm wide crest, less

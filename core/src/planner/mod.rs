@@ -295,6 +295,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             stone: &stone.shapes,
             robot: &st.robot,
             stand: &stand,
+            here: Some(reach.start()),
             params: &st.params,
             seed: req.seed,
             max_results: req.max_results,

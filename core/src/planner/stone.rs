@@ -7,7 +7,7 @@ use std::time::Instant;
 use crate::filter::{self, StandFn};
 use crate::geom::heightmap::HeightMap;
 use crate::geom::polyline::distance_to_polyline;
-use crate::model::RobotModel;
+use crate::model::{Pose2D, RobotModel};
 use crate::params::Params;
 use crate::search::cancel::{CancelToken, Cancelled};
 use crate::search::candidate::{RankedPose, SearchCounts, StoneShapes};
@@ -33,6 +33,8 @@ pub struct PlanInput<'a> {
     /// "The robot can drive from where it is to (near) this stand pose"
     /// (level 1).
     pub stand: &'a StandFn<'a>,
+    /// Where the robot is (a stand pose it needs no drive for), if known.
+    pub here: Option<Pose2D>,
     /// Search, filter and noise parameters (`mars.gap_tolerance` decides
     /// which cells are inside the target volume).
     pub params: &'a Params,
@@ -55,6 +57,7 @@ impl Scenario {
             stone: &self.stone,
             robot: &self.robot,
             stand,
+            here: None,
             params: &self.params,
             seed: self.seed,
             max_results,
@@ -177,7 +180,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let fp = &p.filter;
 
     let t = Instant::now();
-    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, fp.keep_kinematics);
+    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
     fc.after_kinematics = poses.len() as u32;
     timings.kinematics_ms = ms(t);
     cancel.check()?;
