@@ -31,7 +31,9 @@ use anyhow::{Context, Result};
 use cairn_client::construct::{Deposition, Pickup, Placement, QuarryStone, Robot};
 use cairn_core::geom::HeightMap;
 use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
+use cairn_core::filter::noisy_release;
 use cairn_core::nav::{PoseChecker, wheel_step};
+use cairn_core::params::PlacementNoise;
 use cairn_core::stone::scanner;
 use cairn_proto::domain::{isometry_from_pb, isometry_to_pb};
 use cairn_proto::v1 as pb;
@@ -39,7 +41,6 @@ use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion, Vect
 use quarry::{Quarry, TrueStone};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::PathBuf;
@@ -610,29 +611,15 @@ impl State {
         }
         self.held = None;
         let truth = self.stones[&handle].clone();
-        let gauss = |rng: &mut ChaCha8Rng, sigma: f64| if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(rng)) } else { 0.0 };
-        let (sx, sy, syaw) = (
-            gauss(&mut self.rng, self.cfg.stand_position_sigma),
-            gauss(&mut self.rng, self.cfg.stand_position_sigma),
-            gauss(&mut self.rng, self.cfg.stand_yaw_sigma),
-        );
-        let about = Vector3::new(stand.x, stand.y, 0.0);
-        let moved = Translation3::from(about + Vector3::new(sx, sy, 0.0))
-            * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
-            * Translation3::from(-about)
-            * release;
-        let (dx, dy, dz) = (
-            gauss(&mut self.rng, self.cfg.release_position_sigma),
-            gauss(&mut self.rng, self.cfg.release_position_sigma),
-            gauss(&mut self.rng, self.cfg.release_height_sigma),
-        );
-        let sigma = self.cfg.release_rotation_sigma;
-        let w = Vector3::new(gauss(&mut self.rng, sigma), gauss(&mut self.rng, sigma), gauss(&mut self.rng, sigma));
-        let target = Isometry3::from_parts(
-            Translation3::from(moved.translation.vector + Vector3::new(dx, dy, dz)),
-            UnitQuaternion::from_scaled_axis(w) * moved.rotation,
-        );
-        let shape = World::hull(&truth.mesh).context("a stone without a convex hull")?;
+        let noise = PlacementNoise {
+            position_sigma: self.cfg.release_position_sigma,
+            height_sigma: self.cfg.release_height_sigma,
+            orientation_sigma: self.cfg.release_rotation_sigma,
+            stand_position_sigma: self.cfg.stand_position_sigma,
+            stand_yaw_sigma: self.cfg.stand_yaw_sigma,
+        };
+        let target = noisy_release(&mut self.rng, &release, Some(&stand), &noise);
+        let shape = World::shape(&truth.mesh).context("a stone without a collision shape")?;
         let target_mesh = target * Translation3::from(-c);
         let contact = self.world.lower_to_contact(&shape, &target_mesh);
         // The arm goes down to the target and no further; it stops early

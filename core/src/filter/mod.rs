@@ -16,10 +16,12 @@
 use std::cmp::Ordering;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
 use crate::model::{Pose2D, RobotModel};
+use crate::nav::PoseChecker;
 use crate::params::{FilterParams, PlacementNoise};
 use crate::physics::frame::isometry;
 use crate::search::cancel::{CancelToken, Cancelled};
@@ -110,8 +112,7 @@ pub const STONE_CLEARANCE: f64 = 0.01;
 /// arm's height range.
 pub fn arm_reaches(h: &crate::geom::HeightMap, robot: &RobotModel, stand: &Pose2D, (x, y, z): (f64, f64, f64)) -> bool {
     let arm = &robot.arm;
-    let (s, c) = stand.yaw.sin_cos();
-    let (mx, my) = (stand.x + c * arm.mount[0] - s * arm.mount[1], stand.y + s * arm.mount[0] + c * arm.mount[1]);
+    let (mx, my) = PoseChecker::to_world(stand, arm.mount[0], arm.mount[1]);
     let r = (x - mx).hypot(y - my);
     let dz = z - h.sample(stand.x, stand.y);
     r >= arm.min_reach - 1e-9 && r <= arm.max_reach + 1e-9 && dz >= arm.min_height && dz <= arm.max_height
@@ -125,6 +126,7 @@ pub fn arm_reaches(h: &crate::geom::HeightMap, robot: &RobotModel, stand: &Pose2
 /// with room for a top-down approach ([`GRIPPER_CLEARANCE`]) at the
 /// release. Records the stand pose and its drive; keeps the share in
 /// search order.
+#[allow(clippy::too_many_arguments)]
 pub fn level1_kinematics(
     poses: Vec<ValidPose>,
     ctx: &SearchContext,
@@ -279,23 +281,9 @@ pub fn release_sample(
     cancel: &CancelToken,
 ) -> ReleaseSample {
     let mut rng = rng_for(seed, stream::RELEASE_NOISE, &[v.index as u64, k as u64]);
-    let mut gauss = |sigma: f64| if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(&mut rng)) } else { 0.0 };
-    let (sx, sy, syaw) = (gauss(noise.stand_position_sigma), gauss(noise.stand_position_sigma), gauss(noise.stand_yaw_sigma));
-    let (dx, dy, dz) = (gauss(noise.position_sigma), gauss(noise.position_sigma), gauss(noise.height_sigma));
-    let w = Vector3::new(gauss(noise.orientation_sigma), gauss(noise.orientation_sigma), gauss(noise.orientation_sigma));
     let stone = &ctx.stones[v.mesh_sample as usize];
     let planned = isometry(v.release_position, v.release_rotation);
-    let moved = match v.stand {
-        Some(s) => {
-            let about = Vector3::new(s.pose.x, s.pose.y, 0.0);
-            Translation3::from(about + Vector3::new(sx, sy, 0.0))
-                * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
-                * Translation3::from(-about)
-                * planned
-        }
-        None => planned,
-    };
-    let target = isometry(moved.translation.vector + Vector3::new(dx, dy, dz), UnitQuaternion::from_scaled_axis(w) * moved.rotation);
+    let target = noisy_release(&mut rng, &planned, v.stand.as_ref().map(|s| &s.pose), noise);
     let nominal = isometry(v.position, v.rotation);
     let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: 0 };
     let c = target.translation.vector;
@@ -316,6 +304,36 @@ pub fn release_sample(
         }
         _ => ReleaseSample { steps: r.steps, ..miss },
     }
+}
+
+/// A draw of N(0, `sigma`); 0 when `sigma` is not positive (or is NaN).
+pub fn gauss(rng: &mut impl Rng, sigma: f64) -> f64 {
+    if sigma > 0.0 { Normal::new(0.0, sigma).map_or(0.0, |d| d.sample(rng)) } else { 0.0 }
+}
+
+/// One draw of where a robot really takes the `planned` release of the
+/// stone's body frame (see [`release_sample`]): its stand pose off `stand`
+/// by N(0, stand_position_sigma) per axis and N(0, stand_yaw_sigma) in
+/// heading, the release moving rigidly with it (`stand` `None`: no stand
+/// error); then the gripper's miss, N(0, position_sigma) per horizontal
+/// axis and N(0, height_sigma) in height, and a tilt about the centre of
+/// mass by a rotation vector of N(0, orientation_sigma) per axis. Draws in
+/// that order. The planner's level 5 and the simulated robot both use it.
+pub fn noisy_release(rng: &mut impl Rng, planned: &Isometry3<f64>, stand: Option<&Pose2D>, noise: &PlacementNoise) -> Isometry3<f64> {
+    let (sx, sy, syaw) = (gauss(rng, noise.stand_position_sigma), gauss(rng, noise.stand_position_sigma), gauss(rng, noise.stand_yaw_sigma));
+    let (dx, dy, dz) = (gauss(rng, noise.position_sigma), gauss(rng, noise.position_sigma), gauss(rng, noise.height_sigma));
+    let w = Vector3::new(gauss(rng, noise.orientation_sigma), gauss(rng, noise.orientation_sigma), gauss(rng, noise.orientation_sigma));
+    let moved = match stand {
+        Some(s) => {
+            let about = Vector3::new(s.x, s.y, 0.0);
+            Translation3::from(about + Vector3::new(sx, sy, 0.0))
+                * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
+                * Translation3::from(-about)
+                * planned
+        }
+        None => *planned,
+    };
+    isometry(moved.translation.vector + Vector3::new(dx, dy, dz), UnitQuaternion::from_scaled_axis(w) * moved.rotation)
 }
 
 /// Level 5, system dynamics: `dyn_samples` noisy releases per pose

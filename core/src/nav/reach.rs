@@ -136,14 +136,14 @@ impl<'a> ReachMap<'a> {
         ids.iter().map(|&i| self.lat.pose(i)).collect()
     }
 
-    /// Whether the robot's footprint, grown by `margin`, stays clear of
-    /// the disc at `(cx, cy)` of radius `r` at every pose of the drive to
-    /// the node nearest `p` (the start and the stand pose included): a
-    /// stone set down there will not be under the robot on its way back.
-    /// False when the node is not reached.
-    pub fn drive_clear_of(&self, p: &Pose2D, (cx, cy, r): (f64, f64, f64), margin: f64) -> bool {
-        let Some(mut id) = self.lat.snap(p).filter(|&id| self.cost[id].is_finite()) else { return false };
-        let (hl, hw) = (0.5 * self.robot.length + margin, 0.5 * self.robot.width + margin);
+    /// [`Self::reach`], when no pose of the drive there (the start and the
+    /// stand pose included) has the robot's footprint over the disc at
+    /// `(cx, cy)` of radius `r`: a stone set down there will not be under
+    /// the robot on its way back.
+    pub fn reach_clear_of(&self, p: &Pose2D, (cx, cy, r): (f64, f64, f64)) -> Option<Reached> {
+        let end = self.lat.snap(p).filter(|&id| self.cost[id].is_finite())?;
+        let (hl, hw) = (0.5 * self.robot.length, 0.5 * self.robot.width);
+        let mut id = end;
         loop {
             let q = self.lat.pose(id);
             let (s, c) = q.yaw.sin_cos();
@@ -151,13 +151,14 @@ impl<'a> ReachMap<'a> {
             let (fx, fy) = ((c * dx + s * dy).abs(), (-s * dx + c * dy).abs());
             // Distance from the disc's centre to the rectangle.
             if (fx - hl).max(0.0).hypot((fy - hw).max(0.0)) <= r {
-                return false;
+                return None;
             }
             match self.parent[id] {
-                u32::MAX => return true,
+                u32::MAX => break,
                 up => id = up as usize,
             }
         }
+        Some(Reached { pose: self.lat.pose(end), length: self.length[end] })
     }
 
     /// The robot model searched for.

@@ -271,10 +271,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &NavOptions::default())
         .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
     let reach_ms = ms(t_reach);
-    let stand = |p: &Pose2D, stone: (f64, f64, f64)| {
-        let r = reach.reach(p)?;
-        reach.drive_clear_of(p, stone, 0.0).then_some(Stand { pose: r.pose, drive_length: r.length })
-    };
+    let stand = |p: &Pose2D, stone: (f64, f64, f64)| reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length });
 
     let mut attempts = Vec::with_capacity(req.stones.len());
     let mut chosen = None;

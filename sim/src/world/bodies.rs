@@ -156,12 +156,6 @@ impl World {
         crate::world::shape::cached(mesh)
     }
 
-    /// The old name of [`World::shape`] (it was the convex hull; it is now
-    /// the convex decomposition where the mesh is concave).
-    pub fn hull(mesh: &TriMesh) -> Option<SharedShape> {
-        Self::shape(mesh)
-    }
-
     /// Handles of the stones on the map.
     pub fn handles(&self) -> Vec<String> {
         self.stones.iter().map(|s| s.handle.clone()).collect()
