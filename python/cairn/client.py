@@ -377,10 +377,13 @@ class Client:
         seed: int = 0,
         max_results: int = 0,
         expected_structure_version: int | None = None,
+        robot_pose: pb.Pose2D | Sequence[float] | None = None,
         timeout: float | None = None,
     ) -> pb.DepositionPlan:
         """PlanDeposition for the first of ``stone_ids`` that has a valid
-        pose; ``max_results`` 0 means the server's 10."""
+        pose; ``max_results`` 0 means the server's 10. ``robot_pose``
+        ``(x, y[, yaw])`` is where the robot is (default the site's start):
+        every stand pose of the plan is one it can drive to from there."""
         ids = [stone_ids] if isinstance(stone_ids, str) else list(stone_ids)
         req = pb.PlanDepositionRequest(site_id=site_id, stone_ids=ids, seed=seed, max_results=max_results)
         params = _params(overrides)
@@ -388,6 +391,8 @@ class Client:
             req.overrides.CopyFrom(params)
         if expected_structure_version is not None:
             req.expected_structure_version = expected_structure_version
+        if robot_pose is not None:
+            req.robot_pose.CopyFrom(convert.pose2d(robot_pose))
         return self._call("PlanDeposition", req, timeout)
 
     def get_plan(self, plan_id: str, *, timeout: float | None = None) -> pb.DepositionPlan:

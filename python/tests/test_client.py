@@ -318,6 +318,9 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
     assert plan.parameters.filter.dyn_samples == 2
     assert [a.stone_id for a in plan.attempts] == [stone.id]
     assert client.get_plan(plan.id) == plan
+    # From a robot pose off the map: INVALID_ARGUMENT naming the field.
+    with pytest.raises(errors.InvalidArgument, match="robot_pose"):
+        client.plan_deposition(site.id, [stone.id], overrides=FAST, robot_pose=(5.0, 0.0))
 
     with pytest.raises(errors.FailedPrecondition):
         client.plan_deposition(site.id, stone.id, overrides=FAST, expected_structure_version=7)
