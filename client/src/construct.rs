@@ -87,6 +87,11 @@ pub trait Robot {
     fn pose(&mut self) -> impl Future<Output = Result<Option<pb::Pose2D>>> + Send {
         async { Ok(None) }
     }
+    /// Why the robot cannot go on building (stuck on the structure, away
+    /// from its quarry), asked after every report; `None` while it can.
+    fn stranded(&mut self) -> impl Future<Output = Result<Option<String>>> + Send {
+        async { Ok(None) }
+    }
     /// The server acknowledged a report: a robot that keeps state saves it
     /// here.
     fn reported(&mut self, _report: &pb::PlacementReport) -> impl Future<Output = Result<()>> + Send {
@@ -119,6 +124,13 @@ pub enum Event<'a> {
         /// The server's record of it.
         report: &'a pb::PlacementReport,
     },
+    /// A plan came back (with or without poses).
+    Planned {
+        /// The plan.
+        plan: &'a pb::DepositionPlan,
+        /// The second try, with [`Budget::fallback`].
+        second_try: bool,
+    },
     /// The robot asked for more stones and got this many.
     MoreStones(usize),
     /// A drive did not arrive; the robot goes back to building.
@@ -150,6 +162,11 @@ pub struct Budget {
     /// target), each followed by a rescan and more building, before the
     /// run stops with [`Stop::DriveFailed`].
     pub max_failed_drives: u32,
+    /// Parameter overrides for a second try: when a plan finds no pose
+    /// with the site's own settings, the same stones are planned once more
+    /// with these (a finer search, say) before the plan counts as
+    /// fruitless. `None`: no second try.
+    pub fallback: Option<pb::Parameters>,
 }
 
 impl Default for Budget {
@@ -161,6 +178,7 @@ impl Default for Budget {
             candidates_per_plan: 4,
             max_fruitless_plans: 3,
             max_failed_drives: 5,
+            fallback: None,
         }
     }
 }
@@ -184,6 +202,9 @@ pub enum Stop {
     StepBudget,
     /// The time budget ran out.
     TimeBudget,
+    /// The robot cannot go on (it released a stone and found no way back
+    /// to its quarry): [`Robot::stranded`]'s reason.
+    Stranded(String),
 }
 
 /// One step of the loop, as the client saw it.
@@ -310,6 +331,10 @@ pub async fn build_observed<R: Robot>(
     // After a failed final drive, build at least once more before trying
     // again.
     let mut must_build = false;
+    // Stones that found no pose, with the structure version they found
+    // none on: not sent again until the structure changes (the paper's
+    // robot moves on to the next largest stone).
+    let mut no_pose: HashMap<String, u64> = HashMap::new();
     let stop = loop {
         let mut wall = StepWall::default();
         let mut mark = Instant::now();
@@ -366,7 +391,7 @@ pub async fn build_observed<R: Robot>(
             }
         }
         let stones = if registered > 0 { crate::list_stones(c, site, false).await? } else { known };
-        let mut candidates: Vec<&pb::Stone> = stones
+        let usable: Vec<&pb::Stone> = stones
             .iter()
             .filter(|s| {
                 !s.placed
@@ -375,28 +400,40 @@ pub async fn build_observed<R: Robot>(
                     && failures.get(s.id.as_str()).copied().unwrap_or(0) < budget.max_pickup_failures
             })
             .collect();
+        let mut candidates: Vec<&pb::Stone> =
+            usable.iter().copied().filter(|s| no_pose.get(&s.id) != Some(&gap.structure_version)).collect();
         candidates.sort_by(|a, b| b.mass.total_cmp(&a.mass).then(a.id.cmp(&b.id)));
         candidates.truncate(budget.candidates_per_plan.max(1));
         if candidates.is_empty() {
             if ask_for_more(c, site, robot, &stones, seed, observe).await? == 0 {
-                break Stop::OutOfStones;
+                // Stones are left, but none has a pose on this structure.
+                break if usable.is_empty() { Stop::OutOfStones } else { Stop::NoPose };
             }
             continue;
         }
         let step = placements.len() as u64 + 1;
-        let plan = c
-            .plan_deposition(pb::PlanDepositionRequest {
-                site_id: site.into(),
-                stone_ids: candidates.iter().map(|s| s.id.clone()).collect(),
-                overrides: None,
-                seed: seed.wrapping_add(step),
-                max_results: 1,
-                expected_structure_version: Some(gap.structure_version),
-                robot_pose: robot.pose().await?,
-            })
-            .await?
-            .into_inner();
+        let mut request = pb::PlanDepositionRequest {
+            site_id: site.into(),
+            stone_ids: candidates.iter().map(|s| s.id.clone()).collect(),
+            overrides: None,
+            seed: seed.wrapping_add(step),
+            max_results: 1,
+            expected_structure_version: Some(gap.structure_version),
+            robot_pose: robot.pose().await?,
+        };
+        let mut plan = c.plan_deposition(request.clone()).await?.into_inner();
+        observe(Event::Planned { plan: &plan, second_try: false });
+        if plan.poses.is_empty()
+            && let Some(fallback) = budget.fallback
+        {
+            request.overrides = Some(fallback);
+            plan = c.plan_deposition(request).await?.into_inner();
+            observe(Event::Planned { plan: &plan, second_try: true });
+        }
         wall.plan = lap();
+        for a in plan.attempts.iter().filter(|a| !a.outcome.is_empty()) {
+            no_pose.insert(a.stone_id.clone(), plan.structure_version);
+        }
         let Some(best) = plan.poses.first() else {
             fruitless += 1;
             if fruitless >= budget.max_fruitless_plans.max(1) {
@@ -459,6 +496,9 @@ pub async fn build_observed<R: Robot>(
         };
         observe(Event::Step { log: &log, plan: &plan, report: &r });
         steps.push(log);
+        if let Some(why) = robot.stranded().await? {
+            break Stop::Stranded(why);
+        }
     };
     observe(Event::Done(&stop));
     Ok(Report { stop, steps, initial_stone_lower_bound: initial_stone_lower_bound.unwrap_or_default(), failed_drives })

@@ -10,9 +10,9 @@ use cairn_client::render::{Overlays, site_picture};
 use cairn_core::model::RobotModel;
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use serde::Serialize;
+use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt::Write as _;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
 
@@ -90,15 +90,28 @@ impl Spec {
             rover: sim_rover(),
             true_rover: sim_rover(),
             parameters: fast_parameters(),
-            budget: Budget { max_steps: 200, max_time: RUN_TIME_BUDGET, ..Budget::default() },
+            budget: Budget { max_steps: 200, max_time: RUN_TIME_BUDGET, fallback: Some(fine_search()), ..Budget::default() },
             report_dir: None,
             placement_pictures: false,
         }
     }
 }
 
+/// The second try of a plan that found nothing with [`fast_parameters`]:
+/// the paper's IV-A search (a 1 cm terrain stride, 3 pose inits), about 6x
+/// the candidates. Late in a build the gap left is a thin wedge against
+/// the target and the 2 cm grid has few points in it.
+pub fn fine_search() -> pb::Parameters {
+    pb::Parameters { search: Some(pb::SearchParameters { point_stride: Some(0.01), pose_inits: Some(3), ..Default::default() }), ..Default::default() }
+}
+
+/// serde_json writes NaN as `null`: read it back as NaN.
+fn null_is_nan<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// One step of a finished run.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct StepRow {
     /// Placement sequence.
     pub step: u64,
@@ -111,12 +124,16 @@ pub struct StepRow {
     /// placed, failed pickup, failed deposition.
     pub outcome: String,
     /// kg.
+    #[serde(deserialize_with = "null_is_nan")]
     pub mass: f64,
     /// Planner time, ms.
+    #[serde(deserialize_with = "null_is_nan")]
     pub plan_ms: f64,
     /// The gap volume before the step, litres.
+    #[serde(deserialize_with = "null_is_nan")]
     pub gap_litres: f64,
     /// Success share at level 5 of the chosen pose.
+    #[serde(deserialize_with = "null_is_nan")]
     pub success: f64,
     /// Wall-clock ms: gap and navigability, registering, planning, robot,
     /// report.
@@ -124,12 +141,22 @@ pub struct StepRow {
 }
 
 /// The outcome of a run, for Table I.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Outcome {
     /// Experiment number.
     pub experiment: u32,
     /// Terrain and robot seed.
     pub seed: u64,
+    /// The commit the binary was built from (`CAIRN_GIT_COMMIT`).
+    pub commit: String,
+    /// The code's id (`CAIRN_CODE_ID`: the crates' git trees, docs left
+    /// out).
+    #[serde(default)]
+    pub code: String,
+    /// The run's step budget.
+    pub max_steps: u32,
+    /// The quarry's stone folder, or `shipped`.
+    pub quarry: String,
     /// The site.
     pub site_id: String,
     /// Why it stopped.
@@ -152,12 +179,15 @@ pub struct Outcome {
     /// structure's gap volume over ([`Self::mean_deposited_volume`] x
     /// [`Self::packing_density`]), from the server's GetMarsGap on structure
     /// version 1 after the run; NaN when nothing was deposited.
+    #[serde(deserialize_with = "null_is_nan")]
     pub stone_lower_bound: f64,
     /// Mean volume of the stones this site's placements deposited (placed
     /// or failed depositions; failed pickups are not depositions), m^3;
     /// NaN when there were none.
+    #[serde(deserialize_with = "null_is_nan")]
     pub mean_deposited_volume: f64,
     /// The packing density of the bound.
+    #[serde(deserialize_with = "null_is_nan")]
     pub packing_density: f64,
     /// Drives that did not arrive, after which the robot went back to
     /// building ([`drive_counters`]).
@@ -167,6 +197,7 @@ pub struct Outcome {
     /// Initial gap volume, litres.
     pub initial_gap_litres: f64,
     /// Median planner time per step, ms.
+    #[serde(deserialize_with = "null_is_nan")]
     pub plan_ms_median: f64,
     /// Wall-clock time of the run, s.
     pub wall_s: f64,
@@ -181,6 +212,31 @@ impl Outcome {
     pub fn ratio(&self) -> f64 {
         if self.stone_lower_bound > 0.0 { self.depositions as f64 / self.stone_lower_bound } else { f64::NAN }
     }
+}
+
+/// The quarry of a spec in words: its stone folder, or `shipped`.
+fn quarry_words(spec: &Spec) -> String {
+    spec.sim.quarry_dir.as_ref().map_or_else(|| "shipped".to_string(), |d| d.display().to_string())
+}
+
+/// The finished run in `dir` (its `outcome.json`) when it is the run `spec`
+/// asks for, made by this very code (`CAIRN_CODE_ID`: the same crates,
+/// committed; docs may differ): the same kind, seed, step budget and
+/// quarry. An interrupted `experiments --reuse` carries on from it
+/// instead of running it again; dirty or unknown code is never reused,
+/// since it cannot be named.
+pub fn finished_run(dir: &Path, spec: &Spec) -> Option<Outcome> {
+    let code = env!("CAIRN_CODE_ID");
+    if code == "unknown" || code.ends_with("-dirty") {
+        return None;
+    }
+    let o: Outcome = serde_json::from_slice(&std::fs::read(dir.join("outcome.json")).ok()?).ok()?;
+    (o.code == code
+        && o.experiment == spec.terrain.kind.number()
+        && o.seed == spec.sim.seed
+        && o.max_steps == spec.budget.max_steps
+        && o.quarry == quarry_words(spec))
+    .then_some(o)
 }
 
 /// The counters of the drives: (failed drives, stones moved under the
@@ -333,6 +389,10 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
                         pending.push((report.sequence, plan.clone(), g.clone()));
                     }
                 }
+                Event::Planned { plan, second_try } if plan.poses.is_empty() => {
+                    state.message = format!("no pose for {} stone(s){}", plan.attempts.len(), if second_try { " (second try)" } else { "" });
+                }
+                Event::Planned { .. } => {}
                 Event::MoreStones(n) => state.message = format!("asked for more stones: {n} came"),
                 Event::Done(stop) => state.message = format!("{stop:?}"),
             }
@@ -381,6 +441,10 @@ pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dy
     let outcome = Outcome {
         experiment: spec.terrain.kind.number(),
         seed: spec.sim.seed,
+        commit: env!("CAIRN_GIT_COMMIT").to_string(),
+        code: env!("CAIRN_CODE_ID").to_string(),
+        max_steps: spec.budget.max_steps,
+        quarry: quarry_words(spec),
         site_id: site.id.clone(),
         stop: format!("{:?}", report.stop),
         goal_reached,
@@ -533,7 +597,8 @@ pub struct DocMeta {
     pub machine: String,
     /// When the runs started, UTC.
     pub date: String,
-    /// Wall-clock time of the whole command, s.
+    /// Wall-clock time of the runs, s (the sum of their own times, so
+    /// that runs carried on with `--reuse` count once).
     pub wall_s: f64,
     /// Runs per kind (seeds 1..=runs).
     pub runs: u32,
@@ -805,6 +870,13 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
     let _ = writeln!(s, "Written by `cairn-sim experiments` (`experiment::experiments_doc`); rerun the command below rather than edit it.\n");
     let _ = writeln!(s, "- Command: `{}` ({} build; from a checkout: `{}`)", meta.command, meta.profile, cargo_command(&meta.command, &meta.profile));
     let _ = writeln!(s, "- Commit: `{}`", meta.commit);
+    let mut others: Vec<&str> = outcomes.iter().map(|o| o.commit.as_str()).filter(|c| *c != meta.commit).collect();
+    others.sort_unstable();
+    others.dedup();
+    if !others.is_empty() {
+        let list = others.iter().map(|c| format!("`{c}`")).collect::<Vec<_>>().join(", ");
+        let _ = writeln!(s, "- Runs carried on with `--reuse` from commit(s) {list}, built from the same code (`CAIRN_CODE_ID`; they differ only outside the crates)");
+    }
     let _ = writeln!(s, "- Machine: {} cores; {}", meta.cores, meta.machine);
     let _ = writeln!(s, "- Date: {} (start)", meta.date);
     let _ = writeln!(
@@ -1003,6 +1075,10 @@ mod tests {
         Outcome {
             experiment,
             seed,
+            commit: "abc1234".into(),
+            code: "0123456789ab".into(),
+            max_steps: 200,
+            quarry: "shipped".into(),
             site_id: format!("site-{experiment}-{seed}"),
             stop: if reached { "GoalReached".into() } else { "MaxSteps".into() },
             goal_reached: reached,
@@ -1197,6 +1273,33 @@ mod tests {
         o.stone_lower_bound = f64::NAN;
         let doc = experiments_doc(&[o], &meta());
         assert!(!doc.contains("NaN") && !doc.contains("inf"), "{doc}");
+    }
+
+    /// A finished run's outcome.json reads back as written (NaN included),
+    /// and is reused only for the same kind, seed, budget and quarry, and
+    /// only when the code is committed.
+    #[test]
+    fn a_finished_run_is_reused_only_for_the_same_run_and_code() {
+        let dir = tempfile::tempdir().unwrap();
+        let spec = Spec::experiment(Kind::ALL[1], 2);
+        let mut o = outcome(spec.terrain.kind.number(), 2, 12, 1, true);
+        o.stone_lower_bound = f64::NAN;
+        o.code = env!("CAIRN_CODE_ID").to_string();
+        o.max_steps = spec.budget.max_steps;
+        std::fs::write(dir.path().join("outcome.json"), serde_json::to_vec_pretty(&o).unwrap()).unwrap();
+        let back: Outcome = serde_json::from_slice(&std::fs::read(dir.path().join("outcome.json")).unwrap()).unwrap();
+        assert!(back.stone_lower_bound.is_nan());
+        assert_eq!((back.depositions, back.failed_depositions, back.seed), (12, 1, 2));
+        let clean = !(o.code == "unknown" || o.code.ends_with("-dirty"));
+        assert_eq!(finished_run(dir.path(), &spec).is_some(), clean, "code id {}", o.code);
+        assert!(finished_run(dir.path(), &Spec::experiment(Kind::ALL[1], 3)).is_none());
+        assert!(finished_run(dir.path(), &Spec::experiment(Kind::ALL[2], 2)).is_none());
+        let mut fewer = Spec::experiment(Kind::ALL[1], 2);
+        fewer.budget.max_steps = 10;
+        assert!(finished_run(dir.path(), &fewer).is_none());
+        o.code = "another-code".into();
+        std::fs::write(dir.path().join("outcome.json"), serde_json::to_vec_pretty(&o).unwrap()).unwrap();
+        assert!(finished_run(dir.path(), &spec).is_none());
     }
 
     #[test]

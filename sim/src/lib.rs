@@ -177,6 +177,9 @@ struct Saved {
     /// The robot's last view of the structure (heights on the site grid).
     #[serde(default)]
     last_known: Option<Vec<f64>>,
+    /// Why the robot cannot get back to its quarry, if it cannot.
+    #[serde(default)]
+    stranded: Option<String>,
 }
 
 /// The simulated robot.
@@ -409,6 +412,7 @@ impl State {
         self.in_quarry = saved.in_quarry.iter().map(|(h, _)| h.clone()).collect();
         self.passed = saved.in_quarry.iter().cloned().collect();
         self.stats = saved.stats.clone();
+        self.stranded = saved.stranded.clone();
         self.step = saved.step;
         match &saved.last_known {
             Some(h) if h.len() == self.last_known.heights.len() => self.last_known.heights.clone_from(h),
@@ -436,6 +440,7 @@ impl State {
             in_quarry,
             stats: self.stats.clone(),
             last_known: Some(self.last_known.heights.clone()),
+            stranded: self.stranded.clone(),
         };
         let tmp = path.with_extension("tmp");
         std::fs::write(&tmp, serde_json::to_vec_pretty(&saved)?)?;
@@ -755,6 +760,10 @@ impl Robot for SimRobot {
     async fn drive(&mut self, path: &pb::Path) -> Result<bool> {
         let poses: Vec<Pose2D> = path.poses.iter().map(Pose2D::from).collect();
         self.blocking(move |s| s.drive(&poses)).await
+    }
+
+    async fn stranded(&mut self) -> Result<Option<String>> {
+        Ok(self.lock().stranded.clone())
     }
 
     async fn reported(&mut self, report: &pb::PlacementReport) -> Result<()> {

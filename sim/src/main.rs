@@ -166,6 +166,12 @@ struct ExperimentsArgs {
     /// Most placement attempts per run.
     #[arg(long, default_value_t = 200)]
     max_steps: u32,
+    /// Carry on an interrupted run of the same command: a run whose
+    /// report folder holds a finished outcome made by this same clean
+    /// commit (same kind, seed, step budget and quarry) is read back
+    /// instead of run again.
+    #[arg(long)]
+    reuse: bool,
 }
 
 struct Server {
@@ -278,7 +284,6 @@ async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: Str
         numbers.iter().map(|&n| Kind::from_number(n).ok_or_else(|| anyhow::anyhow!("--kind must be 1 to 5, got {n}"))).collect::<anyhow::Result<_>>()?
     };
     anyhow::ensure!(a.runs >= 1, "--runs must be at least 1");
-    let t0 = std::time::Instant::now();
     let started = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs() as i64);
     let srv = server(addr, &a.database).await?;
     let server_words = match &srv.embedded {
@@ -293,6 +298,13 @@ async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: Str
             spec.sim.quarry_dir = a.stones.clone();
             spec.budget = Budget { max_steps: a.max_steps, ..spec.budget };
             let dir = a.reports.join(format!("experiment-{}-seed-{seed}", kind.number()));
+            if a.reuse
+                && let Some(o) = experiment::finished_run(&dir, &spec)
+            {
+                println!("{} (reused from {})", one_line(&o), dir.join("outcome.json").display());
+                outcomes.push(o);
+                continue;
+            }
             let _ = std::fs::remove_file(dir.join("robot-state.json"));
             spec.report_dir = Some(dir);
             let pb = bar(&format!("experiment {} seed {seed}", kind.number()));
@@ -317,7 +329,7 @@ async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: Str
         cores,
         machine,
         date: experiment::utc_datetime(started),
-        wall_s: t0.elapsed().as_secs_f64(),
+        wall_s: outcomes.iter().map(|o| o.wall_s).sum(),
         runs: a.runs,
         max_steps: a.max_steps,
         server: server_words,

@@ -209,30 +209,20 @@ mod tests {
         let b = Quarry::shipped(9).unwrap().draw();
         assert_eq!(a.mesh.vertices, b.mesh.vertices);
     }
-}
 
-#[cfg(test)]
-mod mass_probe {
-    use super::*;
-
+    /// The quarry offers stones on both sides of level 3's c_size_thres
+    /// (100 g), as the paper's did (Table I: 81 to 99 g per deposited
+    /// stone, the largest stones in view first): 300 draws have a mean of
+    /// 40 to 70 g (51.8 g for seed 5), and 5 to 30 % of them weigh more
+    /// than 100 g. Deposited stones average 106 g in the demo, since the
+    /// loop sends the largest first.
     #[test]
-    #[ignore]
-    fn mass_stats() {
+    fn quarry_masses_straddle_the_size_threshold() {
         let mut q = Quarry::shipped(5).unwrap();
         let stones: Vec<TrueStone> = (0..300).map(|_| q.draw()).collect();
         let mean = stones.iter().map(|s| s.mass).sum::<f64>() / stones.len() as f64;
-        let mut m: Vec<f64> = stones.iter().map(|s| s.mass).collect();
-        m.sort_by(f64::total_cmp);
-        let fill: f64 = stones.iter().map(|s| s.mesh.signed_volume() / (s.extents.x * s.extents.y * s.extents.z)).sum::<f64>() / stones.len() as f64;
-        println!("mean {:.1} g, median {:.1} g, p90 {:.1} g, max {:.1} g, fill {fill:.2}", mean * 1e3, m[150] * 1e3, m[270] * 1e3, m[299] * 1e3);
-        // Largest first from a view of 24.
-        let mut view: Vec<TrueStone> = (0..24).map(|_| q.draw()).collect();
-        let mut picked = Vec::new();
-        for _ in 0..100 {
-            let i = (0..view.len()).max_by(|&a, &b| view[a].mass.total_cmp(&view[b].mass)).unwrap();
-            picked.push(view.remove(i).mass);
-            view.push(q.draw());
-        }
-        println!("largest of 24 first: mean {:.1} g", picked.iter().sum::<f64>() / picked.len() as f64 * 1e3);
+        let heavy = stones.iter().filter(|s| s.mass > 0.1).count() as f64 / stones.len() as f64;
+        assert!((0.04..0.07).contains(&mean), "mean {:.1} g", mean * 1e3);
+        assert!((0.05..0.30).contains(&heavy), "{:.0} % over 100 g", heavy * 1e2);
     }
 }

@@ -5,7 +5,7 @@
 //! the job of `cairn-sim`'s robot; this checks the loop's steps, its
 //! reports, its budget and resuming.
 
-use cairn_client::construct::{build, Budget, Deposition, Pickup, Placement, QuarryStone, Robot, Stop};
+use cairn_client::construct::{build, build_observed, Budget, Deposition, Event, Pickup, Placement, QuarryStone, Robot, Stop};
 use cairn_proto::v1 as pb;
 use cairn_tests::{box_mesh, platform_site, TestServer};
 
@@ -178,4 +178,76 @@ async fn the_loop_places_reports_and_resumes_where_it_stopped() {
     assert_eq!(latest, 1 + placed as u64);
     let gap_after = c.get_mars_gap(pb::GetMarsGapRequest { site_id: s.id.clone(), structure_version: None, overrides: None }).await.unwrap().into_inner();
     assert!(gap_after.gap_volume < gap_before.gap_volume, "{} -> {}", gap_before.gap_volume, gap_after.gap_volume);
+}
+
+/// Boxes too tall to fit under u anywhere: every plan finds no pose. More
+/// stones come once.
+struct TallBoxRobot {
+    world: pb::HeightMap,
+    quarry: Vec<String>,
+    more: Vec<String>,
+}
+
+impl Robot for TallBoxRobot {
+    async fn scan_quarry(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+        Ok(self.quarry.iter().map(|h| QuarryStone { handle: h.clone(), shape: pb::register_stone_request::Shape::Mesh(box_mesh(0.02, 0.02, 0.035)) }).collect())
+    }
+    async fn more_stones(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+        let more: Vec<String> = std::mem::take(&mut self.more);
+        self.quarry.extend(more.iter().cloned());
+        Ok(more.into_iter().map(|h| QuarryStone { handle: h, shape: pb::register_stone_request::Shape::Mesh(box_mesh(0.02, 0.02, 0.035)) }).collect())
+    }
+    async fn scan_structure(&mut self) -> anyhow::Result<pb::HeightMap> {
+        Ok(self.world.clone())
+    }
+    async fn pick(&mut self, _handle: &str) -> anyhow::Result<Pickup> {
+        panic!("no plan has a pose, so nothing is picked");
+    }
+    async fn place(&mut self, _stone: &pb::Stone, _plan: &pb::RankedPose) -> anyhow::Result<Placement> {
+        panic!("no plan has a pose, so nothing is placed");
+    }
+    async fn drive(&mut self, _path: &pb::Path) -> anyhow::Result<bool> {
+        Ok(false)
+    }
+}
+
+/// A plan without a pose is tried once more with the budget's fallback
+/// overrides; stones that found no pose are not sent again on the same
+/// structure (the next plan takes the next stones, the paper's "next
+/// largest"), and with no stones left to try the run stops with NoPose.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn stones_without_a_pose_are_not_sent_again_on_the_same_structure() {
+    let server = TestServer::start();
+    let mut c = server.client().await;
+    let req = site(0.04);
+    let world = req.height_map.clone().unwrap();
+    let s = c.create_site(req).await.unwrap().into_inner();
+    let mut robot = TallBoxRobot { world, quarry: vec!["a".into(), "b".into(), "c".into()], more: vec!["d".into()] };
+    let fallback = pb::Parameters { search: Some(pb::SearchParameters { point_stride: Some(0.009), ..Default::default() }), ..Default::default() };
+    let budget = Budget { candidates_per_plan: 2, max_fruitless_plans: 10, fallback: Some(fallback), ..Default::default() };
+    let mut plans: Vec<(Vec<String>, bool, f64)> = Vec::new();
+    let report = build_observed(&mut c, &s.id, &mut robot, &budget, 5, &mut |e| {
+        if let Event::Planned { plan, second_try } = e {
+            assert!(plan.poses.is_empty(), "a {:.0} mm box fits: {:?}", 70.0, plan.poses.first());
+            let stride = plan.parameters.as_ref().and_then(|p| p.search.as_ref()).and_then(|s| s.point_stride).unwrap_or(f64::NAN);
+            plans.push((plan.attempts.iter().map(|a| a.stone_id.clone()).collect(), second_try, stride));
+        }
+    })
+    .await
+    .unwrap();
+    assert_eq!(report.stop, Stop::NoPose);
+    assert!(report.steps.is_empty());
+    let stones = c
+        .list_stones(pb::ListStonesRequest { site_id: s.id.clone(), page_size: 0, page_token: String::new(), unplaced_only: false, include_meshes: false })
+        .await
+        .unwrap()
+        .into_inner()
+        .stones;
+    let id = |name: &str| stones.iter().find(|s| s.name == name).unwrap().id.clone();
+    let (ab, cd) = (vec![id("a"), id("b")], vec![id("c"), id("d")]);
+    let tried: Vec<(&Vec<String>, bool)> = plans.iter().map(|(ids, second, _)| (ids, *second)).collect();
+    assert_eq!(tried, vec![(&ab, false), (&ab, true), (&cd, false), (&cd, true)], "{plans:?}");
+    for (_, second, stride) in &plans {
+        assert_eq!(*stride, if *second { 0.009 } else { 0.012 });
+    }
 }

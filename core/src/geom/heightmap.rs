@@ -116,6 +116,18 @@ impl HeightMap {
         (h00 * (1.0 - tx) + h10 * tx) * (1.0 - ty) + (h01 * (1.0 - tx) + h11 * tx) * ty
     }
 
+    /// The lowest of the four cell centres around `(x, y)` (the ones
+    /// [`sample`](Self::sample) interpolates), clamped at the border: no
+    /// surface through those heights, bilinear or triangulated either way,
+    /// passes below it at `(x, y)`.
+    pub fn lowest_corner(&self, x: f64, y: f64) -> f64 {
+        let gx = ((x - self.origin_x) / self.cell).clamp(0.0, (self.nx - 1) as f64);
+        let gy = ((y - self.origin_y) / self.cell).clamp(0.0, (self.ny - 1) as f64);
+        let (ix, iy) = (gx.floor() as usize, gy.floor() as usize);
+        let (jx, jy) = ((ix + 1).min(self.nx - 1), (iy + 1).min(self.ny - 1));
+        self.at(ix, iy).min(self.at(jx, iy)).min(self.at(ix, jy)).min(self.at(jx, jy))
+    }
+
     /// Unit surface normal at a cell from central differences.
     pub fn normal(&self, ix: usize, iy: usize) -> [f64; 3] {
         let x0 = ix.saturating_sub(1);

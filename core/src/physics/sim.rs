@@ -164,9 +164,14 @@ pub fn cast_to_contact(
 
 /// How deep the stone at `pose` sits inside the patch's surface, m (0 when
 /// it does not): the largest depth of a hull vertex under the heightfield's
-/// own triangles, found with a vertical ray at each vertex (exact where the
-/// bilinear height map is not; parry 0.25 has no contact query between a
-/// heightfield and a convex shape).
+/// own triangles, measured square to the triangle above it (a vertical
+/// ray at each vertex finds the triangle; its depth below that triangle
+/// times the triangle normal's vertical component is the distance to its
+/// plane). Exact where the bilinear height map is not, and fair on steep
+/// triangles: against a cliff (a wall's edge, a stone's flank) a hull
+/// vertex a fraction of a millimetre into the face is centimetres below
+/// it vertically. parry 0.25 has no contact query between a heightfield
+/// and a convex shape.
 pub fn penetration_depth(stone: &StoneBody, pose: &Isometry3<f64>, patch: &TerrainPatch) -> f64 {
     let top = pose.translation.vector.z + stone.radius + 1.0;
     let down = -Vector3::z();
@@ -175,8 +180,8 @@ pub fn penetration_depth(stone: &StoneBody, pose: &Isometry3<f64>, patch: &Terra
         .filter(|v| patch.covers(v.x, v.y))
         .filter_map(|v| {
             let ray = Ray::new(Point3::new(v.x, v.y, top), down);
-            let toi = patch.shape.cast_ray(&patch.pose, &ray, f64::MAX, true)?;
-            Some((top - toi) - v.z)
+            let hit = patch.shape.cast_ray_and_get_normal(&patch.pose, &ray, f64::MAX, true)?;
+            Some(((top - hit.time_of_impact) - v.z) * hit.normal.z.abs())
         })
         .fold(0.0, f64::max)
 }
@@ -304,6 +309,36 @@ mod tests {
         assert!((penetration_depth(&stone, &sunk, &patch) - 0.003).abs() < 1e-6);
         // Cast away from the ground: no contact.
         assert!(cast_to_contact(&stone, &start, &Vector3::z_axis(), 1.0, &patch).is_none());
+    }
+
+    /// Against a steep face the depth is measured square to the face: a
+    /// box pushed 0.5 mm into a 10 cm cliff (one 5 mm cell wide) is 0.5 mm
+    /// deep, not the ~10 mm a vertical ray at its corner reads; on the
+    /// flat ground beside it depth stays the vertical depth.
+    #[test]
+    fn penetration_into_a_steep_face_is_measured_square_to_it() {
+        let mut h = HeightMap::flat(30, 30, 0.005, 0.0);
+        for iy in 0..30 {
+            for ix in 15..30 {
+                let k = h.index(ix, iy);
+                h.heights[k] = 0.1;
+            }
+        }
+        let patch = TerrainPatch::around(&h, 0.07, 0.07, 0.06).unwrap();
+        let stone = box_stone();
+        // The cliff's face runs from x = 0.070 (floor) to 0.075 (top):
+        // slope 20. The box on the floor, its +x face 0.5 mm into it.
+        let (face_x, slope, into): (f64, f64, f64) = (0.07, 0.1 / 0.005, 0.0005);
+        let lift = 0.004;
+        let x = face_x + (lift / slope) + into - 0.015;
+        let pose = Isometry3::translation(x, 0.07, lift + 0.008);
+        let vertical = (lift + into * slope) - lift;
+        let square = into * slope / (1.0 + slope * slope).sqrt();
+        let d = penetration_depth(&stone, &pose, &patch);
+        assert!((d - square).abs() < 1e-5, "depth {d} m, square {square} m, vertical {vertical} m");
+        assert!(vertical > 9e-3);
+        let sunk = Isometry3::translation(0.04, 0.07, 0.008 - 0.002);
+        assert!((penetration_depth(&stone, &sunk, &patch) - 0.002).abs() < 1e-6);
     }
 
     #[test]

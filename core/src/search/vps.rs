@@ -31,9 +31,13 @@ use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, penet
 use crate::model::Wrist;
 use crate::params::Params;
 
-/// A resting hull vertex may sit this far below the terrain (bilinear
-/// height map versus the heightfield's triangles, plus solver slop) before
-/// the stone counts as fallen through, m.
+/// A resting hull vertex may sit this far below the lowest height map
+/// cell centre around it (solver slop) before the stone counts as fallen
+/// through, m. The lowest corner, not the bilinear height: beside a cliff
+/// (a wall edge, a stone's flank) the bilinear surface and the
+/// heightfield's triangles differ by up to a quarter of the cliff, and a
+/// stone resting against the triangles must not read as sunk. The exact
+/// test against the triangles is [`PENETRATION_TOLERANCE`]'s.
 pub const FALL_TOLERANCE: f64 = 0.005;
 
 /// The default `mars.rise_tolerance`: a hull vertex may rise this far
@@ -116,7 +120,7 @@ impl<'a> SearchContext<'a> {
         let mut lowest_gap = f64::INFINITY;
         let mut clearance = f64::INFINITY;
         for v in stone.world_vertices(pose) {
-            lowest_gap = lowest_gap.min(v.z - self.h.sample(v.x, v.y));
+            lowest_gap = lowest_gap.min(v.z - self.h.lowest_corner(v.x, v.y));
             clearance = clearance.min(self.u.sample(v.x, v.y) - v.z);
         }
         if lowest_gap < -FALL_TOLERANCE || penetration > PENETRATION_TOLERANCE {

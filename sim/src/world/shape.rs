@@ -28,9 +28,8 @@
 //! exact content (vertex bits and triangles), so the lowering and the
 //! release of one stone, which both ask for it, share one decomposition.
 //!
-//! Cost (dev profile with dependencies at opt-level 3, this 2-core
-//! machine, shipped stones of 1000 triangles, measured by the ignored test
-//! `decomposition_cost`): see [`COST_NOTE`].
+//! Cost: see [`COST_NOTE`] and docs/BENCHMARKS.md (`cargo bench -p
+//! cairn-sim --bench world`).
 
 use cairn_core::geom::TriMesh;
 use nalgebra::Point3;
@@ -48,7 +47,7 @@ pub const MAX_PARTS: u32 = 8;
 
 /// The measured cost of the shapes; kept in the docs.
 pub const COST_NOTE: &str = "all 32 shipped stones are concave (hull 8-21 % over the mesh) and are decomposed, into 8-15 parts, \
-    in 0.06-0.29 s each (median 0.16 s); a release onto a pile of up to 60 stones: median 0.30 s, max 1.4 s (ignored test drive_cost)";
+    in 0.06-0.29 s each (median 0.16 s); see docs/BENCHMARKS.md for `cargo bench -p cairn-sim --bench world`";
 
 /// The VHACD parameters used for stones.
 pub fn params() -> VHACDParameters {
@@ -174,26 +173,5 @@ pub(crate) mod tests {
         let a = cached(&u).unwrap();
         let b = cached(&u).unwrap();
         assert!(std::ptr::addr_eq(&*a.0, &*b.0));
-    }
-
-    /// The cost figures in the module docs: `cargo test -p cairn-sim --lib
-    /// decomposition_cost -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn decomposition_cost() {
-        let dir = cairn_core::stone::real::shipped_dir();
-        let mut times = Vec::new();
-        for f in cairn_core::stone::real::list(&dir).unwrap() {
-            let m = cairn_core::stone::real::load_rested(&f, cairn_core::stone::real::DATASET_UNIT_M).unwrap();
-            let t = std::time::Instant::now();
-            let (s, kind) = compute(&m).unwrap();
-            let dt = t.elapsed().as_secs_f64();
-            let hull = SharedShape::convex_hull(&m.vertices).unwrap().mass_properties(1.0).mass() / m.signed_volume() - 1.0;
-            let parts = s.as_compound().map_or(1, |c| c.shapes().len());
-            println!("{:?}: {} triangles, hull +{:.1} %, {kind:?}, {parts} parts, {:.3} s", f.file_name().unwrap(), m.triangles.len(), 100.0 * hull, dt);
-            times.push(dt);
-        }
-        times.sort_by(f64::total_cmp);
-        println!("median {:.3} s, max {:.3} s", times[times.len() / 2], times[times.len() - 1]);
     }
 }
