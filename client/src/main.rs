@@ -35,6 +35,10 @@ enum Command {
     /// Stones of a site.
     #[command(subcommand)]
     Stone(StoneCmd),
+    /// Placements of a site: report what the robot did with a plan, list
+    /// them.
+    #[command(subcommand)]
+    Placement(PlacementCmd),
     /// The MARS gap of a site's structure: t*, the corridor, the gap volume
     /// and the lower bound on stones.
     Mars {
@@ -153,6 +157,73 @@ enum StructureCmd {
 }
 
 #[derive(Subcommand)]
+enum PlacementCmd {
+    /// Report the outcome of a plan's pose: the stone and the intended
+    /// (rest) pose come from the plan, the rescan after the placement
+    /// becomes a new structure version.
+    Report {
+        /// Site id.
+        site: String,
+        /// The plan the robot carried out.
+        #[arg(long)]
+        plan: String,
+        /// Which of the plan's ranked poses (1 is the best).
+        #[arg(long, default_value_t = 1)]
+        rank: u32,
+        /// What happened.
+        #[arg(long, value_enum, default_value_t = Outcome::Placed)]
+        outcome: Outcome,
+        /// The rescan after the placement (.npy, the site's grid).
+        #[arg(long)]
+        heights: Option<PathBuf>,
+        /// Where the stone came to rest, x,y,z in metres (its orientation
+        /// taken as planned); default not observed.
+        #[arg(long, value_parser = parse_vec3, allow_hyphen_values = true)]
+        observed: Option<pb::Vec3>,
+        /// Idempotency key: a retried report with the same key is written
+        /// once (default `cli/PLAN/RANK`).
+        #[arg(long)]
+        request_id: Option<String>,
+    },
+    /// List a site's placements, in order.
+    List {
+        /// Site id.
+        site: String,
+    },
+}
+
+/// A placement's outcome, as typed on the command line.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum Outcome {
+    /// The stone was deposited.
+    Placed,
+    /// The gripper did not pick the stone up.
+    FailedPickup,
+    /// The stone did not come to rest where it should.
+    FailedDeposition,
+}
+
+impl From<Outcome> for pb::PlacementOutcome {
+    fn from(o: Outcome) -> Self {
+        match o {
+            Outcome::Placed => pb::PlacementOutcome::Placed,
+            Outcome::FailedPickup => pb::PlacementOutcome::FailedPickup,
+            Outcome::FailedDeposition => pb::PlacementOutcome::FailedDeposition,
+        }
+    }
+}
+
+fn show_placement(p: &pb::PlacementReport) {
+    let outcome = pb::PlacementOutcome::try_from(p.outcome).map(|o| o.as_str_name()).unwrap_or("?");
+    let at = p.intended.as_ref().and_then(|q| q.position).unwrap_or_default();
+    let deviation = p.position_deviation.map_or(String::new(), |d| format!(", {:.1} mm from the intended pose", d * 1e3));
+    println!(
+        "placement {} #{}: stone {} {outcome} at ({:.3}, {:.3}, {:.3}){deviation}; structure v{}",
+        p.id, p.sequence, p.stone_id, at.x, at.y, at.z, p.structure_version
+    );
+}
+
+#[derive(Subcommand)]
 enum StoneCmd {
     /// Register a stone from a full mesh (OBJ or PLY) or a partial scan.
     Add {
@@ -245,7 +316,7 @@ fn show_site(s: &pb::Site) {
     println!("site {}  '{}'", s.id, s.name);
     println!("  grid        {} x {} cells of {} m, origin ({}, {})", s.nx, s.ny, s.cell, s.origin_x, s.origin_y);
     if let Some(p) = &s.start {
-        println!("  start       ({:.3}, {:.3}) yaw {:.3}", p.x, p.y, p.yaw);
+        println!("  start       ({:.3}, {:.3}) yaw {:.0} deg", p.x, p.y, p.yaw.to_degrees());
     }
     println!("  structure   version {}", s.structure_version);
 }
@@ -389,7 +460,7 @@ async fn main() -> anyhow::Result<()> {
             } else {
                 let (lo, hi) = hm.heights.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &h| (a.min(h), b.max(h)));
                 let cause = pb::StructureCause::try_from(st.cause).map(|c| c.as_str_name()).unwrap_or("?");
-                println!("site {} version {} ({cause}): {} x {} cells, heights {lo:.4} .. {hi:.4} m", st.site_id, st.version, hm.nx, hm.ny);
+                println!("site {} version {} ({cause}): {} x {} cells, heights {:.1} .. {:.1} mm", st.site_id, st.version, hm.nx, hm.ny, lo * 1e3, hi * 1e3);
                 if let Some(path) = out {
                     println!("wrote {}", path.display());
                 }
@@ -523,6 +594,44 @@ async fn main() -> anyhow::Result<()> {
                 if !cli.json {
                     println!("wrote {}", png.display());
                 }
+            }
+        }
+        Command::Placement(PlacementCmd::Report { site, plan, rank, outcome, heights, observed, request_id }) => {
+            let p = c.get_plan(pb::GetPlanRequest { plan_id: plan.clone() }).await.map_err(status_error)?.into_inner();
+            anyhow::ensure!(p.site_id == site, "plan {plan} is for site {}, not {site}", p.site_id);
+            let pose = p.poses.iter().find(|r| r.rank == rank).with_context(|| format!("plan {plan} has no pose of rank {rank} ({} ranked)", p.poses.len()))?;
+            let intended = pose.rest_pose.context("the plan's pose has no rest pose")?;
+            let structure = match heights {
+                Some(path) => {
+                    let s = c.get_site(pb::GetSiteRequest { site_id: site.clone() }).await.map_err(status_error)?.into_inner();
+                    Some(files::read_npy_height_map(&path, s.cell, (s.origin_x, s.origin_y))?)
+                }
+                None => None,
+            };
+            let observed = observed.map(|at| pb::Pose { position: Some(at), orientation: intended.orientation });
+            let req = pb::ReportPlacementRequest {
+                site_id: site,
+                stone_id: p.stone_id.clone(),
+                plan_id: p.id.clone(),
+                outcome: pb::PlacementOutcome::from(outcome) as i32,
+                intended: Some(intended),
+                observed,
+                structure,
+                expected_structure_version: Some(p.structure_version),
+                request_id: request_id.unwrap_or_else(|| format!("cli/{}/{rank}", p.id)),
+            };
+            let r = c.report_placement(req).await.map_err(status_error)?.into_inner();
+            if cli.json { print_json(&r)? } else { show_placement(&r) }
+        }
+        Command::Placement(PlacementCmd::List { site }) => {
+            let all = cairn_client::construct::placements(&mut c, &site).await.map_err(status_or_other)?;
+            if cli.json {
+                print_json(&all)?
+            } else {
+                for p in &all {
+                    show_placement(p);
+                }
+                println!("{} placement(s)", all.len());
             }
         }
         Command::Stone(StoneCmd::List { site, unplaced }) => {

@@ -3,7 +3,7 @@
 ::
 
     with cairn.Client("127.0.0.1:50051", timeout=30) as client:
-        site = client.create_site("yard", heights, cell=0.01, start=(0.05, 0.3), target=[[...]])
+        site = client.create_site("yard", heights, cell=0.01, start=(0.2, 0.32), target=[[...]])
         gap = client.get_mars_gap(site.id)
 
 Every method sends one RPC (``update_structure`` and ``report_placement``

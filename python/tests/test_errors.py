@@ -25,6 +25,14 @@ def test_invalid_argument_names_the_field(client) -> None:
     assert isinstance(e, cairn.CairnError)
 
 
+def test_a_start_the_robot_cannot_stand_at_is_invalid(client) -> None:
+    # The default rover is 24 cm long: 3 cm from the edge its footprint
+    # leaves the map.
+    with pytest.raises(errors.InvalidArgument) as exc:
+        client.create_site("edge", ledge_terrain(), cell=CELL, start=(0.03, 0.24), target=TARGET)
+    assert exc.value.field == "start" and "cannot stand" in str(exc.value) and "leaves the map" in str(exc.value), str(exc.value)
+
+
 def test_not_found_for_an_unknown_id(client) -> None:
     with pytest.raises(errors.NotFound) as exc:
         client.get_site("no-such-site")

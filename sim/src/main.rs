@@ -91,7 +91,7 @@ fn virtual_scan(a: &ScanArgs, json: bool) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "points": scan.points.len(), "out": out, "sensor_origin": [o.x, o.y, o.z], "extents": [ext.x, ext.y, ext.z] }))?);
     } else {
         println!("{} points from a {:.1} x {:.1} x {:.1} mm stone -> {}", scan.points.len(), ext.x * 1e3, ext.y * 1e3, ext.z * 1e3, out.display());
-        println!("register it with: cairn stone add SITE --scan {} --sensor {},{},{}", out.display(), o.x, o.y, o.z);
+        println!("register it with: cairn stone add SITE --scan {} --sensor {:.3},{:.3},{:.3}", out.display(), o.x, o.y, o.z);
     }
     Ok(())
 }

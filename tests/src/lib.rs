@@ -135,8 +135,8 @@ pub fn small_site_request(name: &str, n: u32) -> pb::CreateSiteRequest {
     pb::CreateSiteRequest {
         name: name.into(),
         height_map: Some(pb::HeightMap { nx: n, ny: n, cell, origin_x: 0.0, origin_y: 0.0, heights }),
-        robot: None,
-        start: Some(pb::Pose2D { x: cell, y: cell, yaw: 0.0 }),
+        robot: Some(small_robot()),
+        start: Some(pb::Pose2D { x: 2.0 * cell, y: 2.0 * cell, yaw: 0.0 }),
         target: Some(pb::TargetArea {
             area: Some(pb::target_area::Area::Polygon(pb::Polygon {
                 vertices: vec![
@@ -148,6 +148,23 @@ pub fn small_site_request(name: &str, n: u32) -> pb::CreateSiteRequest {
             })),
         }),
         parameters: None,
+    }
+}
+
+/// A 3 x 2 cm robot, small enough to stand on [`small_site_request`]'s
+/// map (the default rover is 24 cm long): CreateSite refuses a start the
+/// robot cannot stand at.
+pub fn small_robot() -> pb::RobotModel {
+    pb::RobotModel {
+        length: 0.03,
+        width: 0.02,
+        wheel_contacts: [(0.01, 0.008), (0.01, -0.008), (-0.01, 0.008), (-0.01, -0.008)].iter().map(|&(x, y)| pb::Vec2 { x, y }).collect(),
+        ground_clearance: 0.003,
+        max_pitch: 0.3,
+        max_roll: 0.25,
+        max_step_height: 0.005,
+        mass: 0.2,
+        ..Default::default()
     }
 }
 

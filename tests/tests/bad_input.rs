@@ -102,6 +102,34 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
         ("NaN start", create(|r| r.start = Some(pb::Pose2D { x: f64::NAN, y: 0.0, yaw: 0.0 })), Code::InvalidArgument, "start.x"),
         ("no start", create(|r| r.start = None), Code::InvalidArgument, "start"),
         ("no target", create(|r| r.target = None), Code::InvalidArgument, "target"),
+        ("start where the footprint leaves the map", create(|r| r.start = Some(pb::Pose2D { x: 0.005, y: 0.02, yaw: 0.0 })), Code::InvalidArgument, "start"),
+        (
+            "start where the rover cannot stand (default rover on an 8 cm map)",
+            create(|r| r.robot = None),
+            Code::InvalidArgument,
+            "start",
+        ),
+        (
+            "start on a step the body touches",
+            create(|r| {
+                let m = hm(r);
+                for i in 0..m.heights.len() {
+                    m.heights[i] = if i % 8 == 2 { 0.01 } else { 0.0 };
+                }
+            }),
+            Code::InvalidArgument,
+            "start",
+        ),
+        (
+            "a target the footprint never fits in",
+            create(|r| {
+                r.robot = Some(pb::RobotModel { length: 0.06, width: 0.02, wheel_contacts: [(0.02, 0.008), (0.02, -0.008), (-0.02, 0.008), (-0.02, -0.008)].iter().map(|&(x, y)| pb::Vec2 { x, y }).collect(), ..cairn_tests::small_robot() });
+                r.start = Some(pb::Pose2D { x: 0.035, y: 0.035, yaw: 0.0 });
+                r.target = Some(pb::TargetArea { area: Some(pb::target_area::Area::Cells(pb::CellSet { indices: vec![0] })) });
+            }),
+            Code::InvalidArgument,
+            "target",
+        ),
         (
             "unknown wrist",
             create(|r| r.robot = Some(pb::RobotModel { wrist: 7, ..r.robot.clone().unwrap_or_else(default_robot) })),

@@ -35,15 +35,15 @@ async fn client_binary_round_trip() {
     let server = TestServer::start();
     let dir = tempfile::tempdir().unwrap();
     let npy = dir.path().join("h.npy");
-    let (nx, ny) = (20u32, 12u32);
+    let (nx, ny) = (50u32, 24u32);
     let hm = pb::HeightMap { nx, ny, cell: 0.01, origin_x: 0.0, origin_y: 0.0, heights: (0..nx * ny).map(|i| (i % nx) as f64 * 0.002).collect() };
     cairn_client::files::write_npy_height_map(&npy, &hm).unwrap();
     let npy_s = npy.to_str().unwrap();
 
-    let site = cairn(&server, &["site", "create", "--name", "cli", "--heights", npy_s, "--cell", "0.01", "--start", "0.02,0.05", "--target", "0.15,0.03,0.19,0.09"]);
+    let site = cairn(&server, &["site", "create", "--name", "cli", "--heights", npy_s, "--cell", "0.01", "--start", "0.13,0.12", "--target", "0.30,0.09,0.36,0.15"]);
     let id = site["id"].as_str().unwrap().to_string();
-    assert_eq!(site["nx"], 20);
-    assert_eq!(site["ny"], 12);
+    assert_eq!(site["nx"], 50);
+    assert_eq!(site["ny"], 24);
     assert_eq!(site["structure_version"], 1);
 
     let list = cairn(&server, &["site", "list"]);

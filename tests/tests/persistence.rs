@@ -153,7 +153,7 @@ async fn list_sites_pages_through_everything_once() {
     let mut c = server.client().await;
     let mut ids = Vec::new();
     for i in 0..7 {
-        ids.push(c.create_site(small_site_request(&format!("s{i}"), 4)).await.unwrap().into_inner().id);
+        ids.push(c.create_site(small_site_request(&format!("s{i}"), 8)).await.unwrap().into_inner().id);
     }
     let seen: Vec<String> = cairn_client::all_pages(|page_token| {
         let mut c = c.clone();

@@ -186,7 +186,7 @@ impl PoseChecker {
     }
 
     /// True when the footprint's corners and the wheels lie on the map.
-    fn on_map(&self, h: &HeightMap, pose: &Pose2D) -> bool {
+    pub fn on_map(&self, h: &HeightMap, pose: &Pose2D) -> bool {
         let r = &self.robot;
         let (hl, hw) = (r.length * 0.5, r.width * 0.5);
         let (bx0, by0, bx1, by1) = h.bounds();

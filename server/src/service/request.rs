@@ -8,7 +8,8 @@ use super::{params, validate};
 use crate::error::ServiceError;
 use crate::limits::{MAX_DENSITY, MAX_ID_BYTES, MAX_MESH_SAMPLES, MIN_DENSITY};
 use cairn_core::geom::{HeightMap, TriMesh, mesh_io};
-use cairn_core::model::DEFAULT_DENSITY;
+use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
+use cairn_core::nav::PoseChecker;
 use cairn_core::params::Params;
 use cairn_core::planner::{MAX_RESULTS, MAX_STONE_CANDIDATES};
 use cairn_core::stone::{self, Scan};
@@ -34,9 +35,10 @@ impl TryFrom<pb::CreateSiteRequest> for CreateSite {
         validate::name("name", &name, true)?;
         let height_map = height_map.ok_or_else(|| ServiceError::invalid("height_map", "is required"))?;
         let map = validate::height_map("height_map", &height_map)?;
-        let (robot, _) = validate::robot("robot", robot.as_ref())?;
+        let (robot, model) = validate::robot("robot", robot.as_ref())?;
         let start = validate::pose2d_on_map("start", validate::required("start", start.as_ref())?, &map)?;
-        validate::target_cells("target", target.as_ref(), &map)?;
+        let cells = validate::target_cells("target", target.as_ref(), &map)?;
+        standable(&model, &map, &start, &cells)?;
         let over = parameters.unwrap_or_default();
         params::validate("parameters", &over)?;
         let site = pb::Site {
@@ -56,6 +58,48 @@ impl TryFrom<pb::CreateSiteRequest> for CreateSite {
         };
         Ok(Self { site, height_map })
     }
+}
+
+/// Headings tried when asking whether the robot's footprint fits in the
+/// target area at all.
+const TARGET_HEADINGS: usize = 16;
+
+/// A site's start must be a pose the robot can stand at on its first
+/// structure (footprint on the map, wheels on the ground, pitch, roll and
+/// clearance within the robot's limits), and the robot's footprint must
+/// fit on the map at some cell of the target area, at some heading: else
+/// no structure could ever let it arrive.
+fn standable(robot: &RobotModel, map: &HeightMap, start: &Pose2D, target: &[usize]) -> Result<()> {
+    let checker = PoseChecker::new(robot, map.cell);
+    let at = checker.check(map, start);
+    if let Some(why) = at.reason {
+        return Err(ServiceError::invalid(
+            "start",
+            format!(
+                "the robot ({:.3} x {:.3} m) cannot stand at ({:.3}, {:.3}, yaw {:.0} deg): {why}",
+                robot.length,
+                robot.width,
+                start.x,
+                start.y,
+                start.yaw.to_degrees()
+            ),
+        ));
+    }
+    let fits = target.iter().any(|&k| {
+        let (ix, iy) = map.coords(k);
+        let (x, y) = map.cell_center(ix, iy);
+        (0..TARGET_HEADINGS).any(|i| checker.on_map(map, &Pose2D { x, y, yaw: std::f64::consts::TAU * i as f64 / TARGET_HEADINGS as f64 }))
+    });
+    if !fits {
+        return Err(ServiceError::invalid(
+            "target",
+            format!(
+                "the robot's footprint ({:.3} x {:.3} m) fits on the map at no cell of the target area, at any heading: it could never arrive",
+                robot.length, robot.width
+            ),
+        ));
+    }
+    Ok(())
 }
 
 /// A page request: the size (0 is the default) and the token.
