@@ -23,6 +23,15 @@ pub struct Config {
     /// Threads of the planner's physics pool; 0 means one per core.
     #[arg(long, env = "CAIRN_PLANNER_THREADS", default_value_t = 0)]
     pub planner_threads: usize,
+    /// Planner jobs (plans, MARS gaps, navigability, stone registrations)
+    /// run at once; the rest wait in a queue fair across clients. 0 means
+    /// one per planner thread.
+    #[arg(long, env = "CAIRN_MAX_RUNNING", default_value_t = 0)]
+    pub max_running: usize,
+    /// Planner jobs that may wait; more get RESOURCE_EXHAUSTED at once,
+    /// with a `grpc-retry-pushback-ms` trailer.
+    #[arg(long, env = "CAIRN_MAX_QUEUED", default_value_t = 64)]
+    pub max_queued: usize,
     /// Largest request or response message, bytes. Larger requests get
     /// RESOURCE_EXHAUSTED.
     #[arg(long, env = "CAIRN_MAX_MESSAGE_BYTES", default_value_t = 32 * 1024 * 1024)]
@@ -54,6 +63,8 @@ impl Config {
             log_json: false,
             log: "info".into(),
             planner_threads: 0,
+            max_running: 0,
+            max_queued: 64,
             max_message_bytes: 32 * 1024 * 1024,
             shutdown_grace: Duration::from_secs(10),
         }
@@ -100,6 +111,7 @@ mod tests {
         assert!(!parsed.log_json);
         assert_eq!(parsed.shutdown_grace, d.shutdown_grace);
         assert_eq!(parsed.planner_threads, d.planner_threads);
+        assert_eq!((parsed.max_running, parsed.max_queued), (d.max_running, d.max_queued));
         assert_eq!(parsed.log, d.log);
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
         assert!(parse_duration("ten").is_err());
@@ -112,7 +124,7 @@ mod tests {
         if std::env::var_os(CHILD).is_none() {
             return run_child(
                 "config::tests::environment_variables_set_the_flags",
-                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3")],
+                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3"), ("CAIRN_MAX_RUNNING", "2"), ("CAIRN_MAX_QUEUED", "9")],
             );
         }
         let parsed = Config::parse_from(["cairn-server"]);
@@ -120,6 +132,7 @@ mod tests {
         assert_eq!(parsed.database, PathBuf::from("/tmp/x.db"));
         assert_eq!(parsed.shutdown_grace, Duration::from_millis(250));
         assert_eq!(parsed.planner_threads, 3);
+        assert_eq!((parsed.max_running, parsed.max_queued), (2, 9));
         // A flag beats its variable.
         let flagged = Config::parse_from(["cairn-server", "--listen", "127.0.0.1:7000"]);
         assert_eq!(flagged.listen, "127.0.0.1:7000".parse().unwrap());

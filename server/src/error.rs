@@ -28,6 +28,16 @@ pub enum ServiceError {
     /// The request asks for more than the server allows.
     #[error("{0}")]
     ResourceExhausted(String),
+    /// The planner is too busy to take the request now (its queue is
+    /// full, or it could not start before its deadline): RESOURCE_EXHAUSTED
+    /// with a `grpc-retry-pushback-ms` trailer.
+    #[error("{message}")]
+    Overloaded {
+        /// Why.
+        message: String,
+        /// When to retry, ms.
+        retry_after_ms: u64,
+    },
     /// The client went away or cancelled.
     #[error("request cancelled")]
     Cancelled,
@@ -109,6 +119,11 @@ impl From<ServiceError> for Status {
             ServiceError::NotFound(_) => Code::NotFound,
             ServiceError::FailedPrecondition(_) => Code::FailedPrecondition,
             ServiceError::ResourceExhausted(_) => Code::ResourceExhausted,
+            ServiceError::Overloaded { message, retry_after_ms } => {
+                let mut md = tonic::metadata::MetadataMap::new();
+                md.insert("grpc-retry-pushback-ms", tonic::metadata::MetadataValue::from(*retry_after_ms));
+                return Status::with_metadata(Code::ResourceExhausted, message.clone(), md);
+            }
             ServiceError::Cancelled => Code::Cancelled,
             ServiceError::DeadlineExceeded => Code::DeadlineExceeded,
             ServiceError::Internal(detail) => {

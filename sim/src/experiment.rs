@@ -1302,6 +1302,20 @@ mod tests {
         assert!(finished_run(dir.path(), &spec).is_none());
     }
 
+    /// CreateSite refuses a start the robot cannot stand at: every kind's
+    /// start is a pose the sim rover stands at on the true ground.
+    #[test]
+    fn every_start_is_a_pose_the_rover_stands_at() {
+        let rover = sim_rover();
+        for kind in Kind::ALL {
+            for seed in 1..=5 {
+                let t = terrain::generate(kind, seed);
+                let at = cairn_core::nav::pose_check(&t.ground, &rover, t.start);
+                assert!(at.navigable, "{kind:?} seed {seed}: {:?}", at.reason);
+            }
+        }
+    }
+
     #[test]
     fn utc_dates() {
         assert_eq!(utc_datetime(0), "1970-01-01 00:00 UTC");

@@ -264,20 +264,6 @@ mod tests {
         }
     }
 
-    /// CreateSite refuses a start the robot cannot stand at: every kind's
-    /// start is a pose the sim rover stands at on the true ground.
-    #[test]
-    fn every_start_is_a_pose_the_rover_stands_at() {
-        let rover = crate::experiment::sim_rover();
-        for kind in Kind::ALL {
-            for seed in 1..=5 {
-                let t = generate(kind, seed);
-                let at = cairn_core::nav::pose_check(&t.ground, &rover, t.start);
-                assert!(at.navigable, "{kind:?} seed {seed}: {:?}", at.reason);
-            }
-        }
-    }
-
     #[test]
     fn deterministic_under_the_seed_and_different_across_seeds() {
         let a = generate(Kind::Unstructured, 1);

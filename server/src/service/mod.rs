@@ -12,7 +12,9 @@
 //! - [`convert`]: the core's answers as messages.
 //! - [`cancel`]: a request's deadline and cancellation token.
 //! - [`compute`]: CPU work on the planner pool.
+//! - [`admission`]: the fair, bounded queue in front of the pool.
 
+pub mod admission;
 pub mod cancel;
 pub mod compute;
 pub mod convert;
@@ -38,6 +40,7 @@ type Reply<T> = Result<Response<T>, Status>;
 pub struct PlannerService {
     store: Arc<Store>,
     pool: Arc<rayon::ThreadPool>,
+    admission: Arc<admission::Admission>,
 }
 
 impl std::fmt::Debug for PlannerService {
@@ -47,9 +50,15 @@ impl std::fmt::Debug for PlannerService {
 }
 
 impl PlannerService {
-    /// A service over an open store, running CPU work on `pool`.
-    pub fn new(store: Arc<Store>, pool: Arc<rayon::ThreadPool>) -> Self {
-        Self { store, pool }
+    /// A service over an open store, running CPU work on `pool` as
+    /// `admission` lets it.
+    pub fn new(store: Arc<Store>, pool: Arc<rayon::ThreadPool>, admission: Arc<admission::Admission>) -> Self {
+        Self { store, pool, admission }
+    }
+
+    /// Waits for the request's turn on the planner pool ([`admission`]).
+    async fn admit(&self, who: &Caller) -> Result<admission::Permit, ServiceError> {
+        self.admission.admit(&who.0, who.1).await
     }
 
     /// The site, after checking the id.
@@ -57,6 +66,13 @@ impl PlannerService {
         validate::id("site_id", site_id)?;
         Ok(self.store.get_site(site_id).await?)
     }
+}
+
+/// Who sent a request (for fair queueing) and its deadline.
+type Caller = (String, Option<Instant>);
+
+fn caller<T>(request: &Request<T>) -> Caller {
+    (admission::client_of(request), cancel::deadline(request.metadata(), Instant::now()))
 }
 
 fn ok<T>(r: Result<T, ServiceError>) -> Reply<T> {
@@ -148,17 +164,20 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn register_stone(&self, request: Request<pb::RegisterStoneRequest>) -> Reply<pb::Stone> {
+        let who = caller(&request);
         ok(async {
             let RegisterStone { site_id, name, density, seed, mesh_samples, input } = request.into_inner().try_into()?;
             let site = self.load_site(&site_id).await?;
             let p = params::site_params(&site).search;
             let (max_faces, samples) = (p.max_faces as usize, mesh_samples.unwrap_or(p.mesh_samples) as usize);
+            let permit = self.admit(&who).await?;
             let (source, model) = match input {
                 StoneInput::Mesh(mesh) => (pb::StoneSource::Mesh, compute::on_pool(&self.pool, move || stone::from_mesh(&mesh, density, max_faces)).await?),
                 StoneInput::Scan(scan) => {
                     (pb::StoneSource::Scan, compute::on_pool(&self.pool, move || stone::from_scan(&scan, density, samples, max_faces, seed)).await?)
                 }
             };
+            drop(permit);
             let stone = self.store.insert_stone(convert::stone_to_pb(&site_id, &name, density, source, &model?)).await?;
             tracing::info!(stone_id = %stone.id, mass = stone.mass, "stone registered");
             Ok(stone)
@@ -192,11 +211,14 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn get_mars_gap(&self, request: Request<pb::GetMarsGapRequest>) -> Reply<pb::MarsGap> {
+        let who = caller(&request);
         ok(async {
             let view = SiteView::try_from(request.into_inner())?;
             let st = Arc::new(state::load(&self.store, &view).await?);
             let st2 = st.clone();
+            let permit = self.admit(&who).await?;
             let g = compute::on_pool(&self.pool, move || planner::gap(&st2)).await??;
+            drop(permit);
             tracing::info!(version = st.version, gap_cm3 = g.selection.gap_volume * 1e6, ms = g.elapsed_ms, "MARS gap");
             Ok(convert::gap_to_pb(&st, &g))
         }
@@ -205,6 +227,7 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn check_navigability(&self, request: Request<pb::CheckNavigabilityRequest>) -> Reply<pb::Navigability> {
+        let who = caller(&request);
         ok(async {
             let CheckNavigability { view, from } = request.into_inner().try_into()?;
             let st = Arc::new(state::load(&self.store, &view).await?);
@@ -212,8 +235,10 @@ impl Planner for PlannerService {
                 Some(p) => validate::pose2d_on_map("from", p, &st.map)?,
                 None => st.start,
             };
+            let permit = self.admit(&who).await?;
             let (st2, t0) = (st.clone(), Instant::now());
             let r = compute::on_pool(&self.pool, move || nav::find_path(&st2.map, &st2.robot, start, &st2.targets, &nav::NavOptions::default())).await?;
+            drop(permit);
             let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
             tracing::info!(version = st.version, reachable = r.reachable, ms = elapsed_ms, "navigability");
             Ok(convert::navigability_to_pb(&st, &r, elapsed_ms))
@@ -225,6 +250,7 @@ impl Planner for PlannerService {
     async fn plan_deposition(&self, request: Request<pb::PlanDepositionRequest>) -> Reply<pb::DepositionPlan> {
         let token = cancel::token(request.metadata());
         let _guard = cancel::CancelOnDrop(token.clone());
+        let who = caller(&request);
         let message = request.into_inner();
         let r = async {
             let req = PlanDeposition::try_from(message.clone())?;
@@ -235,7 +261,9 @@ impl Planner for PlannerService {
             let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose };
             let (st, pool, job_token) = (Arc::new(st), self.pool.clone(), token.clone());
             let st2 = st.clone();
+            let permit = self.admit(&who).await?;
             let plan = compute::on_pool(&self.pool, move || planner::plan_deposition(&st2, &dreq, &pool, &job_token)).await??;
+            drop(permit);
             // A plan whose client has gone is not stored.
             token.check()?;
             Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed), &message).await?)

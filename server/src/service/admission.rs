@@ -1,0 +1,385 @@
+//! Admission in front of the planner pool: every RPC that runs on the pool
+//! (PlanDeposition, GetMarsGap, CheckNavigability, RegisterStone) takes a
+//! [`Permit`] first, and cheap RPCs (health, Get*, List*, CreateSite,
+//! UpdateStructure, ReportPlacement) never do, so they never wait behind
+//! planning.
+//!
+//! - At most `max_running` jobs hold a permit at once; the rest wait.
+//! - The waiting requests are queued per client (its `x-cairn-client`
+//!   metadata, else its `authorization` token, else its address) and
+//!   served round robin across clients, first come first served within
+//!   one: a robot's burst of eight plans cannot starve another robot's
+//!   one.
+//! - At most `max_queued` wait. A request that finds the queue full, or
+//!   that cannot start before its deadline by the queue's estimated wait
+//!   (the requests ahead of it times the recent mean job time over
+//!   `max_running`), is refused at once with RESOURCE_EXHAUSTED and a
+//!   `grpc-retry-pushback-ms` trailer saying when to retry.
+//! - A queued request whose client goes away (tonic drops its future) or
+//!   whose deadline passes leaves the queue and costs nothing.
+
+use crate::error::ServiceError;
+use std::collections::{HashMap, VecDeque};
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+use tokio::sync::oneshot;
+
+/// The recent mean job time weighs each finished job this much.
+const EWMA_WEIGHT: f64 = 0.2;
+
+/// Fewest milliseconds a refused client is told to wait before retrying.
+const MIN_PUSHBACK_MS: u64 = 50;
+
+/// Counters of what admission did, for tests and metrics.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct AdmissionStats {
+    /// Permits granted (at once or after waiting).
+    pub admitted: u64,
+    /// Refused: the queue was full.
+    pub refused_full: u64,
+    /// Refused: it could not start before its deadline.
+    pub refused_deadline: u64,
+    /// Left the queue without running (client gone or deadline passed).
+    pub abandoned: u64,
+    /// Holding a permit now.
+    pub running: usize,
+    /// Waiting now.
+    pub queued: usize,
+}
+
+struct Waiter {
+    id: u64,
+    tx: oneshot::Sender<Permit>,
+    queued_at: Instant,
+}
+
+#[derive(Default)]
+struct State {
+    running: usize,
+    queued: usize,
+    next_id: u64,
+    /// Per client, its waiters in arrival order.
+    queues: HashMap<String, VecDeque<Waiter>>,
+    /// Clients with waiters, in the order they are served next.
+    ring: VecDeque<String>,
+    /// Recent mean time a job holds its permit, s (`None` before the first
+    /// finishes).
+    mean_job_s: Option<f64>,
+    stats: AdmissionStats,
+}
+
+impl State {
+    /// The next waiter, round robin across clients.
+    fn pop_next(&mut self) -> Option<Waiter> {
+        while let Some(client) = self.ring.pop_front() {
+            let Some(q) = self.queues.get_mut(&client) else { continue };
+            let Some(w) = q.pop_front() else {
+                self.queues.remove(&client);
+                continue;
+            };
+            if q.is_empty() {
+                self.queues.remove(&client);
+            } else {
+                self.ring.push_back(client);
+            }
+            self.queued -= 1;
+            return Some(w);
+        }
+        None
+    }
+
+    /// Takes waiter `id` of `client` out of the queue; false when it is no
+    /// longer there (it was served).
+    fn remove(&mut self, client: &str, id: u64) -> bool {
+        let Some(q) = self.queues.get_mut(client) else { return false };
+        let Some(i) = q.iter().position(|w| w.id == id) else { return false };
+        q.remove(i);
+        if q.is_empty() {
+            self.queues.remove(client);
+            self.ring.retain(|c| c != client);
+        }
+        self.queued -= 1;
+        true
+    }
+}
+
+/// The admission stage; see the module docs.
+pub struct Admission {
+    max_running: usize,
+    max_queued: usize,
+    state: Mutex<State>,
+}
+
+impl std::fmt::Debug for Admission {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Admission").field("max_running", &self.max_running).field("max_queued", &self.max_queued).finish()
+    }
+}
+
+/// Leave to run one pool job; dropping it lets the next waiter in.
+#[must_use]
+pub struct Permit {
+    admission: Arc<Admission>,
+    since: Instant,
+    armed: bool,
+}
+
+impl Drop for Permit {
+    fn drop(&mut self) {
+        if self.armed {
+            self.admission.release(self.since.elapsed());
+        }
+    }
+}
+
+/// A queued request; dropping it (the client went away, the deadline
+/// passed) takes it out of the queue.
+struct Queued<'a> {
+    admission: &'a Arc<Admission>,
+    client: String,
+    id: u64,
+}
+
+impl Drop for Queued<'_> {
+    fn drop(&mut self) {
+        let mut st = self.admission.lock();
+        if st.remove(&self.client, self.id) {
+            st.stats.abandoned += 1;
+        }
+    }
+}
+
+impl Admission {
+    /// At most `max_running` (at least 1) jobs at once and `max_queued`
+    /// waiting.
+    pub fn new(max_running: usize, max_queued: usize) -> Arc<Self> {
+        Arc::new(Self { max_running: max_running.max(1), max_queued, state: Mutex::new(State::default()) })
+    }
+
+    /// Jobs run at once.
+    pub fn max_running(&self) -> usize {
+        self.max_running
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        self.state.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// What admission has done so far.
+    pub fn stats(&self) -> AdmissionStats {
+        let st = self.lock();
+        AdmissionStats { running: st.running, queued: st.queued, ..st.stats }
+    }
+
+    /// The estimated wait of a request with `ahead` requests in front of
+    /// it (zero before any job has finished).
+    fn estimate(&self, st: &State, ahead: usize) -> Duration {
+        let mean = st.mean_job_s.unwrap_or(0.0);
+        Duration::from_secs_f64(mean * (ahead + 1) as f64 / self.max_running as f64)
+    }
+
+    fn overloaded(&self, message: String, wait: Duration) -> ServiceError {
+        ServiceError::Overloaded { message, retry_after_ms: (wait.as_millis() as u64).max(MIN_PUSHBACK_MS) }
+    }
+
+    /// A permit for `client`'s job, at once or after waiting its turn;
+    /// refused at once when the queue is full or the job could not start
+    /// before `deadline`; DEADLINE_EXCEEDED when the deadline passes while
+    /// it waits.
+    pub async fn admit(self: &Arc<Self>, client: &str, deadline: Option<Instant>) -> Result<Permit, ServiceError> {
+        let (id, rx) = {
+            let mut st = self.lock();
+            if st.running < self.max_running && st.queued == 0 {
+                st.running += 1;
+                st.stats.admitted += 1;
+                return Ok(Permit { admission: self.clone(), since: Instant::now(), armed: true });
+            }
+            let wait = self.estimate(&st, st.queued);
+            if st.queued >= self.max_queued {
+                st.stats.refused_full += 1;
+                return Err(self.overloaded(format!("the planner is busy: {} requests are queued, the most it holds (--max-queued)", st.queued), wait));
+            }
+            if let Some(d) = deadline
+                && Instant::now() + wait > d
+            {
+                st.stats.refused_deadline += 1;
+                return Err(self.overloaded(
+                    format!("the planner is busy: the estimated wait of {} ms for {} queued requests ends after the request's deadline", wait.as_millis(), st.queued),
+                    wait,
+                ));
+            }
+            let (tx, rx) = oneshot::channel();
+            let id = st.next_id;
+            st.next_id += 1;
+            let q = st.queues.entry(client.to_string()).or_default();
+            let first = q.is_empty();
+            q.push_back(Waiter { id, tx, queued_at: Instant::now() });
+            if first {
+                st.ring.push_back(client.to_string());
+            }
+            st.queued += 1;
+            (id, rx)
+        };
+        let queued = Queued { admission: self, client: client.to_string(), id };
+        let got = match deadline {
+            Some(d) => tokio::time::timeout_at(d.into(), rx).await.map_err(|_| ServiceError::DeadlineExceeded)?,
+            None => rx.await,
+        };
+        drop(queued);
+        got.map_err(|_| ServiceError::Internal("admission dropped a waiter".into()))
+    }
+
+    /// A job finished after holding its permit for `held`: the next
+    /// waiters in.
+    fn release(self: &Arc<Self>, held: Duration) {
+        let mut st = self.lock();
+        st.running -= 1;
+        let s = held.as_secs_f64();
+        st.mean_job_s = Some(st.mean_job_s.map_or(s, |m| m + EWMA_WEIGHT * (s - m)));
+        while st.running < self.max_running {
+            let Some(w) = st.pop_next() else { break };
+            st.running += 1;
+            let permit = Permit { admission: self.clone(), since: Instant::now(), armed: true };
+            tracing::debug!(waited_ms = w.queued_at.elapsed().as_secs_f64() * 1e3, "admitted from the queue");
+            match w.tx.send(permit) {
+                Ok(()) => st.stats.admitted += 1,
+                // Its client left between popping and sending: the permit
+                // goes to the next one (disarmed, its drop does nothing).
+                Err(mut p) => {
+                    p.armed = false;
+                    st.running -= 1;
+                    st.stats.abandoned += 1;
+                }
+            }
+        }
+    }
+}
+
+/// Who a request comes from, for fair queueing: its `x-cairn-client`
+/// metadata, else its `authorization` token, else its address.
+pub fn client_of<T>(request: &tonic::Request<T>) -> String {
+    let md = request.metadata();
+    if let Some(v) = md.get("x-cairn-client").and_then(|v| v.to_str().ok()).filter(|v| !v.is_empty()) {
+        return format!("id:{v}");
+    }
+    if let Some(v) = md.get("authorization").and_then(|v| v.to_str().ok()).filter(|v| !v.is_empty()) {
+        return format!("token:{v}");
+    }
+    request.remote_addr().map_or_else(|| "unknown".to_string(), |a| format!("addr:{a}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rt() -> tokio::runtime::Runtime {
+        tokio::runtime::Builder::new_current_thread().enable_time().build().unwrap()
+    }
+
+    /// With one job at a time, client A's burst of four and client B's
+    /// one (queued after A's) are served A, B, A, A, A: B waits for one
+    /// of A's jobs, not four.
+    #[test]
+    fn the_queue_is_round_robin_across_clients() {
+        rt().block_on(async {
+            let adm = Admission::new(1, 16);
+            let first = adm.admit("a", None).await.unwrap();
+            let order = Arc::new(Mutex::new(Vec::new()));
+            let mut tasks = Vec::new();
+            for (k, client) in ["a", "a", "a", "a", "b"].into_iter().enumerate() {
+                let (adm, order) = (adm.clone(), order.clone());
+                tasks.push(tokio::spawn(async move {
+                    let p = adm.admit(client, None).await.unwrap();
+                    order.lock().unwrap().push(format!("{client}{k}"));
+                    tokio::task::yield_now().await;
+                    drop(p);
+                }));
+                // Let it queue before the next arrives.
+                tokio::task::yield_now().await;
+            }
+            assert_eq!(adm.stats().queued, 5);
+            drop(first);
+            for t in tasks {
+                t.await.unwrap();
+            }
+            assert_eq!(*order.lock().unwrap(), ["a0", "b4", "a1", "a2", "a3"]);
+            let s = adm.stats();
+            assert_eq!((s.admitted, s.running, s.queued, s.abandoned), (6, 0, 0, 0));
+        });
+    }
+
+    /// A full queue refuses at once with a pushback; a request that
+    /// cannot start before its deadline too; a queued one whose client
+    /// leaves never runs and frees its place.
+    #[test]
+    fn full_queue_deadline_and_abandonment() {
+        rt().block_on(async {
+            let adm = Admission::new(1, 1);
+            let running = adm.admit("a", None).await.unwrap();
+            let waiting = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("b", None).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 1);
+            match adm.admit("c", None).await {
+                Err(ServiceError::Overloaded { retry_after_ms, message }) => {
+                    assert!(retry_after_ms >= MIN_PUSHBACK_MS && message.contains("queued"), "{message}");
+                }
+                other => panic!("a full queue must refuse: {:?}", other.map(|_| ())),
+            }
+            // The queued request's client goes away: it leaves the queue.
+            waiting.abort();
+            let _ = waiting.await;
+            assert_eq!(adm.stats().queued, 0);
+            assert_eq!(adm.stats().abandoned, 1);
+            // Teach the estimate: a job of about 200 ms.
+            drop(running);
+            let p = adm.admit("a", None).await.unwrap();
+            {
+                let mut st = adm.lock();
+                st.mean_job_s = Some(0.2);
+            }
+            // Queued behind one running job of ~200 ms, a 20 ms deadline
+            // cannot be met: refused at once, not after 20 ms.
+            let t0 = Instant::now();
+            let e = adm.admit("d", Some(Instant::now() + Duration::from_millis(20))).await.map(|_| ());
+            assert!(matches!(e, Err(ServiceError::Overloaded { .. })), "{e:?}");
+            assert!(t0.elapsed() < Duration::from_millis(20));
+            // A deadline the estimate allows but the job overruns: the
+            // waiter leaves the queue with DEADLINE_EXCEEDED.
+            {
+                let mut st = adm.lock();
+                st.mean_job_s = Some(0.001);
+            }
+            let e = adm.admit("d", Some(Instant::now() + Duration::from_millis(30))).await.map(|_| ());
+            assert!(matches!(e, Err(ServiceError::DeadlineExceeded)), "{e:?}");
+            let s = adm.stats();
+            assert_eq!((s.refused_full, s.refused_deadline, s.abandoned, s.queued, s.running), (1, 1, 2, 0, 1));
+            drop(p);
+            assert_eq!(adm.stats().running, 0);
+        });
+    }
+
+    /// Up to `max_running` jobs start at once without queueing.
+    #[test]
+    fn jobs_up_to_the_limit_start_at_once() {
+        rt().block_on(async {
+            let adm = Admission::new(2, 4);
+            let a = adm.admit("a", None).await.unwrap();
+            let b = adm.admit("a", None).await.unwrap();
+            assert_eq!(adm.stats().running, 2);
+            let third = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("b", None).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 1);
+            drop(a);
+            third.await.unwrap().unwrap();
+            drop(b);
+            let s = adm.stats();
+            assert_eq!((s.admitted, s.running, s.queued), (3, 0, 0));
+        });
+    }
+}

@@ -1,0 +1,133 @@
+//! Admission in front of the planner pool, end to end against the real
+//! server: fair across clients, a bounded queue, deadlines that cannot be
+//! met refused at once with a retry pushback.
+
+use cairn_proto::v1 as pb;
+use cairn_proto::v1::planner_client::PlannerClient;
+use cairn_tests::{box_stone, platform_site, TestServer};
+use std::time::{Duration, Instant};
+use tonic::transport::Channel;
+use tonic::Code;
+
+/// A site with cheap plans (a coarse search) and one box stone.
+async fn site_with_stone(c: &mut PlannerClient<Channel>) -> (String, String) {
+    let mut req = platform_site("admission", 0.04);
+    req.parameters = Some(pb::Parameters {
+        search: Some(pb::SearchParameters { point_stride: Some(0.03), pose_inits: Some(1), ..Default::default() }),
+        filter: Some(pb::FilterParameters { dyn_samples: Some(1), ..Default::default() }),
+        ..Default::default()
+    });
+    let site = c.create_site(req).await.unwrap().into_inner();
+    let stone = c.register_stone(box_stone(&site.id, "box", 0.015, 0.012, 0.01)).await.unwrap().into_inner();
+    (site.id, stone.id)
+}
+
+fn plan(site: &str, stone: &str, client: &str, timeout: Option<Duration>) -> tonic::Request<pb::PlanDepositionRequest> {
+    let mut r = tonic::Request::new(pb::PlanDepositionRequest {
+        site_id: site.into(),
+        stone_ids: vec![stone.into()],
+        overrides: None,
+        seed: 1,
+        max_results: 1,
+        expected_structure_version: None,
+        robot_pose: None,
+    });
+    r.metadata_mut().insert("x-cairn-client", client.parse().unwrap());
+    if let Some(t) = timeout {
+        r.set_timeout(t);
+    }
+    r
+}
+
+fn pushback_ms(s: &tonic::Status) -> u64 {
+    let v = s.metadata().get("grpc-retry-pushback-ms").unwrap_or_else(|| panic!("no grpc-retry-pushback-ms trailer on {s:?}"));
+    v.to_str().unwrap().parse().unwrap()
+}
+
+/// One job at a time: robot A sends a burst of 8 plans, then robot B one.
+/// B's plan runs second (round robin across clients), so it finishes
+/// before most of A's; without fair admission it would wait behind all
+/// eight.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_single_plan_is_not_starved_by_another_robots_burst() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-running", "1", "--max-queued", "16"]);
+    let mut c = server.client().await;
+    let (site, stone) = site_with_stone(&mut c).await;
+    let t = Instant::now();
+    c.plan_deposition(plan(&site, &stone, "robot-a", None)).await.unwrap();
+    let single = t.elapsed();
+    let t0 = Instant::now();
+    let mut burst = Vec::new();
+    for _ in 0..8 {
+        let (mut c, r) = (c.clone(), plan(&site, &stone, "robot-a", None));
+        burst.push(tokio::spawn(async move {
+            c.plan_deposition(r).await.unwrap();
+            t0.elapsed()
+        }));
+    }
+    // B arrives while A's first plan runs and seven wait.
+    tokio::time::sleep(single / 2).await;
+    let single = {
+        let (mut c, r) = (c.clone(), plan(&site, &stone, "robot-b", None));
+        tokio::spawn(async move {
+            c.plan_deposition(r).await.unwrap();
+            t0.elapsed()
+        })
+    };
+    let mut done = Vec::new();
+    for b in burst {
+        done.push(b.await.unwrap());
+    }
+    let b = single.await.unwrap();
+    done.sort();
+    let after_b = done.iter().filter(|&&t| t > b).count();
+    assert!(after_b >= 5, "robot B's plan finished at {b:?}, after all but {after_b} of robot A's: {done:?}");
+}
+
+/// A full queue refuses at once with a pushback trailer; so does a plan
+/// whose deadline the queue's wait would overrun.
+#[tokio::test(flavor = "multi_thread", worker_threads = 4)]
+async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-running", "1", "--max-queued", "1"]);
+    let mut c = server.client().await;
+    let (site, stone) = site_with_stone(&mut c).await;
+    // One plan alone teaches the server how long a plan takes.
+    let t = Instant::now();
+    c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap();
+    let single = t.elapsed();
+
+    // One running, one queued: the third is refused at once.
+    let running: Vec<_> = (0..2)
+        .map(|_| {
+            let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
+            tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
+        })
+        .collect();
+    tokio::time::sleep(single / 4).await;
+    let t = Instant::now();
+    let e = c.plan_deposition(plan(&site, &stone, "b", None)).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
+    assert!(e.message().contains("queued"), "{}", e.message());
+    assert!(pushback_ms(&e) >= 50);
+    assert!(t.elapsed() < Duration::from_millis(500), "refused after {:?}", t.elapsed());
+    for r in running {
+        r.await.unwrap().unwrap();
+    }
+
+    // One running: a deadline shorter than the wait is refused at once.
+    let busy = {
+        let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
+        tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
+    };
+    tokio::time::sleep(single / 4).await;
+    let t = Instant::now();
+    let e = c.plan_deposition(plan(&site, &stone, "b", Some(single / 10 + Duration::from_millis(5)))).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?} after {:?} (a plan takes {single:?})", t.elapsed());
+    assert!(e.message().contains("deadline"), "{}", e.message());
+    assert!(pushback_ms(&e) >= 50);
+    busy.await.unwrap().unwrap();
+    // Cheap RPCs never wait behind planning.
+    c.get_site(pb::GetSiteRequest { site_id: site }).await.unwrap();
+}
