@@ -32,6 +32,10 @@ pub struct Config {
     /// with a `grpc-retry-pushback-ms` trailer.
     #[arg(long, env = "CAIRN_MAX_QUEUED", default_value_t = 64)]
     pub max_queued: usize,
+    /// Serve Prometheus metrics (text format, `/metrics`) on this address,
+    /// e.g. 127.0.0.1:9464; off when not given.
+    #[arg(long, env = "CAIRN_METRICS_LISTEN")]
+    pub metrics_listen: Option<SocketAddr>,
     /// Largest request or response message, bytes. Larger requests get
     /// RESOURCE_EXHAUSTED.
     #[arg(long, env = "CAIRN_MAX_MESSAGE_BYTES", default_value_t = 32 * 1024 * 1024)]
@@ -65,6 +69,7 @@ impl Config {
             planner_threads: 0,
             max_running: 0,
             max_queued: 64,
+            metrics_listen: None,
             max_message_bytes: 32 * 1024 * 1024,
             shutdown_grace: Duration::from_secs(10),
         }
@@ -112,6 +117,7 @@ mod tests {
         assert_eq!(parsed.shutdown_grace, d.shutdown_grace);
         assert_eq!(parsed.planner_threads, d.planner_threads);
         assert_eq!((parsed.max_running, parsed.max_queued), (d.max_running, d.max_queued));
+        assert_eq!(parsed.metrics_listen, None);
         assert_eq!(parsed.log, d.log);
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
         assert!(parse_duration("ten").is_err());

@@ -14,6 +14,7 @@
 pub mod config;
 pub mod error;
 pub mod limits;
+pub mod metrics;
 pub mod service;
 pub mod store;
 
@@ -34,6 +35,12 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             .await
             .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
     );
+    if let Some(addr) = config.metrics_listen {
+        match metrics::install(addr) {
+            Ok(()) => tracing::info!(%addr, "metrics listening"),
+            Err(e) => tracing::warn!(%addr, error = %e, "no metrics"),
+        }
+    }
     let pool = Arc::new(cairn_core::planner::planner_pool(config.planner_threads)?);
     let max_running = if config.max_running == 0 { pool.current_num_threads() } else { config.max_running };
     let admission = service::admission::Admission::new(max_running, config.max_queued);
@@ -65,6 +72,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
         let _ = signalled_tx.send(());
     };
     let serve = tonic::transport::Server::builder()
+        .layer(metrics::RpcMetricsLayer)
         .layer(tower::util::MapResponseLayer::new(size_limit_is_resource_exhausted))
         .add_service(health)
         .add_service(reflection)

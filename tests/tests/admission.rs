@@ -131,3 +131,59 @@ async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
     // Cheap RPCs never wait behind planning.
     c.get_site(pb::GetSiteRequest { site_id: site }).await.unwrap();
 }
+
+/// A free local port (bound, then released).
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// GET /metrics over plain HTTP/1.1.
+fn scrape(port: u16) -> String {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
+    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").unwrap();
+    let mut out = String::new();
+    s.read_to_string(&mut out).unwrap();
+    assert!(out.starts_with("HTTP/1.1 200"), "{out}");
+    out
+}
+
+/// The value of the first sample whose line starts with `name{` and
+/// contains every label in `labels`.
+fn sample(text: &str, name: &str, labels: &[&str]) -> Option<f64> {
+    text.lines()
+        .filter(|l| l.starts_with(&format!("{name}{{")) || l.starts_with(&format!("{name} ")))
+        .find(|l| labels.iter().all(|p| l.contains(p)))
+        .and_then(|l| l.rsplit(' ').next()?.parse().ok())
+}
+
+/// `--metrics-listen` serves the documented names in the Prometheus text
+/// format, and the counters move when RPCs run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_metrics_endpoint_serves_the_documented_names_and_they_move() {
+    let dir = tempfile::tempdir().unwrap();
+    let port = free_port();
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--metrics-listen", &format!("127.0.0.1:{port}")]);
+    let mut c = server.client().await;
+    let (site, stone) = site_with_stone(&mut c).await;
+    c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap();
+    let e = c.get_site(pb::GetSiteRequest { site_id: String::new() }).await.unwrap_err();
+    assert_eq!(e.code(), Code::InvalidArgument);
+    let text = scrape(port);
+    let ok_plans = sample(&text, "grpc_server_handled_total", &["grpc_method=\"PlanDeposition\"", "grpc_code=\"OK\"", "grpc_service=\"cairn.v1.Planner\""]);
+    assert_eq!(ok_plans, Some(1.0), "{text}");
+    assert_eq!(sample(&text, "grpc_server_handled_total", &["grpc_method=\"GetSite\"", "grpc_code=\"InvalidArgument\""]), Some(1.0), "{text}");
+    assert_eq!(sample(&text, "grpc_server_started_total", &["grpc_method=\"CreateSite\"", "grpc_type=\"unary\""]), Some(1.0), "{text}");
+    assert_eq!(sample(&text, "grpc_server_handling_seconds_count", &["grpc_method=\"PlanDeposition\""]), Some(1.0), "{text}");
+    assert!(sample(&text, "cairn_planner_candidates_total", &[]).unwrap_or(0.0) > 0.0, "{text}");
+    assert!(sample(&text, "cairn_planner_physics_steps_total", &[]).unwrap_or(0.0) > 0.0, "{text}");
+    // Plan + stone registration went through admission.
+    assert_eq!(sample(&text, "cairn_admission_wait_seconds_count", &[]), Some(2.0), "{text}");
+    assert_eq!(sample(&text, "cairn_pool_job_seconds_count", &[]), Some(2.0), "{text}");
+    assert_eq!(sample(&text, "cairn_admission_queue_depth", &[]), Some(0.0), "{text}");
+    assert_eq!(sample(&text, "cairn_plans_running", &[]), Some(0.0), "{text}");
+    assert!(sample(&text, "cairn_store_operation_seconds_count", &["operation=\"insert_plan\""]).is_some(), "{text}");
+    for help in ["# HELP grpc_server_handled_total", "# TYPE grpc_server_handling_seconds histogram", "# HELP cairn_admission_wait_seconds"] {
+        assert!(text.contains(help), "{help} missing:\n{text}");
+    }
+}

@@ -19,6 +19,8 @@
 //!   whose deadline passes leaves the queue and costs nothing.
 
 use crate::error::ServiceError;
+use crate::metrics as m;
+use metrics::{counter, gauge, histogram};
 use std::collections::{HashMap, VecDeque};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
@@ -145,6 +147,8 @@ impl Drop for Queued<'_> {
         let mut st = self.admission.lock();
         if st.remove(&self.client, self.id) {
             st.stats.abandoned += 1;
+            counter!(m::ABANDONED).increment(1);
+            gauge!(m::QUEUE_DEPTH).set(st.queued as f64);
         }
     }
 }
@@ -192,17 +196,21 @@ impl Admission {
             if st.running < self.max_running && st.queued == 0 {
                 st.running += 1;
                 st.stats.admitted += 1;
+                gauge!(m::RUNNING).set(st.running as f64);
+                histogram!(m::QUEUE_WAIT).record(0.0);
                 return Ok(Permit { admission: self.clone(), since: Instant::now(), armed: true });
             }
             let wait = self.estimate(&st, st.queued);
             if st.queued >= self.max_queued {
                 st.stats.refused_full += 1;
+                counter!(m::REFUSED, "reason" => "queue_full").increment(1);
                 return Err(self.overloaded(format!("the planner is busy: {} requests are queued, the most it holds (--max-queued)", st.queued), wait));
             }
             if let Some(d) = deadline
                 && Instant::now() + wait > d
             {
                 st.stats.refused_deadline += 1;
+                counter!(m::REFUSED, "reason" => "deadline").increment(1);
                 return Err(self.overloaded(
                     format!("the planner is busy: the estimated wait of {} ms for {} queued requests ends after the request's deadline", wait.as_millis(), st.queued),
                     wait,
@@ -218,6 +226,7 @@ impl Admission {
                 st.ring.push_back(client.to_string());
             }
             st.queued += 1;
+            gauge!(m::QUEUE_DEPTH).set(st.queued as f64);
             (id, rx)
         };
         let queued = Queued { admission: self, client: client.to_string(), id };
@@ -235,23 +244,31 @@ impl Admission {
         let mut st = self.lock();
         st.running -= 1;
         let s = held.as_secs_f64();
+        histogram!(m::POOL_JOB).record(s);
         st.mean_job_s = Some(st.mean_job_s.map_or(s, |m| m + EWMA_WEIGHT * (s - m)));
         while st.running < self.max_running {
             let Some(w) = st.pop_next() else { break };
             st.running += 1;
             let permit = Permit { admission: self.clone(), since: Instant::now(), armed: true };
-            tracing::debug!(waited_ms = w.queued_at.elapsed().as_secs_f64() * 1e3, "admitted from the queue");
+            let waited = w.queued_at.elapsed().as_secs_f64();
+            tracing::debug!(waited_ms = waited * 1e3, "admitted from the queue");
             match w.tx.send(permit) {
-                Ok(()) => st.stats.admitted += 1,
+                Ok(()) => {
+                    st.stats.admitted += 1;
+                    histogram!(m::QUEUE_WAIT).record(waited);
+                }
                 // Its client left between popping and sending: the permit
                 // goes to the next one (disarmed, its drop does nothing).
                 Err(mut p) => {
                     p.armed = false;
                     st.running -= 1;
                     st.stats.abandoned += 1;
+                    counter!(m::ABANDONED).increment(1);
                 }
             }
         }
+        gauge!(m::RUNNING).set(st.running as f64);
+        gauge!(m::QUEUE_DEPTH).set(st.queued as f64);
     }
 }
 

@@ -262,8 +262,10 @@ impl Planner for PlannerService {
             let (st, pool, job_token) = (Arc::new(st), self.pool.clone(), token.clone());
             let st2 = st.clone();
             let permit = self.admit(&who).await?;
+            let _running = crate::metrics::PlansRunning::start();
             let plan = compute::on_pool(&self.pool, move || planner::plan_deposition(&st2, &dreq, &pool, &job_token)).await??;
             drop(permit);
+            crate::metrics::plan_work(&plan);
             // A plan whose client has gone is not stored.
             token.check()?;
             Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed), &message).await?)

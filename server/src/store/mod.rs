@@ -87,6 +87,7 @@ impl Store {
     /// Stores a new site with its first structure version. `site.id` and
     /// `site.created_at_unix_ms` are filled in.
     pub async fn create_site(&self, mut site: pb::Site, height_map: &pb::HeightMap) -> Result<pb::Site> {
+        let _timer = OpTimer::start("create_site");
         site.id = new_id("site");
         site.created_at_unix_ms = now_ms();
         site.structure_version = 1;
@@ -141,6 +142,7 @@ impl Store {
 
     /// One site.
     pub async fn get_site(&self, id: &str) -> Result<pb::Site> {
+        let _timer = OpTimer::start("get_site");
         let row = sqlx::query("SELECT * FROM sites WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -151,6 +153,7 @@ impl Store {
 
     /// Sites in creation order after `after` (an id), at most `limit`.
     pub async fn list_sites(&self, after: &str, limit: u32) -> Result<Vec<pb::Site>> {
+        let _timer = OpTimer::start("list_sites");
         let rows = sqlx::query("SELECT * FROM sites WHERE id > ? ORDER BY id LIMIT ?")
             .bind(after)
             .bind(limit as i64)
@@ -161,6 +164,7 @@ impl Store {
 
     /// Deletes a site and everything recorded for it.
     pub async fn delete_site(&self, id: &str) -> Result<()> {
+        let _timer = OpTimer::start("delete_site");
         let _w = self.write.lock().await;
         let done = sqlx::query("DELETE FROM sites WHERE id = ?").bind(id).execute(&self.pool).await?;
         if done.rows_affected() == 0 {
@@ -224,6 +228,7 @@ impl Store {
         cause: pb::StructureCause,
         expected: Option<u64>,
     ) -> Result<pb::Structure> {
+        let _timer = OpTimer::start("add_structure");
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         let latest = Self::latest_version(&mut tx, site_id).await?;
@@ -235,6 +240,7 @@ impl Store {
 
     /// One structure version, or the latest.
     pub async fn get_structure(&self, site_id: &str, version: Option<u64>) -> Result<pb::Structure> {
+        let _timer = OpTimer::start("get_structure");
         let row = match version {
             Some(v) => sqlx::query("SELECT * FROM structures WHERE site_id = ? AND version = ?")
                 .bind(site_id)
@@ -267,6 +273,7 @@ impl Store {
     /// Stores a registered stone; `id` and `created_at_unix_ms` are filled
     /// in.
     pub async fn insert_stone(&self, mut stone: pb::Stone) -> Result<pb::Stone> {
+        let _timer = OpTimer::start("insert_stone");
         stone.id = new_id("stone");
         stone.created_at_unix_ms = now_ms();
         stone.placed = false;
@@ -297,6 +304,7 @@ impl Store {
 
     /// One stone.
     pub async fn get_stone(&self, id: &str) -> Result<pb::Stone> {
+        let _timer = OpTimer::start("get_stone");
         let row = sqlx::query("SELECT stone, placed FROM stones WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -307,6 +315,7 @@ impl Store {
 
     /// A site's stones in registration order after `after`, at most `limit`.
     pub async fn list_stones(&self, site_id: &str, after: &str, limit: u32, unplaced_only: bool) -> Result<Vec<pb::Stone>> {
+        let _timer = OpTimer::start("list_stones");
         self.get_site(site_id).await?;
         let rows = sqlx::query(
             "SELECT stone, placed FROM stones WHERE site_id = ? AND id > ? AND (? = 0 OR placed = 0) ORDER BY id LIMIT ?",
@@ -322,12 +331,14 @@ impl Store {
 
     /// Mean volume of a site's registered stones, if it has any.
     pub async fn mean_stone_volume(&self, site_id: &str) -> Result<Option<f64>> {
+        let _timer = OpTimer::start("mean_stone_volume");
         Ok(sqlx::query_scalar("SELECT AVG(volume) FROM stones WHERE site_id = ?").bind(site_id).fetch_one(&self.pool).await?)
     }
 
     /// Stores a plan with the request that produced it; `plan.id` and
     /// `plan.created_at_unix_ms` are filled in.
     pub async fn insert_plan(&self, mut plan: pb::DepositionPlan, request: &pb::PlanDepositionRequest) -> Result<pb::DepositionPlan> {
+        let _timer = OpTimer::start("insert_plan");
         plan.id = new_id("plan");
         plan.created_at_unix_ms = now_ms();
         let _w = self.write.lock().await;
@@ -346,6 +357,7 @@ impl Store {
 
     /// One stored plan.
     pub async fn get_plan(&self, id: &str) -> Result<pb::DepositionPlan> {
+        let _timer = OpTimer::start("get_plan");
         let bytes: Vec<u8> = sqlx::query_scalar("SELECT plan FROM plans WHERE id = ?")
             .bind(id)
             .fetch_optional(&self.pool)
@@ -363,6 +375,7 @@ impl Store {
         structure: Option<&pb::HeightMap>,
         expected: Option<u64>,
     ) -> Result<pb::PlacementReport> {
+        let _timer = OpTimer::start("report_placement");
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         if !report.request_id.is_empty() {
@@ -435,6 +448,7 @@ impl Store {
 
     /// A site's placement reports in order after sequence `after`.
     pub async fn list_placements(&self, site_id: &str, after: u64, limit: u32) -> Result<Vec<pb::PlacementReport>> {
+        let _timer = OpTimer::start("list_placements");
         self.get_site(site_id).await?;
         let rows: Vec<Vec<u8>> = sqlx::query_scalar("SELECT report FROM placements WHERE site_id = ? AND sequence > ? ORDER BY sequence LIMIT ?")
             .bind(site_id)
@@ -443,5 +457,24 @@ impl Store {
             .fetch_all(&self.pool)
             .await?;
         rows.iter().map(|b| decode(b)).collect()
+    }
+}
+
+/// Records a store operation's latency ([`crate::metrics::STORE`]) when
+/// dropped, whatever way the operation ends.
+struct OpTimer {
+    op: &'static str,
+    t0: std::time::Instant,
+}
+
+impl OpTimer {
+    fn start(op: &'static str) -> Self {
+        Self { op, t0: std::time::Instant::now() }
+    }
+}
+
+impl Drop for OpTimer {
+    fn drop(&mut self) {
+        metrics::histogram!(crate::metrics::STORE, "operation" => self.op).record(self.t0.elapsed().as_secs_f64());
     }
 }
