@@ -9,6 +9,7 @@
 
 pub mod construct;
 pub mod files;
+pub mod loadtest;
 pub mod render;
 
 use cairn_proto::v1 as pb;

@@ -35,6 +35,10 @@ enum Command {
     /// Stones of a site.
     #[command(subcommand)]
     Stone(StoneCmd),
+    /// Load the server with many robot clients and report latency,
+    /// throughput, codes and fairness (closed loop, or open loop with
+    /// --rate).
+    Loadtest(LoadtestArgs),
     /// Placements of a site: report what the robot did with a plan, list
     /// them.
     #[command(subcommand)]
@@ -154,6 +158,48 @@ enum StructureCmd {
         #[arg(long)]
         out: Option<PathBuf>,
     },
+}
+
+#[derive(Args)]
+struct LoadtestArgs {
+    /// Robot clients, each on its own connection.
+    #[arg(long, default_value_t = 4)]
+    clients: usize,
+    /// How long to send requests (e.g. 30s, 2m).
+    #[arg(long, default_value = "30s", value_parser = parse_duration)]
+    duration: std::time::Duration,
+    /// Open loop: requests per second over all clients, each sent when due
+    /// (latency counted from then); without it, closed loop.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// RPC mix with weights: plan, mars, nav, register, report.
+    #[arg(long, default_value = "plan=1", value_parser = cairn_client::loadtest::parse_mix)]
+    mix: std::vec::Vec<(cairn_client::loadtest::Op, u32)>,
+    /// Load this existing site (its first unplaced stone) instead of a
+    /// new 64 x 48 cm yard with a 4 cm ledge.
+    #[arg(long)]
+    site: Option<String>,
+    /// Each request's deadline.
+    #[arg(long, default_value = "60s", value_parser = parse_duration)]
+    timeout: std::time::Duration,
+    /// Seed of the mix's draws and of the plans.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Draw latency over time and the throughput to this PNG.
+    #[arg(long)]
+    png: Option<PathBuf>,
+}
+
+fn parse_duration(s: &str) -> Result<std::time::Duration, String> {
+    let (num, unit) = s.find(|c: char| c.is_ascii_alphabetic()).map(|i| s.split_at(i)).unwrap_or((s, "s"));
+    let v: f64 = num.trim().parse().map_err(|_| format!("'{s}' is not a duration like 30s, 500ms or 2m"))?;
+    let secs = match unit {
+        "ms" => v / 1000.0,
+        "s" => v,
+        "m" | "min" => v * 60.0,
+        _ => return Err(format!("'{s}': the unit must be ms, s or m")),
+    };
+    std::time::Duration::try_from_secs_f64(secs).map_err(|e| format!("'{s}': {e}"))
 }
 
 #[derive(Subcommand)]
@@ -409,8 +455,12 @@ fn status_error(e: tonic::Status) -> anyhow::Error {
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let server = cli.server.unwrap_or_else(|| cairn_client::DEFAULT_SERVER.to_string());
+    if let Command::Loadtest(a) = &cli.command {
+        return loadtest(&server, a, cli.json).await;
+    }
     let mut c = cairn_client::connect(&server).await?;
     match cli.command {
+        Command::Loadtest(_) => unreachable!("handled above"),
         Command::Site(SiteCmd::Create(a)) => {
             let hm = files::read_npy_height_map(&a.heights, a.cell, a.origin)?;
             let [x0, y0, x1, y1] = a.target;
@@ -644,6 +694,38 @@ async fn main() -> anyhow::Result<()> {
                 }
                 println!("{} stone(s)", all.len());
             }
+        }
+    }
+    Ok(())
+}
+
+async fn loadtest(server: &str, a: &LoadtestArgs, json: bool) -> anyhow::Result<()> {
+    use cairn_client::loadtest;
+    let spec = loadtest::LoadSpec {
+        server: server.to_string(),
+        clients: a.clients,
+        duration: a.duration,
+        rate: a.rate,
+        mix: a.mix.clone(),
+        site: a.site.clone(),
+        timeout: a.timeout,
+        seed: a.seed,
+    };
+    let bar = if json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()));
+    let total = a.duration.as_secs_f64();
+    let t0 = std::time::Instant::now();
+    let progress = |n: u64| {
+        bar.set_message(format!("{n} answers, {:.0} of {total:.0} s", t0.elapsed().as_secs_f64().min(total)));
+        bar.tick();
+    };
+    let report = loadtest::run(&spec, &progress).await.map_err(status_or_other)?;
+    bar.finish_and_clear();
+    if json { print_json(&report)? } else { print!("{}", loadtest::text(&report)) }
+    if let Some(png) = &a.png {
+        loadtest::picture(png, &report)?;
+        if !json {
+            println!("wrote {}", png.display());
         }
     }
     Ok(())

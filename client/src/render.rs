@@ -150,6 +150,44 @@ pub fn histograms(path: &Path, series: &[(&str, Vec<f64>)], bins: usize) -> Resu
     Ok(())
 }
 
+/// A load test's picture: latency over time (one dot per answer at the
+/// time it was due, log scale; refused or failed answers in red) above
+/// the answers per second.
+pub fn load_picture(path: &Path, points: &[(f64, f64, bool)], per_second: &[u32]) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let (top, bottom) = root.split_vertically(380);
+    let t_max = (per_second.len() as f64).max(1.0);
+    let lo = points.iter().map(|p| p.1).fold(f64::INFINITY, f64::min).clamp(0.01, 1e6);
+    let hi = points.iter().map(|p| p.1).fold(0.0f64, f64::max).max(lo * 10.0);
+    let mut chart = ChartBuilder::on(&top)
+        .caption("latency (ms) over time (s)", ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(28)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_max, (lo..hi).log_scale())
+        .map_err(|e| anyhow!("{e}"))?;
+    chart.configure_mesh().label_style(("sans-serif", 12)).draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(points.iter().map(|&(t, ms, ok)| Circle::new((t, ms.max(lo)), 2, if ok { BLUE.mix(0.5).filled() } else { RED.mix(0.7).filled() })))
+        .map_err(|e| anyhow!("{e}"))?;
+    let top_count = per_second.iter().copied().max().unwrap_or(1).max(1);
+    let mut chart = ChartBuilder::on(&bottom)
+        .caption("answers per second", ("sans-serif", 18))
+        .margin(10)
+        .x_label_area_size(28)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..t_max, 0u32..top_count + 1)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart.configure_mesh().label_style(("sans-serif", 12)).draw().map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(per_second.iter().enumerate().map(|(i, &c)| Rectangle::new([(i as f64, 0), (i as f64 + 1.0, c)], GREEN.mix(0.6).filled())))
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -187,3 +187,42 @@ async fn the_metrics_endpoint_serves_the_documented_names_and_they_move() {
         assert!(text.contains(help), "{help} missing:\n{text}");
     }
 }
+
+/// `cairn loadtest` runs a few seconds of closed-loop and of open-loop
+/// load against the real server, and its JSON has every field.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn cairn_loadtest_reports_latency_codes_and_fairness() {
+    let server = TestServer::start();
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("load.png");
+    for extra in [vec!["--clients", "3", "--duration", "2s", "--mix", "plan=2,mars=1,nav=1,register=1,report=1"], vec!["--clients", "2", "--duration", "2s", "--rate", "3"]] {
+        let out = std::process::Command::new(cairn_tests::binary("cairn"))
+            .args(["--server", &server.url, "--json", "loadtest", "--png", png.to_str().unwrap()])
+            .args(&extra)
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let open = extra.contains(&"--rate");
+        assert_eq!(r["mode"], if open { "open" } else { "closed" });
+        assert!(r["site_id"].as_str().unwrap().starts_with("site-"));
+        let rpcs = r["rpcs"].as_array().unwrap();
+        assert_eq!(rpcs.len(), if open { 1 } else { 5 }, "{r}");
+        let answered: u64 = rpcs.iter().map(|o| o["count"].as_u64().unwrap()).sum();
+        assert!(answered >= 2, "{r}");
+        for o in rpcs {
+            for k in ["rpc", "count", "throughput", "p50_ms", "p90_ms", "p99_ms", "max_ms", "codes"] {
+                assert!(!o[k].is_null(), "{k} missing: {o}");
+            }
+            let n = o["count"].as_u64().unwrap();
+            if n > 0 {
+                assert!(o["p50_ms"].as_f64().unwrap() > 0.0 && o["p50_ms"].as_f64() <= o["max_ms"].as_f64(), "{o}");
+                assert_eq!(o["codes"]["Ok"].as_u64(), Some(n), "every answer OK on an idle server: {o}");
+            }
+        }
+        let f = &r["fairness"];
+        assert!(f["jain"].as_f64().unwrap() > 0.0 && f["jain"].as_f64().unwrap() <= 1.0 + 1e-9, "{f}");
+        assert!(f["min"].as_u64().unwrap() <= f["max"].as_u64().unwrap());
+        assert!(std::fs::metadata(&png).unwrap().len() > 1000);
+    }
+}
