@@ -66,7 +66,9 @@ class Client:
     ``wait_for_ready`` makes calls wait for the server to come up instead of
     failing at once with :class:`~cairn.errors.Unavailable`. Pass a ready
     ``channel`` to use your own (TLS, interceptors); the client then does
-    not close it.
+    not close it. ``client_id`` names this client to the server's fair
+    queue (the ``x-cairn-client`` metadata key): give each robot its own,
+    so that one robot's burst of plans cannot starve another's.
     """
 
     def __init__(
@@ -77,8 +79,10 @@ class Client:
         wait_for_ready: bool = False,
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         channel: grpc.Channel | None = None,
+        client_id: str | None = None,
     ) -> None:
         self.address = _address(address)
+        self._metadata: tuple[tuple[str, str], ...] = (("x-cairn-client", client_id),) if client_id else ()
         self.timeout = timeout
         self.wait_for_ready = wait_for_ready
         self._owns_channel = channel is None
@@ -133,7 +137,7 @@ class Client:
         fn: Callable[..., Any] = getattr(self.stub, method)
         deadline = self.timeout if timeout is None else timeout
         try:
-            return fn(request, timeout=deadline, wait_for_ready=self.wait_for_ready)
+            return fn(request, timeout=deadline, wait_for_ready=self.wait_for_ready, metadata=self._metadata or None)
         except grpc.RpcError as e:
             raise errors.from_rpc_error(e, method) from e
 

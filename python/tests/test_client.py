@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 
 import cairn
+import grpc
 import numpy as np
 import pytest
 from cairn import convert, errors, pb
@@ -54,6 +55,26 @@ def test_client_context_manager_closes_and_accepts_urls(server) -> None:
     c.close()  # idempotent
     with pytest.raises(ValueError, match="plaintext"):
         cairn.Client("https://example.invalid:443")
+
+
+def test_a_client_id_goes_with_every_call(server) -> None:
+    # The id travels as the x-cairn-client metadata key: an interceptor
+    # on the channel sees it on every call.
+    seen: list[tuple[str, str | None]] = []
+
+    class Spy(grpc.UnaryUnaryClientInterceptor):
+        def intercept_unary_unary(self, continuation, details, request):
+            md = dict(details.metadata or ())
+            seen.append((details.method, md.get("x-cairn-client")))
+            return continuation(details, request)
+
+    channel = grpc.intercept_channel(grpc.insecure_channel(server.address), Spy())
+    with cairn.Client(server.address, timeout=10, channel=channel, client_id="robot-7") as c:
+        c.list_sites()
+        with pytest.raises(cairn.errors.NotFound):
+            c.get_site("site-nope")
+    channel.close()
+    assert seen == [("/cairn.v1.Planner/ListSites", "robot-7"), ("/cairn.v1.Planner/GetSite", "robot-7")], seen
 
 
 def test_from_env_reads_cairn_server(server, monkeypatch) -> None:
