@@ -372,7 +372,9 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
         _ = futures_join(tasks) => {},
         _ = ticker => {},
     }
-    let elapsed = spec.duration.as_secs_f64().max(t0.elapsed().as_secs_f64().min(spec.duration.as_secs_f64()));
+    // Throughput is over the sending window (open loop waits for the
+    // last answers after it).
+    let elapsed = spec.duration.as_secs_f64();
     let samples = std::mem::take(&mut shared.lock().unwrap_or_else(|p| p.into_inner()).samples);
     Ok(summarise(spec, site, samples, elapsed))
 }

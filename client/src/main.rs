@@ -353,6 +353,16 @@ fn parse_rect(s: &str) -> Result<[f64; 4], String> {
     Ok([v[0], v[1], v[2], v[3]])
 }
 
+/// A list as JSON, or one line each and a count (`N noun(s)`).
+fn print_all<T: serde::Serialize>(json: bool, items: &[T], show: fn(&T), noun: &str) -> anyhow::Result<()> {
+    if json {
+        return print_json(&items);
+    }
+    items.iter().for_each(show);
+    println!("{} {noun}(s)", items.len());
+    Ok(())
+}
+
 fn print_json<T: serde::Serialize>(v: &T) -> anyhow::Result<()> {
     println!("{}", serde_json::to_string_pretty(v)?);
     Ok(())
@@ -675,25 +685,11 @@ async fn main() -> anyhow::Result<()> {
         }
         Command::Placement(PlacementCmd::List { site }) => {
             let all = cairn_client::construct::placements(&mut c, &site).await.map_err(status_or_other)?;
-            if cli.json {
-                print_json(&all)?
-            } else {
-                for p in &all {
-                    show_placement(p);
-                }
-                println!("{} placement(s)", all.len());
-            }
+            print_all(cli.json, &all, show_placement, "placement")?;
         }
         Command::Stone(StoneCmd::List { site, unplaced }) => {
             let all = cairn_client::list_stones(&mut c, &site, unplaced).await.map_err(status_or_other)?;
-            if cli.json {
-                print_json(&all)?
-            } else {
-                for s in &all {
-                    show_stone(s);
-                }
-                println!("{} stone(s)", all.len());
-            }
+            print_all(cli.json, &all, show_stone, "stone")?;
         }
     }
     Ok(())
