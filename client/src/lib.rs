@@ -24,11 +24,20 @@ pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
 /// Connects to a Cairn server, e.g. `http://127.0.0.1:50051`.
 pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Channel>> {
+    Ok(planner(channel(addr).await?))
+}
+
+/// A connection to the server at `addr` (5 s to connect), for any stub.
+pub async fn channel(addr: &str) -> anyhow::Result<Channel> {
     let endpoint = Endpoint::from_shared(addr.to_string())
         .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
         .connect_timeout(std::time::Duration::from_secs(5));
-    let channel = endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {e}"))?;
-    Ok(PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES))
+    endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {e}"))
+}
+
+/// The Planner stub on `channel`, with the message size limits.
+pub fn planner(channel: Channel) -> PlannerClient<Channel> {
+    PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES)
 }
 
 /// Every item of a paged List RPC: calls `page` with a page token (empty

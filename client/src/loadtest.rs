@@ -11,8 +11,13 @@
 //!   (coordinated omission).
 //! - The requests are a weighted mix of PlanDeposition, GetMarsGap,
 //!   CheckNavigability, RegisterStone and ReportPlacement, on a site the
-//!   tool creates (a 64 x 48 cm yard with a 4 cm ledge, and one stone) or
+//!   tool creates (a 64 x 48 cm yard with a 4 cm ledge, and the shipped
+//!   scan `stone_003` at scale 0.002) or
 //!   on an existing `--site` (its first unplaced stone).
+//!
+//! Beside the load, a probe on one more connection sends a health check
+//! and a GetSite alternately, at a fixed rate, and reports them apart: do
+//! cheap RPCs wait behind planning?
 //!
 //! The report has, per RPC, the count, throughput, latency percentiles
 //! (HdrHistogram, microseconds), the status codes, and fairness across
@@ -30,6 +35,8 @@ use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use tonic::transport::Channel;
+use tonic_health::pb::HealthCheckRequest;
+use tonic_health::pb::health_client::HealthClient;
 
 /// The RPCs a mix can hold, as `--mix` names them.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize)]
@@ -45,6 +52,10 @@ pub enum Op {
     Register,
     /// ReportPlacement of a failed pickup (no new structure version).
     Report,
+    /// gRPC health check (`grpc.health.v1.Health/Check`).
+    Health,
+    /// GetSite.
+    Site,
 }
 
 impl Op {
@@ -55,12 +66,14 @@ impl Op {
             Op::Nav => "nav",
             Op::Register => "register",
             Op::Report => "report",
+            Op::Health => "health",
+            Op::Site => "site",
         }
     }
 }
 
 /// Parses `plan=8,mars=1,...` into weights (names: plan, mars, nav,
-/// register, report).
+/// register, report, health, site).
 pub fn parse_mix(s: &str) -> Result<Vec<(Op, u32)>, String> {
     let mut out = Vec::new();
     for part in s.split(',').filter(|p| !p.trim().is_empty()) {
@@ -71,7 +84,9 @@ pub fn parse_mix(s: &str) -> Result<Vec<(Op, u32)>, String> {
             "nav" => Op::Nav,
             "register" => Op::Register,
             "report" => Op::Report,
-            other => return Err(format!("unknown RPC '{other}' in the mix; use plan, mars, nav, register, report")),
+            "health" => Op::Health,
+            "site" => Op::Site,
+            other => return Err(format!("unknown RPC '{other}' in the mix; use plan, mars, nav, register, report, health, site")),
         };
         let w: u32 = w.trim().parse().map_err(|_| format!("weight of {name} must be a whole number, got '{w}'"))?;
         if out.iter().any(|(o, _)| *o == op) {
@@ -105,6 +120,14 @@ pub struct LoadSpec {
     pub timeout: Duration,
     /// Seed of the mix's draws and the plans.
     pub seed: u64,
+    /// Client `k` sends `x-cairn-client: {name}-{k}` (the probe
+    /// `{name}-probe`), so that two runs at once are different clients.
+    pub name: String,
+    /// A probe beside the load: one more connection sends a health check
+    /// and a GetSite, alternately, one every this long (open loop, latency
+    /// from the due time), to show whether cheap RPCs wait behind
+    /// planning. `None` sends none.
+    pub probe: Option<Duration>,
 }
 
 /// One RPC's figures.
@@ -114,7 +137,7 @@ pub struct OpReport {
     pub rpc: Op,
     /// Requests answered (any code).
     pub count: u64,
-    /// Answers per second over the run.
+    /// Answers per second, from the start to the last answer.
     pub throughput: f64,
     /// Latency, ms.
     pub p50_ms: f64,
@@ -126,6 +149,8 @@ pub struct OpReport {
     pub max_ms: f64,
     /// Answers by status code name (`Ok`, `ResourceExhausted`, ...).
     pub codes: BTreeMap<String, u64>,
+    /// The slowest answer of each code, ms: how long a refusal took.
+    pub max_ms_by_code: BTreeMap<String, f64>,
 }
 
 /// Completions per client.
@@ -156,12 +181,17 @@ pub struct LoadReport {
     pub rate: Option<f64>,
     /// Seconds requests were sent.
     pub duration_s: f64,
-    /// Per RPC, in mix order.
+    /// Seconds from the start to the last answer (of the load, not the
+    /// probe), over which the throughputs count.
+    pub elapsed_s: f64,
+    /// Per RPC, in mix order, then the probe's health and site.
     pub rpcs: Vec<OpReport>,
+    /// The probe's health checks and GetSites, apart from the load's.
+    pub probe: Vec<OpReport>,
     /// Across clients.
     pub fairness: Fairness,
-    /// Every answer: (seconds since the start it was due, latency ms, op,
-    /// ok), for the picture.
+    /// Every answer to the load (not the probe): (seconds since the start
+    /// it was due, latency ms, op, ok), for the picture.
     #[serde(skip)]
     pub samples: Vec<(f64, f64, Op, bool)>,
 }
@@ -199,6 +229,11 @@ fn yard() -> pb::CreateSiteRequest {
     }
 }
 
+/// The stone the tool registers on a new yard: shipped scan `stone_003`
+/// (MIT, see data/stones/LICENSE) at scale 0.002, about 4 x 3 x 2 cm.
+const STONE_OBJ: &[u8] = include_bytes!("../../data/stones/stone_003.obj");
+const STONE_SCALE: f64 = 0.002;
+
 /// The site and a stone to plan for.
 async fn prepare(c: &mut PlannerClient<Channel>, spec: &LoadSpec) -> Result<(String, String)> {
     let site = match &spec.site {
@@ -208,7 +243,21 @@ async fn prepare(c: &mut PlannerClient<Channel>, spec: &LoadSpec) -> Result<(Str
     let stones = crate::list_stones(c, &site, true).await?;
     let stone = match stones.first() {
         Some(s) => s.id.clone(),
-        None => c.register_stone(register_request(&site, "loadtest-stone")).await.map_err(status)?.into_inner().id,
+        None => {
+            let r = pb::RegisterStoneRequest {
+                site_id: site.clone(),
+                name: "stone_003".into(),
+                shape: Some(pb::register_stone_request::Shape::MeshFile(pb::MeshFile {
+                    format: pb::mesh_file::Format::Obj as i32,
+                    data: STONE_OBJ.to_vec(),
+                    scale: Some(STONE_SCALE),
+                })),
+                density: None,
+                seed: 0,
+                mesh_samples: None,
+            };
+            c.register_stone(r).await.map_err(status)?.into_inner().id
+        }
     };
     Ok((site, stone))
 }
@@ -229,7 +278,7 @@ fn status(s: tonic::Status) -> anyhow::Error {
 }
 
 /// Sends one `op` as `client`; the status code.
-async fn send(c: &mut PlannerClient<Channel>, op: Op, site: &str, stone: &str, client: &str, seed: u64, timeout: Duration) -> tonic::Code {
+async fn send(c: &mut PlannerClient<Channel>, h: &mut HealthClient<Channel>, op: Op, site: &str, stone: &str, client: &str, seed: u64, timeout: Duration) -> tonic::Code {
     fn req<T>(m: T, client: &str, timeout: Duration) -> tonic::Request<T> {
         let mut r = tonic::Request::new(m);
         r.set_timeout(timeout);
@@ -275,6 +324,8 @@ async fn send(c: &mut PlannerClient<Channel>, op: Op, site: &str, stone: &str, c
             };
             code(c.report_placement(req(r, client, timeout)).await.map(drop))
         }
+        Op::Health => code(h.check(req(HealthCheckRequest { service: String::new() }, client, timeout)).await.map(drop)),
+        Op::Site => code(c.get_site(req(pb::GetSiteRequest { site_id: site.into() }, client, timeout)).await.map(drop)),
     }
 }
 
@@ -291,9 +342,14 @@ fn pick(mix: &[(Op, u32)], u: f64) -> Op {
     mix.iter().rev().find(|(_, w)| *w > 0).map_or(Op::Plan, |(o, _)| *o)
 }
 
+/// One answer: seconds after the start it was due, latency ms, the RPC,
+/// whether it was OK, its code, and the client's index (`PROBE` for the
+/// probe).
+type Sample = (f64, f64, Op, bool, tonic::Code, usize);
+
 #[derive(Default)]
 struct Shared {
-    samples: Vec<(f64, f64, Op, bool, tonic::Code, usize)>,
+    samples: Vec<Sample>,
 }
 
 /// Runs the load; `progress` gets the answers so far, about every 100 ms.
@@ -305,26 +361,30 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
     // One connection per client, so the server sees them apart.
     let mut conns = Vec::with_capacity(spec.clients);
     for _ in 0..spec.clients {
-        conns.push(crate::connect(&spec.server).await?);
+        conns.push(connect_both(&spec.server).await?);
     }
     let shared = Arc::new(Mutex::new(Shared::default()));
     let t0 = Instant::now();
     let end = t0 + spec.duration;
     let mut tasks = Vec::new();
+    if let Some(every) = spec.probe {
+        let name = format!("{}-probe", spec.name);
+        tasks.push(probe(connect_both(&spec.server).await?, every, (t0, end), site.clone(), name, shared.clone()));
+    }
     match spec.rate {
         None => {
             for (k, conn) in conns.into_iter().enumerate() {
-                let (shared, mix, site, stone, timeout) = (shared.clone(), spec.mix.clone(), site.clone(), stone.clone(), spec.timeout);
+                let (shared, mix, site, stone, timeout, prefix) = (shared.clone(), spec.mix.clone(), site.clone(), stone.clone(), spec.timeout, spec.name.clone());
                 let seed = spec.seed.wrapping_add(k as u64 * 1_000_003);
                 tasks.push(tokio::spawn(async move {
-                    let mut c = conn;
+                    let (mut c, mut h) = conn;
                     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-                    let name = format!("loadtest-{k}");
+                    let name = format!("{prefix}-{k}");
                     let mut n = 0u64;
                     while Instant::now() < end {
                         let op = pick(&mix, rng.random());
                         let due = Instant::now();
-                        let code = send(&mut c, op, &site, &stone, &name, seed + n, timeout).await;
+                        let code = send(&mut c, &mut h, op, &site, &stone, &name, seed + n, timeout).await;
                         n += 1;
                         let ms = due.elapsed().as_secs_f64() * 1e3;
                         let at = (due - t0).as_secs_f64();
@@ -344,11 +404,11 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
                 }
                 tokio::time::sleep_until(due.into()).await;
                 let k = (i as usize) % spec.clients;
-                let (mut c, sink, site, stone, timeout) = (conns[k].clone(), shared.clone(), site.clone(), stone.clone(), spec.timeout);
+                let ((mut c, mut h), sink, site, stone, timeout, prefix) = (conns[k].clone(), shared.clone(), site.clone(), stone.clone(), spec.timeout, spec.name.clone());
                 let op = pick(&spec.mix, rng.random());
                 let seed = spec.seed.wrapping_add(i);
                 tasks.push(tokio::spawn(async move {
-                    let code = send(&mut c, op, &site, &stone, &format!("loadtest-{k}"), seed, timeout).await;
+                    let code = send(&mut c, &mut h, op, &site, &stone, &format!("{prefix}-{k}"), seed, timeout).await;
                     let ms = due.elapsed().as_secs_f64() * 1e3;
                     sink.lock().unwrap_or_else(|p| p.into_inner()).samples.push(((due - t0).as_secs_f64(), ms, op, code == tonic::Code::Ok, code, k));
                 }));
@@ -372,11 +432,49 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
         _ = futures_join(tasks) => {},
         _ = ticker => {},
     }
-    // Throughput is over the sending window (open loop waits for the
-    // last answers after it).
-    let elapsed = spec.duration.as_secs_f64();
     let samples = std::mem::take(&mut shared.lock().unwrap_or_else(|p| p.into_inner()).samples);
-    Ok(summarise(spec, site, samples, elapsed))
+    Ok(summarise(spec, site, samples))
+}
+
+/// Both stubs on one connection.
+async fn connect_both(server: &str) -> Result<(PlannerClient<Channel>, HealthClient<Channel>)> {
+    let ch = crate::channel(server).await?;
+    Ok((crate::planner(ch.clone()), HealthClient::new(ch)))
+}
+
+/// The client index of the probe's samples (outside the fairness count).
+const PROBE: usize = usize::MAX;
+
+/// Health checks and GetSites, alternately, one due every `every` from
+/// `t0` to `end`, each sent when due on its own task.
+fn probe(
+    conn: (PlannerClient<Channel>, HealthClient<Channel>),
+    every: Duration,
+    (t0, end): (Instant, Instant),
+    site: String,
+    name: String,
+    sink: Arc<Mutex<Shared>>,
+) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let mut sent = Vec::new();
+        let mut i = 0u64;
+        loop {
+            let due = t0 + every.mul_f64(i as f64);
+            if due >= end {
+                break;
+            }
+            tokio::time::sleep_until(due.into()).await;
+            let ((mut c, mut h), site, sink, name) = (conn.clone(), site.clone(), sink.clone(), name.clone());
+            let op = if i.is_multiple_of(2) { Op::Health } else { Op::Site };
+            sent.push(tokio::spawn(async move {
+                let code = send(&mut c, &mut h, op, &site, "", &name, 0, Duration::from_secs(10)).await;
+                let ms = due.elapsed().as_secs_f64() * 1e3;
+                sink.lock().unwrap_or_else(|p| p.into_inner()).samples.push(((due - t0).as_secs_f64(), ms, op, code == tonic::Code::Ok, code, PROBE));
+            }));
+            i += 1;
+        }
+        futures_join(sent).await;
+    })
 }
 
 async fn futures_join(tasks: Vec<tokio::task::JoinHandle<()>>) {
@@ -385,33 +483,17 @@ async fn futures_join(tasks: Vec<tokio::task::JoinHandle<()>>) {
     }
 }
 
-fn summarise(spec: &LoadSpec, site_id: String, samples: Vec<(f64, f64, Op, bool, tonic::Code, usize)>, elapsed: f64) -> LoadReport {
-    let mut rpcs = Vec::new();
-    for &(op, w) in &spec.mix {
-        if w == 0 {
-            continue;
-        }
-        let mine: Vec<_> = samples.iter().filter(|s| s.2 == op).collect();
-        let mut h = Histogram::<u64>::new_with_bounds(1, 3_600_000_000, 3).expect("valid histogram bounds");
-        let mut codes = BTreeMap::new();
-        for s in &mine {
-            let _ = h.record(((s.1 * 1e3) as u64).max(1));
-            *codes.entry(format!("{:?}", s.4)).or_insert(0) += 1;
-        }
-        let q = |p: f64| if mine.is_empty() { 0.0 } else { h.value_at_quantile(p) as f64 / 1e3 };
-        rpcs.push(OpReport {
-            rpc: op,
-            count: mine.len() as u64,
-            throughput: mine.len() as f64 / elapsed.max(1e-9),
-            p50_ms: q(0.5),
-            p90_ms: q(0.9),
-            p99_ms: q(0.99),
-            max_ms: if mine.is_empty() { 0.0 } else { h.max() as f64 / 1e3 },
-            codes,
-        });
-    }
+fn summarise(spec: &LoadSpec, site_id: String, samples: Vec<Sample>) -> LoadReport {
+    // Throughput counts from the start to the last answer, not to the end
+    // of sending: in a closed loop every client's last request, and in an
+    // open loop the backlog, are answered after it, by the same server.
+    let elapsed = samples.iter().filter(|s| s.5 != PROBE).map(|s| s.0 + s.1 / 1e3).fold(spec.duration.as_secs_f64(), f64::max);
+    let ops: Vec<Op> = spec.mix.iter().filter(|(_, w)| *w > 0).map(|(o, _)| *o).collect();
+    let figures = |op: Op, probe: bool| op_report(op, samples.iter().filter(|s| s.2 == op && (s.5 == PROBE) == probe), elapsed);
+    let rpcs = ops.iter().map(|&op| figures(op, false)).collect();
+    let probe = if spec.probe.is_some() { vec![figures(Op::Health, true), figures(Op::Site, true)] } else { Vec::new() };
     let mut per = vec![0u64; spec.clients];
-    for s in &samples {
+    for s in samples.iter().filter(|s| s.5 != PROBE) {
         per[s.5] += 1;
     }
     let fairness = Fairness {
@@ -426,10 +508,37 @@ fn summarise(spec: &LoadSpec, site_id: String, samples: Vec<(f64, f64, Op, bool,
         clients: spec.clients,
         mode: if spec.rate.is_some() { "open" } else { "closed" }.into(),
         rate: spec.rate,
-        duration_s: elapsed,
+        duration_s: spec.duration.as_secs_f64(),
+        elapsed_s: elapsed,
         rpcs,
+        probe,
         fairness,
-        samples: samples.into_iter().map(|s| (s.0, s.1, s.2, s.3)).collect(),
+        samples: samples.into_iter().filter(|s| s.5 != PROBE).map(|s| (s.0, s.1, s.2, s.3)).collect(),
+    }
+}
+
+/// One RPC's figures from its samples.
+fn op_report<'a>(op: Op, mine: impl Iterator<Item = &'a Sample>, elapsed: f64) -> OpReport {
+    let mine: Vec<_> = mine.collect();
+    let mut h = Histogram::<u64>::new_with_bounds(1, 3_600_000_000, 3).expect("valid histogram bounds");
+    let (mut codes, mut max_ms_by_code) = (BTreeMap::new(), BTreeMap::new());
+    for s in &mine {
+        let _ = h.record(((s.1 * 1e3) as u64).max(1));
+        *codes.entry(format!("{:?}", s.4)).or_insert(0) += 1;
+        let m = max_ms_by_code.entry(format!("{:?}", s.4)).or_insert(0.0f64);
+        *m = m.max(s.1);
+    }
+    let q = |p: f64| if mine.is_empty() { 0.0 } else { h.value_at_quantile(p) as f64 / 1e3 };
+    OpReport {
+        rpc: op,
+        count: mine.len() as u64,
+        throughput: mine.len() as f64 / elapsed.max(1e-9),
+        p50_ms: q(0.5),
+        p90_ms: q(0.9),
+        p99_ms: q(0.99),
+        max_ms: if mine.is_empty() { 0.0 } else { h.max() as f64 / 1e3 },
+        codes,
+        max_ms_by_code,
     }
 }
 
@@ -441,11 +550,11 @@ pub fn text(r: &LoadReport) -> String {
         Some(rate) => format!("open loop at {rate} requests/s"),
         None => "closed loop".into(),
     };
-    let _ = writeln!(s, "{} client(s), {mode}, {:.1} s on {} (site {})", r.clients, r.duration_s, r.server, r.site_id);
-    let _ = writeln!(s, "{:<9} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9}  codes", "rpc", "count", "per s", "p50 ms", "p90 ms", "p99 ms", "max ms");
-    for o in &r.rpcs {
+    let _ = writeln!(s, "{} client(s), {mode}, sent for {:.1} s, answered in {:.1} s, on {} (site {})", r.clients, r.duration_s, r.elapsed_s, r.server, r.site_id);
+    let _ = writeln!(s, "{:<16} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9}  codes", "rpc", "count", "per s", "p50 ms", "p90 ms", "p99 ms", "max ms");
+    for (o, probe) in r.rpcs.iter().map(|o| (o, "")).chain(r.probe.iter().map(|o| (o, " (probe)"))) {
         let codes = o.codes.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
-        let _ = writeln!(s, "{:<9} {:>7} {:>9.2} {:>9.1} {:>9.1} {:>9.1} {:>9.1}  {codes}", o.rpc.name(), o.count, o.throughput, o.p50_ms, o.p90_ms, o.p99_ms, o.max_ms);
+        let _ = writeln!(s, "{:<16} {:>7} {:>9.2} {:>9.1} {:>9.1} {:>9.1} {:>9.1}  {codes}", format!("{}{probe}", o.rpc.name()), o.count, o.throughput, o.p50_ms, o.p90_ms, o.p99_ms, o.max_ms);
     }
     let f = &r.fairness;
     let _ = writeln!(s, "fairness: completions per client min {} max {} mean {:.1}; Jain's index {:.3}", f.min, f.max, f.mean, f.jain);
@@ -456,10 +565,10 @@ pub fn text(r: &LoadReport) -> String {
 /// above the throughput per second.
 pub fn picture(path: &std::path::Path, r: &LoadReport) -> Result<()> {
     let points: Vec<(f64, f64, bool)> = r.samples.iter().map(|s| (s.0, s.1, s.3)).collect();
-    let seconds = r.duration_s.ceil().max(1.0) as usize;
+    let seconds = r.elapsed_s.ceil().max(1.0) as usize;
     let mut per_second = vec![0u32; seconds];
     for s in &r.samples {
-        per_second[(s.0 as usize).min(seconds - 1)] += 1;
+        per_second[((s.0 + s.1 / 1e3) as usize).min(seconds - 1)] += 1;
     }
     render::load_picture(path, &points, &per_second)
 }

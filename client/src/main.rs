@@ -172,7 +172,8 @@ struct LoadtestArgs {
     /// (latency counted from then); without it, closed loop.
     #[arg(long)]
     rate: Option<f64>,
-    /// RPC mix with weights: plan, mars, nav, register, report.
+    /// RPC mix with weights: plan, mars, nav, register, report, health,
+    /// site (GetSite).
     #[arg(long, default_value = "plan=1", value_parser = cairn_client::loadtest::parse_mix)]
     mix: std::vec::Vec<(cairn_client::loadtest::Op, u32)>,
     /// Load this existing site (its first unplaced stone) instead of a
@@ -185,6 +186,15 @@ struct LoadtestArgs {
     /// Seed of the mix's draws and of the plans.
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Beside the load, one more connection sends a health check and a
+    /// GetSite, alternately, one every this long; their latency shows
+    /// whether cheap RPCs wait behind planning (0s: no probe).
+    #[arg(long, default_value = "100ms", value_parser = parse_duration)]
+    probe: std::time::Duration,
+    /// Client names: client k sends `x-cairn-client: NAME-k` (default
+    /// `loadtest-<process id>`, so that two runs at once are told apart).
+    #[arg(long)]
+    name: Option<String>,
     /// Draw latency over time and the throughput to this PNG.
     #[arg(long)]
     png: Option<PathBuf>,
@@ -706,6 +716,8 @@ async fn loadtest(server: &str, a: &LoadtestArgs, json: bool) -> anyhow::Result<
         site: a.site.clone(),
         timeout: a.timeout,
         seed: a.seed,
+        probe: (!a.probe.is_zero()).then_some(a.probe),
+        name: a.name.clone().unwrap_or_else(|| format!("loadtest-{}", std::process::id())),
     };
     let bar = if json { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new_spinner() };
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {elapsed} {msg}").unwrap_or_else(|_| indicatif::ProgressStyle::default_spinner()));

@@ -24,9 +24,11 @@ pub struct Config {
     #[arg(long, env = "CAIRN_PLANNER_THREADS", default_value_t = 0)]
     pub planner_threads: usize,
     /// Planner jobs (plans, MARS gaps, navigability, stone registrations)
-    /// run at once; the rest wait in a queue fair across clients. 0 means
-    /// one per planner thread.
-    #[arg(long, env = "CAIRN_MAX_RUNNING", default_value_t = 0)]
+    /// run at once; the rest wait in a queue fair across clients. Each job
+    /// already spreads over every planner thread, so the default, 1, gives
+    /// the most plans per second (docs/LOAD.md); 0 means one per planner
+    /// thread.
+    #[arg(long, env = "CAIRN_MAX_RUNNING", default_value_t = 1)]
     pub max_running: usize,
     /// Planner jobs that may wait; more get RESOURCE_EXHAUSTED at once,
     /// with a `grpc-retry-pushback-ms` trailer.
@@ -67,7 +69,7 @@ impl Config {
             log_json: false,
             log: "info".into(),
             planner_threads: 0,
-            max_running: 0,
+            max_running: 1,
             max_queued: 64,
             metrics_listen: None,
             max_message_bytes: 32 * 1024 * 1024,

@@ -32,6 +32,8 @@ pub const QUEUE_WAIT: &str = "cairn_admission_wait_seconds";
 pub const REFUSED: &str = "cairn_admission_refused_total";
 /// Queued requests that left without running.
 pub const ABANDONED: &str = "cairn_admission_abandoned_total";
+/// Queued requests whose turn came too close to their deadline to finish.
+pub const SHED: &str = "cairn_admission_shed_total";
 /// How long each planner job held its permit (the `_sum` is the pool's
 /// busy time).
 pub const POOL_JOB: &str = "cairn_pool_job_seconds";
@@ -71,6 +73,7 @@ fn describe() {
     describe_histogram!(QUEUE_WAIT, Unit::Seconds, "Time a planner job waited for admission (0 when it started at once).");
     describe_counter!(REFUSED, "Planner jobs refused by admission with RESOURCE_EXHAUSTED, by reason (queue_full, deadline).");
     describe_counter!(ABANDONED, "Queued planner jobs that left without running (client gone, deadline passed).");
+    describe_counter!(SHED, "Queued planner jobs whose turn came too close to their deadline to finish; they left with DEADLINE_EXCEEDED without running.");
     describe_histogram!(POOL_JOB, Unit::Seconds, "Time each planner job held its admission permit; rate(_sum) is the pool's busy time per second.");
     describe_gauge!(PLANS_RUNNING, "PlanDeposition jobs running now.");
     describe_counter!(CANDIDATES, "Valid Pose Search candidates simulated (rate: candidates per second).");

@@ -195,7 +195,7 @@ async fn cairn_loadtest_reports_latency_codes_and_fairness() {
     let server = TestServer::start();
     let dir = tempfile::tempdir().unwrap();
     let png = dir.path().join("load.png");
-    for extra in [vec!["--clients", "3", "--duration", "2s", "--mix", "plan=2,mars=1,nav=1,register=1,report=1"], vec!["--clients", "2", "--duration", "2s", "--rate", "3"]] {
+    for extra in [vec!["--clients", "3", "--duration", "2s", "--mix", "plan=2,mars=1,nav=1,register=1,report=1,health=1,site=1"], vec!["--clients", "2", "--duration", "2s", "--rate", "3"]] {
         let out = std::process::Command::new(cairn_tests::binary("cairn"))
             .args(["--server", &server.url, "--json", "loadtest", "--png", png.to_str().unwrap()])
             .args(&extra)
@@ -207,10 +207,19 @@ async fn cairn_loadtest_reports_latency_codes_and_fairness() {
         assert_eq!(r["mode"], if open { "open" } else { "closed" });
         assert!(r["site_id"].as_str().unwrap().starts_with("site-"));
         let rpcs = r["rpcs"].as_array().unwrap();
-        assert_eq!(rpcs.len(), if open { 1 } else { 5 }, "{r}");
+        assert_eq!(rpcs.len(), if open { 1 } else { 7 }, "{r}");
+        // The probe (every 100 ms by default): about 10 health checks and
+        // 10 GetSites in 2 s, all OK, apart from the mix.
+        let probe = r["probe"].as_array().unwrap();
+        assert_eq!(probe.iter().map(|o| o["rpc"].as_str().unwrap()).collect::<Vec<_>>(), ["health", "site"], "{r}");
+        for o in probe {
+            let n = o["count"].as_u64().unwrap();
+            assert!((8..=11).contains(&n), "{o}");
+            assert_eq!(o["codes"]["Ok"].as_u64(), Some(n), "{o}");
+        }
         let answered: u64 = rpcs.iter().map(|o| o["count"].as_u64().unwrap()).sum();
         assert!(answered >= 2, "{r}");
-        for o in rpcs {
+        for o in rpcs.iter().chain(probe) {
             for k in ["rpc", "count", "throughput", "p50_ms", "p90_ms", "p99_ms", "max_ms", "codes"] {
                 assert!(!o[k].is_null(), "{k} missing: {o}");
             }
@@ -219,6 +228,13 @@ async fn cairn_loadtest_reports_latency_codes_and_fairness() {
                 assert!(o["p50_ms"].as_f64().unwrap() > 0.0 && o["p50_ms"].as_f64() <= o["max_ms"].as_f64(), "{o}");
                 assert_eq!(o["codes"]["Ok"].as_u64(), Some(n), "every answer OK on an idle server: {o}");
             }
+        }
+        // Throughput counts to the last answer, after the 2 s of sending.
+        let (sent, answered_in) = (r["duration_s"].as_f64().unwrap(), r["elapsed_s"].as_f64().unwrap());
+        assert!(sent == 2.0 && answered_in >= sent, "{r}");
+        for o in rpcs {
+            let per_s = o["count"].as_f64().unwrap() / answered_in;
+            assert!((o["throughput"].as_f64().unwrap() - per_s).abs() < 1e-9, "{o}");
         }
         let f = &r["fairness"];
         assert!(f["jain"].as_f64().unwrap() > 0.0 && f["jain"].as_f64().unwrap() <= 1.0 + 1e-9, "{f}");

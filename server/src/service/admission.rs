@@ -11,12 +11,21 @@
 //!   one: a robot's burst of eight plans cannot starve another robot's
 //!   one.
 //! - At most `max_queued` wait. A request that finds the queue full, or
-//!   that cannot start before its deadline by the queue's estimated wait
-//!   (the requests ahead of it times the recent mean job time over
-//!   `max_running`), is refused at once with RESOURCE_EXHAUSTED and a
-//!   `grpc-retry-pushback-ms` trailer saying when to retry.
+//!   that could not finish before its deadline by the estimate (its wait,
+//!   the most requests round robin can serve before it plus one, times
+//!   the recent mean job time over `max_running`; then its run, the mean
+//!   plus two standard deviations), is
+//!   refused at once with RESOURCE_EXHAUSTED and a
+//!   `grpc-retry-pushback-ms` trailer saying when to retry (the estimated
+//!   wait). Round robin serves a light client before a heavy client's
+//!   backlog, so the light client's estimate counts only its place in the
+//!   rotation, and a heavy client's backlog cannot get a light client
+//!   refused.
 //! - A queued request whose client goes away (tonic drops its future) or
-//!   whose deadline passes leaves the queue and costs nothing.
+//!   whose deadline passes leaves the queue and costs nothing; one whose
+//!   turn comes too close to its deadline to finish (the mean job time
+//!   plus two standard deviations) leaves with DEADLINE_EXCEEDED instead
+//!   of starting a job the deadline would cut off.
 
 use crate::error::ServiceError;
 use crate::metrics as m;
@@ -43,6 +52,10 @@ pub struct AdmissionStats {
     pub refused_deadline: u64,
     /// Left the queue without running (client gone or deadline passed).
     pub abandoned: u64,
+    /// Left the queue with DEADLINE_EXCEEDED when its turn came, too
+    /// close to its deadline to finish (the mean job time plus two
+    /// standard deviations).
+    pub shed: u64,
     /// Holding a permit now.
     pub running: usize,
     /// Waiting now.
@@ -51,8 +64,9 @@ pub struct AdmissionStats {
 
 struct Waiter {
     id: u64,
-    tx: oneshot::Sender<Permit>,
+    tx: oneshot::Sender<Result<Permit, ServiceError>>,
     queued_at: Instant,
+    deadline: Option<Instant>,
 }
 
 #[derive(Default)]
@@ -67,6 +81,8 @@ struct State {
     /// Recent mean time a job holds its permit, s (`None` before the first
     /// finishes).
     mean_job_s: Option<f64>,
+    /// Recent mean squared deviation from it, s^2.
+    var_job_s2: f64,
     stats: AdmissionStats,
 }
 
@@ -88,6 +104,18 @@ impl State {
             return Some(w);
         }
         None
+    }
+
+    /// At most how many jobs round robin serves before a new one of
+    /// `client`: the client's own `mine`, and one per round from every
+    /// other client waiting now, for `mine + 1` rounds (requests those
+    /// clients send later can still go first, so their queues now are not
+    /// the bound). A light client's place counts one round; a heavy
+    /// client's, its whole backlog of rounds.
+    fn ahead_of(&self, client: &str) -> usize {
+        let mine = self.queues.get(client).map_or(0, VecDeque::len);
+        let others = self.queues.iter().filter(|(c, q)| c.as_str() != client && !q.is_empty()).count();
+        mine + (mine + 1) * others
     }
 
     /// Takes waiter `id` of `client` out of the queue; false when it is no
@@ -176,10 +204,15 @@ impl Admission {
     }
 
     /// The estimated wait of a request with `ahead` requests in front of
-    /// it (zero before any job has finished).
-    fn estimate(&self, st: &State, ahead: usize) -> Duration {
+    /// it, and the time until it would finish (zero before any job has
+    /// finished): the running jobs' remainder and the `ahead` jobs, at
+    /// `max_running` at a time, at the mean job time; then its own, at the
+    /// mean plus two standard deviations (a slow job should not overrun).
+    fn estimate(&self, st: &State, ahead: usize) -> (Duration, Duration) {
         let mean = st.mean_job_s.unwrap_or(0.0);
-        Duration::from_secs_f64(mean * (ahead + 1) as f64 / self.max_running as f64)
+        let wait = mean * (ahead + 1) as f64 / self.max_running as f64;
+        let run = mean + 2.0 * st.var_job_s2.max(0.0).sqrt();
+        (Duration::from_secs_f64(wait), Duration::from_secs_f64(wait + run))
     }
 
     fn overloaded(&self, message: String, wait: Duration) -> ServiceError {
@@ -200,19 +233,24 @@ impl Admission {
                 histogram!(m::QUEUE_WAIT).record(0.0);
                 return Ok(Permit { admission: self.clone(), since: Instant::now(), armed: true });
             }
-            let wait = self.estimate(&st, st.queued);
+            let ahead = st.ahead_of(client);
+            let (wait, finish) = self.estimate(&st, ahead);
             if st.queued >= self.max_queued {
                 st.stats.refused_full += 1;
                 counter!(m::REFUSED, "reason" => "queue_full").increment(1);
                 return Err(self.overloaded(format!("the planner is busy: {} requests are queued, the most it holds (--max-queued)", st.queued), wait));
             }
             if let Some(d) = deadline
-                && Instant::now() + wait > d
+                && Instant::now() + finish > d
             {
                 st.stats.refused_deadline += 1;
                 counter!(m::REFUSED, "reason" => "deadline").increment(1);
                 return Err(self.overloaded(
-                    format!("the planner is busy: the estimated wait of {} ms for {} queued requests ends after the request's deadline", wait.as_millis(), st.queued),
+                    format!(
+                        "the planner is busy: {ahead} queued requests go first, and the estimated wait of {} ms and run of {} ms end after the request's deadline",
+                        wait.as_millis(),
+                        (finish - wait).as_millis()
+                    ),
                     wait,
                 ));
             }
@@ -221,7 +259,7 @@ impl Admission {
             st.next_id += 1;
             let q = st.queues.entry(client.to_string()).or_default();
             let first = q.is_empty();
-            q.push_back(Waiter { id, tx, queued_at: Instant::now() });
+            q.push_back(Waiter { id, tx, queued_at: Instant::now(), deadline });
             if first {
                 st.ring.push_back(client.to_string());
             }
@@ -235,7 +273,7 @@ impl Admission {
             None => rx.await,
         };
         drop(queued);
-        got.map_err(|_| ServiceError::Internal("admission dropped a waiter".into()))
+        got.map_err(|_| ServiceError::Internal("admission dropped a waiter".into()))?
     }
 
     /// A job finished after holding its permit for `held`: the next
@@ -245,22 +283,42 @@ impl Admission {
         st.running -= 1;
         let s = held.as_secs_f64();
         histogram!(m::POOL_JOB).record(s);
-        st.mean_job_s = Some(st.mean_job_s.map_or(s, |m| m + EWMA_WEIGHT * (s - m)));
+        match st.mean_job_s {
+            None => st.mean_job_s = Some(s),
+            Some(m) => {
+                let d = s - m;
+                st.mean_job_s = Some(m + EWMA_WEIGHT * d);
+                st.var_job_s2 = (1.0 - EWMA_WEIGHT) * (st.var_job_s2 + EWMA_WEIGHT * d * d);
+            }
+        }
+        let run = self.estimate(&st, 0).1 - self.estimate(&st, 0).0;
         while st.running < self.max_running {
             let Some(w) = st.pop_next() else { break };
+            // Its turn came too late to finish before its deadline: it
+            // leaves without running, rather than run and be cut off.
+            if let Some(d) = w.deadline
+                && Instant::now() + run > d
+            {
+                st.stats.shed += 1;
+                counter!(m::SHED).increment(1);
+                let _ = w.tx.send(Err(ServiceError::DeadlineExceeded));
+                continue;
+            }
             st.running += 1;
             let permit = Permit { admission: self.clone(), since: Instant::now(), armed: true };
             let waited = w.queued_at.elapsed().as_secs_f64();
             tracing::debug!(waited_ms = waited * 1e3, "admitted from the queue");
-            match w.tx.send(permit) {
+            match w.tx.send(Ok(permit)) {
                 Ok(()) => {
                     st.stats.admitted += 1;
                     histogram!(m::QUEUE_WAIT).record(waited);
                 }
                 // Its client left between popping and sending: the permit
                 // goes to the next one (disarmed, its drop does nothing).
-                Err(mut p) => {
-                    p.armed = false;
+                Err(p) => {
+                    if let Ok(mut p) = p {
+                        p.armed = false;
+                    }
                     st.running -= 1;
                     st.stats.abandoned += 1;
                     counter!(m::ABANDONED).increment(1);
@@ -375,6 +433,75 @@ mod tests {
             assert_eq!((s.refused_full, s.refused_deadline, s.abandoned, s.queued, s.running), (1, 1, 2, 0, 1));
             drop(p);
             assert_eq!(adm.stats().running, 0);
+        });
+    }
+
+    /// The deadline check counts a request's place in the rotation: with
+    /// client a's four jobs queued behind a running one (jobs of ~200 ms),
+    /// client b's next is served second, so it can finish within 750 ms
+    /// and is queued; a's fifth would wait for its four and cannot, so it
+    /// is refused at once.
+    #[test]
+    fn a_heavy_clients_backlog_does_not_get_a_light_client_refused() {
+        rt().block_on(async {
+            let adm = Admission::new(1, 16);
+            let running = adm.admit("a", None).await.unwrap();
+            adm.lock().mean_job_s = Some(0.2);
+            let mut queued = Vec::new();
+            for _ in 0..4 {
+                let adm = adm.clone();
+                queued.push(tokio::spawn(async move { adm.admit("a", None).await.map(drop) }));
+                tokio::task::yield_now().await;
+            }
+            assert_eq!(adm.stats().queued, 4);
+            assert_eq!(adm.lock().ahead_of("b"), 1);
+            assert_eq!(adm.lock().ahead_of("a"), 4);
+            let soon = || Some(Instant::now() + Duration::from_millis(750));
+            match adm.admit("a", soon()).await.map(drop) {
+                Err(ServiceError::Overloaded { retry_after_ms, .. }) => assert_eq!(retry_after_ms, 1000),
+                other => panic!("a's fifth cannot finish in time: {other:?}"),
+            }
+            let b = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("b", soon()).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 5, "b waits its turn");
+            drop(running);
+            b.await.unwrap().unwrap();
+            for q in queued {
+                q.await.unwrap().unwrap();
+            }
+            let s = adm.stats();
+            assert_eq!((s.refused_deadline, s.admitted, s.running, s.queued), (1, 6, 0, 0));
+        });
+    }
+
+    /// A waiter whose turn comes too close to its deadline to finish a job
+    /// (jobs of ~200 ms, 150 ms left) leaves with DEADLINE_EXCEEDED at
+    /// once, before the deadline, and does not take the slot.
+    #[test]
+    fn a_turn_that_comes_too_late_is_shed_not_started() {
+        rt().block_on(async {
+            let adm = Admission::new(1, 16);
+            let running = adm.admit("a", None).await.unwrap();
+            adm.lock().mean_job_s = Some(0.2);
+            let deadline = Instant::now() + Duration::from_millis(450);
+            let b = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("b", Some(deadline)).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 1, "0.2 s wait and 0.2 s run fit in 450 ms");
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            drop(running);
+            let r = b.await.unwrap();
+            assert!(matches!(r, Err(ServiceError::DeadlineExceeded)), "{r:?}");
+            assert!(Instant::now() < deadline, "shed at once, not at the deadline");
+            let s = adm.stats();
+            assert_eq!((s.shed, s.abandoned, s.running, s.queued, s.admitted), (1, 0, 0, 0, 1));
+            // The slot is free for the next.
+            drop(adm.admit("c", None).await.unwrap());
         });
     }
 
