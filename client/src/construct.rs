@@ -167,6 +167,10 @@ pub struct Budget {
     /// with these (a finer search, say) before the plan counts as
     /// fruitless. `None`: no second try.
     pub fallback: Option<pb::Parameters>,
+    /// Mesh samples each scanned stone is registered with (its unseen
+    /// side drawn this many ways; the search and level 5 draw from them).
+    /// `None`: the site's `search.mesh_samples`.
+    pub mesh_samples: Option<u32>,
 }
 
 impl Default for Budget {
@@ -179,6 +183,7 @@ impl Default for Budget {
             max_fruitless_plans: 3,
             max_failed_drives: 5,
             fallback: None,
+            mesh_samples: None,
         }
     }
 }
@@ -271,13 +276,13 @@ pub async fn placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Ve
     .await
 }
 
-async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone], stones: Vec<QuarryStone>, seed: u64) -> Result<usize> {
+async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone], stones: Vec<QuarryStone>, seed: u64, mesh_samples: Option<u32>) -> Result<usize> {
     let mut n = 0;
     for s in stones {
         if known.iter().any(|k| k.name == s.handle) {
             continue;
         }
-        let req = pb::RegisterStoneRequest { site_id: site.into(), name: s.handle.clone(), shape: Some(s.shape), density: None, seed, mesh_samples: None };
+        let req = pb::RegisterStoneRequest { site_id: site.into(), name: s.handle.clone(), shape: Some(s.shape), density: None, seed, mesh_samples };
         match c.register_stone(req).await {
             Ok(_) => n += 1,
             // A scan the server cannot make a stone of (too few points, say):
@@ -298,11 +303,11 @@ async fn ask_for_more<R: Robot>(
     site: &str,
     robot: &mut R,
     known: &[pb::Stone],
-    seed: u64,
+    (seed, mesh_samples): (u64, Option<u32>),
     observe: &mut (dyn FnMut(Event) + Send),
 ) -> Result<usize> {
     let more = robot.more_stones().await?;
-    let n = register(c, site, known, more, seed).await?;
+    let n = register(c, site, known, more, seed, mesh_samples).await?;
     observe(Event::MoreStones(n));
     Ok(n)
 }
@@ -376,7 +381,7 @@ pub async fn build_observed<R: Robot>(
         let known = crate::list_stones(c, site, false).await?;
         let view = robot.scan_quarry().await?;
         let in_view: HashSet<String> = view.iter().map(|s| s.handle.clone()).collect();
-        let registered = register(c, site, &known, view, seed).await?;
+        let registered = register(c, site, &known, view, seed, budget.mesh_samples).await?;
         wall.register = lap();
         // Largest first among the stones in view, skipping stones that keep
         // slipping out of the gripper and stones already deposited (a failed
@@ -405,7 +410,7 @@ pub async fn build_observed<R: Robot>(
         candidates.sort_by(|a, b| b.mass.total_cmp(&a.mass).then(a.id.cmp(&b.id)));
         candidates.truncate(budget.candidates_per_plan.max(1));
         if candidates.is_empty() {
-            if ask_for_more(c, site, robot, &stones, seed, observe).await? == 0 {
+            if ask_for_more(c, site, robot, &stones, (seed, budget.mesh_samples), observe).await? == 0 {
                 // Stones are left, but none has a pose on this structure.
                 break if usable.is_empty() { Stop::OutOfStones } else { Stop::NoPose };
             }
@@ -439,7 +444,7 @@ pub async fn build_observed<R: Robot>(
             if fruitless >= budget.max_fruitless_plans.max(1) {
                 break Stop::NoPose;
             }
-            if ask_for_more(c, site, robot, &stones, seed, observe).await? == 0 {
+            if ask_for_more(c, site, robot, &stones, (seed, budget.mesh_samples), observe).await? == 0 {
                 break Stop::NoPose;
             }
             continue;

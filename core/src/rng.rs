@@ -33,6 +33,8 @@ pub mod stream {
     pub const MESH_SAMPLE: u64 = 2;
     /// Level-5 release noise: (candidate index, noise sample).
     pub const RELEASE_NOISE: u64 = 3;
+    /// Level-5 draw of the stone's shape: (candidate index, noise sample).
+    pub const RELEASE_SHAPE: u64 = 4;
 }
 
 /// A ChaCha8 generator for one stream and index tuple.

@@ -56,6 +56,12 @@ pub fn fast_parameters() -> pb::Parameters {
     }
 }
 
+/// Mesh samples the sim robot registers each scanned stone with: four
+/// ways its unseen side may look, which the search draws from for each
+/// candidate and level 5 for each release (one sample would let level 5
+/// assume the candidate's guess at the unseen side is the truth).
+pub const SCAN_MESH_SAMPLES: u32 = 4;
+
 /// How far the sim sites let a stone rise above u, m: about 0.4 of a
 /// stone's height, so the last stones can fill a gap thinner than a stone.
 pub const RISE_TOLERANCE: f64 = 0.012;
@@ -90,7 +96,13 @@ impl Spec {
             rover: sim_rover(),
             true_rover: sim_rover(),
             parameters: fast_parameters(),
-            budget: Budget { max_steps: 200, max_time: RUN_TIME_BUDGET, fallback: Some(fine_search()), ..Budget::default() },
+            budget: Budget {
+                max_steps: 200,
+                max_time: RUN_TIME_BUDGET,
+                fallback: Some(fine_search()),
+                mesh_samples: Some(SCAN_MESH_SAMPLES),
+                ..Budget::default()
+            },
             report_dir: None,
             placement_pictures: false,
         }
@@ -901,7 +913,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, `mars.rise_tolerance` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
+         {} pose inits, {} level-5 samples, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts or after {:.0} min.\n",
         sim.visible,
         sim.release_position_sigma * 1e3,
@@ -911,6 +923,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         search.point_stride.unwrap_or(f64::NAN) * 1e2,
         search.pose_inits.map_or("-".to_string(), |n| n.to_string()),
         filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
+        SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,
         rover.max_slope.atan().to_degrees(),
         meta.max_steps,

@@ -256,10 +256,17 @@ pub struct ReleaseSample {
     pub valid: bool,
     /// Physics steps.
     pub steps: u32,
+    /// The mesh sample the stone was simulated as.
+    pub mesh_sample: u32,
 }
 
 /// The release for noise sample `k` of pose `v`, sampled where the errors
 /// arise:
+/// - the stone is one of its mesh samples, drawn at random (uniform, its
+///   own stream), not the sample the search settled: the robot carries
+///   the real stone, whose unseen side is any of them, so the release
+///   error and the success rate average over the shape uncertainty as
+///   well as the robot's (all samples share the body frame);
 /// - the robot stands off its planned stand pose by N(0,
 ///   stand_position_sigma) per axis and N(0, stand_yaw_sigma) in heading;
 ///   the arm moves in the robot's frame, so the release pose moves rigidly
@@ -281,11 +288,16 @@ pub fn release_sample(
     cancel: &CancelToken,
 ) -> ReleaseSample {
     let mut rng = rng_for(seed, stream::RELEASE_NOISE, &[v.index as u64, k as u64]);
-    let stone = &ctx.stones[v.mesh_sample as usize];
+    let mesh_sample = match ctx.stones.len() {
+        0 | 1 => 0,
+        n => rng_for(seed, stream::RELEASE_SHAPE, &[v.index as u64, k as u64]).random_range(0..n),
+    };
+    let stone = &ctx.stones[mesh_sample];
+    let mesh_sample = mesh_sample as u32;
     let planned = isometry(v.release_position, v.release_rotation);
     let target = noisy_release(&mut rng, &planned, v.stand.as_ref().map(|s| &s.pose), noise);
     let nominal = isometry(v.position, v.rotation);
-    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: 0 };
+    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: 0, mesh_sample };
     let c = target.translation.vector;
     let Some(patch) = ctx.patch(c.x, c.y, stone) else { return miss };
     let lift = 2.0 * stone.radius;
@@ -300,6 +312,7 @@ pub fn release_sample(
                 rotation_error: p.rotation.angle_to(&nominal.rotation),
                 valid: matches!(r.outcome, Outcome::Valid { .. }) && error.norm() <= tolerance,
                 steps: r.steps,
+                mesh_sample,
             }
         }
         _ => ReleaseSample { steps: r.steps, ..miss },
@@ -575,5 +588,41 @@ mod tests {
         assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
         assert!(best.score < worst.score);
         assert!(best.success_probability >= worst.success_probability);
+    }
+
+    /// Level 5 simulates the stone as a random one of its mesh samples,
+    /// not only the one the search settled: with a second sample 1.6 times
+    /// as large (it touches down early and rests higher), draws use both
+    /// samples and the mean error grows past the first sample's alone;
+    /// with one sample every draw is sample 0.
+    #[test]
+    fn level_five_draws_the_stone_from_its_mesh_samples() {
+        let h = HeightMap::from_fn(40, 40, 0.005, |_, _| 0.0);
+        let mut s = open_ground(h, 0.2);
+        s.params.filter.dyn_samples = 16;
+        let settled = |s: &crate::search::scenario::Scenario| {
+            let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
+            let stone = &ctx.stones[0];
+            let n = Unit::new_normalize(Vector3::z());
+            let t = crate::search::vps::SamplePoint { t: Point3::new(0.1, 0.1, 0.0), normal: n };
+            let start = crate::search::vps::initial_pose(&t, UnitQuaternion::identity(), stone.radius, 0.0);
+            let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (0.1, 0.1), &CancelToken::new());
+            let Outcome::Valid { release, pose, clearance } = r.outcome else { panic!("{:?}", r.outcome) };
+            let v = ValidPose::settled(0, (0, 0, 0), (0.1, 0.1), &release, &pose, clearance);
+            let draws: Vec<ReleaseSample> = (0..16).map(|k| release_sample(&ctx, &v, &s.params.noise, 5, k, s.params.filter.dyn_tolerance, &CancelToken::new())).collect();
+            let ranked = level5_dynamics(&ctx, vec![v], &s.params.noise, &s.params.filter, 5, &CancelToken::new()).unwrap();
+            (draws, ranked.poses[0].score)
+        };
+        let (one, score_one) = settled(&s);
+        assert!(one.iter().all(|d| d.mesh_sample == 0));
+        let big = s.stone.samples[0].scaled(1.6);
+        s.stone.samples.push(big);
+        let (two, score_two) = settled(&s);
+        let used: std::collections::BTreeSet<u32> = two.iter().map(|d| d.mesh_sample).collect();
+        assert_eq!(used.into_iter().collect::<Vec<_>>(), vec![0, 1]);
+        // The large sample rests about 0.6 x its half height higher.
+        let big_z: Vec<f64> = two.iter().filter(|d| d.mesh_sample == 1).filter_map(|d| d.error.map(|e| e.z)).collect();
+        assert!(!big_z.is_empty() && big_z.iter().all(|z| *z > 0.004), "{big_z:?}");
+        assert!(score_two > score_one + 0.002, "one sample {score_one}, two {score_two}");
     }
 }
