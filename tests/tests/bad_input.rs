@@ -203,7 +203,7 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
             let mut m = box_mesh(0.01, 0.01, 0.01);
             m.triangles.truncate(33);
             r.shape = Some(pb::register_stone_request::Shape::Mesh(m));
-        }), Code::InvalidArgument, "not closed"),
+        }), Code::InvalidArgument, "has a hole"),
         ("flat mesh", stone(|r| r.shape = Some(pb::register_stone_request::Shape::Mesh(box_mesh(0.01, 0.01, 0.0)))), Code::InvalidArgument, "mesh"),
         ("NaN vertex", stone(|r| {
             let mut m = box_mesh(0.01, 0.01, 0.01);

@@ -20,10 +20,13 @@ pub enum MeshIoError {
 }
 
 /// Reads a triangle mesh from OBJ bytes; polygons are triangulated and all
-/// objects in the file are merged.
+/// objects in the file are merged. Faces index positions by the positions'
+/// own indices: texture and normal indices play no part in the topology
+/// (a file whose corners carry their own texture coordinates keeps one
+/// vertex per position).
 pub fn read_obj(data: &[u8]) -> Result<TriMesh, MeshIoError> {
     let mut reader = std::io::BufReader::new(data);
-    let opts = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
+    let opts = tobj::LoadOptions { triangulate: true, single_index: false, ..Default::default() };
     let (models, _materials) = tobj::load_obj_buf(&mut reader, &opts, |_| Err(tobj::LoadError::OpenFileFailed))
         .map_err(|e| MeshIoError::Obj(e.to_string()))?;
     let mut mesh = TriMesh::default();
@@ -178,5 +181,49 @@ mod tests {
     fn garbage_is_an_error_not_a_panic() {
         assert!(read_obj(b"v 1 2\nf 1 2 3\n").is_err() || read_obj(b"v 1 2\nf 1 2 3\n").unwrap().validate_closed().is_err());
         assert!(read_ply_mesh(b"hello").is_err());
+    }
+
+    /// A cube written the ways tools write OBJ files: each face corner with
+    /// its own texture coordinate (`v/vt/vn`), quads, negative (relative)
+    /// indices, two objects, groups, comments and CRLF line ends. Faces
+    /// index positions only, so the 8 positions stay 8 vertices.
+    #[test]
+    fn obj_files_as_tools_write_them() {
+        let mut s = String::from("# exported by a tool\r\nmtllib none.mtl\r\no first\r\n");
+        for z in [-1, 1] {
+            for y in [-1, 1] {
+                for x in [-1, 1] {
+                    s += &format!("v {x} {y} {z}\r\n");
+                }
+            }
+        }
+        for k in 0..24 {
+            s += &format!("vt {} {}\r\n", k as f64 / 24.0, 1.0 - k as f64 / 24.0);
+        }
+        s += "vn 0 0 1\r\n";
+        // Quads (outward), corners 1-based; the first three with v/vt/vn,
+        // the next in a second object with negative indices.
+        let quads = [[1, 3, 4, 2], [5, 6, 8, 7], [1, 2, 6, 5], [3, 7, 8, 4], [1, 5, 7, 3], [2, 4, 8, 6]];
+        for (f, q) in quads.iter().enumerate() {
+            if f == 3 {
+                s += "o second\r\ng side\r\n";
+            }
+            let corner = |k: usize| {
+                let v = q[k];
+                let vt = 4 * f + k + 1;
+                if f < 3 { format!("{v}/{vt}/1") } else { format!("{}/{}", v as i64 - 9, vt as i64 - 25) }
+            };
+            s += &format!("f {} {} {} {}\r\n", corner(0), corner(1), corner(2), corner(3));
+        }
+        let m = read_obj(s.as_bytes()).unwrap();
+        // Each object keeps its own copy of the positions it uses (8 each),
+        // and texture indices split none of them.
+        assert_eq!(m.vertices.len(), 16, "texture indices must not split positions");
+        assert_eq!(m.triangles.len(), 12);
+        let (fixed, notes) = crate::geom::repair::repair(&m);
+        assert_eq!(fixed.vertices.len(), 8);
+        assert!(notes[0].starts_with("welded 8 vertices"), "{notes:?}");
+        fixed.validate_closed().unwrap();
+        assert!((fixed.signed_volume() - 8.0).abs() < 1e-9, "{notes:?}");
     }
 }

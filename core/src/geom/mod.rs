@@ -7,6 +7,7 @@ pub mod heightmap;
 pub mod mesh;
 pub mod mesh_io;
 pub mod polyline;
+pub mod repair;
 
 pub use heightmap::HeightMap;
 pub use mesh::{MassProperties, MeshError, TriMesh};

@@ -172,7 +172,13 @@ impl Planner for PlannerService {
             let (max_faces, samples) = (p.max_faces as usize, mesh_samples.unwrap_or(p.mesh_samples) as usize);
             let permit = self.admit(&who).await?;
             let (source, model) = match input {
-                StoneInput::Mesh(mesh) => (pb::StoneSource::Mesh, compute::on_pool(&self.pool, move || stone::from_mesh(&mesh, density, max_faces)).await?),
+                StoneInput::Mesh(mesh, repairs) => {
+                    let model = compute::on_pool(&self.pool, move || stone::from_mesh(&mesh, density, max_faces)).await?;
+                    (pb::StoneSource::Mesh, model.map(|mut m| {
+                        m.notes.splice(0..0, repairs.into_iter().map(|r| format!("mesh repaired: {r}")));
+                        m
+                    }))
+                }
                 StoneInput::Scan(scan) => {
                     (pb::StoneSource::Scan, compute::on_pool(&self.pool, move || stone::from_scan(&scan, density, samples, max_faces, seed)).await?)
                 }

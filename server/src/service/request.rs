@@ -169,8 +169,8 @@ impl TryFrom<pb::UpdateStructureRequest> for UpdateStructure {
 /// What a RegisterStone request carries, parsed and validated.
 #[derive(Debug)]
 pub enum StoneInput {
-    /// A closed mesh (from a message or a file).
-    Mesh(TriMesh),
+    /// A closed mesh (from a message or a file) and the repairs it needed.
+    Mesh(TriMesh, Vec<String>),
     /// A partial scan.
     Scan(Scan),
 }
@@ -214,7 +214,10 @@ impl TryFrom<pb::RegisterStoneRequest> for RegisterStone {
 fn stone_input(shape: pb::register_stone_request::Shape) -> Result<StoneInput> {
     use pb::register_stone_request::Shape;
     match shape {
-        Shape::Mesh(m) => Ok(StoneInput::Mesh(validate::mesh("mesh", &m)?)),
+        Shape::Mesh(m) => {
+            let (mesh, repairs) = validate::mesh("mesh", &m)?;
+            Ok(StoneInput::Mesh(mesh, repairs))
+        }
         Shape::MeshFile(f) => {
             let pb::MeshFile { format, data, scale } = f;
             let scale = match scale {
@@ -231,7 +234,8 @@ fn stone_input(shape: pb::register_stone_request::Shape) -> Result<StoneInput> {
             }
             .map_err(|e| ServiceError::invalid("mesh_file.data", e.to_string()))?;
             // `solid` refuses NaN and infinite vertices (`validate_closed`).
-            Ok(StoneInput::Mesh(validate::solid("mesh_file.data", parsed.scaled(scale))?))
+            let (mesh, repairs) = validate::solid("mesh_file.data", parsed.scaled(scale))?;
+            Ok(StoneInput::Mesh(mesh, repairs))
         }
         Shape::Scan(scan) => {
             let pb::StoneScan { points, ground, sensor_origin, noise_sigma } = scan;

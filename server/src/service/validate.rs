@@ -328,7 +328,7 @@ pub fn target_cells(field: &str, t: Option<&pb::TargetArea>, map: &HeightMap) ->
 }
 
 /// A mesh message within the size limits, as a closed solid.
-pub fn mesh(field: &str, m: &pb::Mesh) -> Result<TriMesh> {
+pub fn mesh(field: &str, m: &pb::Mesh) -> Result<(TriMesh, Vec<String>)> {
     if !m.vertices.len().is_multiple_of(3) {
         return Err(bad(&format!("{field}.vertices"), format!("has {} values, not a multiple of 3", m.vertices.len())));
     }
@@ -341,25 +341,49 @@ pub fn mesh(field: &str, m: &pb::Mesh) -> Result<TriMesh> {
     solid(field, TriMesh::from_flat(&m.vertices, &m.triangles))
 }
 
-/// A parsed mesh within the size limits, closed, with positive volume and a
-/// stone-sized extent.
-pub fn solid(field: &str, mesh: TriMesh) -> Result<TriMesh> {
+/// A parsed mesh within the size limits, repaired as files need
+/// ([`cairn_core::geom::repair`]: welded seams, degenerate and duplicate
+/// faces dropped, winding made consistent and outward), then closed, with
+/// positive volume and a stone-sized extent. Returns it with the repair
+/// notes. A mesh with a hole is refused, saying where.
+pub fn solid(field: &str, mesh: TriMesh) -> Result<(TriMesh, Vec<String>)> {
     if mesh.vertices.len() > MAX_MESH_VERTICES {
         return Err(bad(field, format!("has {} vertices; the limit is {MAX_MESH_VERTICES}", mesh.vertices.len())));
     }
     if mesh.triangles.len() > MAX_MESH_TRIANGLES {
         return Err(bad(field, format!("has {} triangles; the limit is {MAX_MESH_TRIANGLES}", mesh.triangles.len())));
     }
-    mesh.validate_closed().map_err(|e| bad(field, e.to_string()))?;
+    let (mesh, notes) = cairn_core::geom::repair::repair(&mesh);
+    if let Err(e) = mesh.validate_closed() {
+        let why = match e {
+            cairn_core::geom::MeshError::NotClosed(..) => cairn_core::geom::repair::describe_hole(&mesh).unwrap_or_else(|| e.to_string()),
+            _ => e.to_string(),
+        };
+        return Err(bad(field, why));
+    }
     let ext = mesh.extents();
     let longest = ext.max();
     if longest > MAX_STONE_EXTENT {
-        return Err(bad(field, format!("the stone is {longest:.3} m long; the limit is {MAX_STONE_EXTENT} m (is the mesh in metres? set mesh_file.scale)")));
+        return Err(bad(field, format!("the stone is {longest:.3} m long; the limit is {MAX_STONE_EXTENT} m{}", unit_hint(longest))));
     }
     if ext.min() < MIN_STONE_EXTENT {
-        return Err(bad(field, format!("the stone is only {:.4} m thick; the smallest allowed is {MIN_STONE_EXTENT} m", ext.min())));
+        return Err(bad(field, format!("the stone is only {:.4} m thick; the smallest allowed is {MIN_STONE_EXTENT} m{}", ext.min(), unit_hint(longest))));
     }
-    Ok(mesh)
+    Ok((mesh, notes))
+}
+
+/// For a stone of the wrong size, the unit its file is likely in: the
+/// first of millimetres, centimetres, inches and decimetres that brings a
+/// `longest` of file units to a stone's size (1 to 30 cm).
+fn unit_hint(longest: f64) -> String {
+    const UNITS: [(&str, f64); 4] = [("millimetres", 0.001), ("centimetres", 0.01), ("inches", 0.0254), ("decimetres", 0.1)];
+    UNITS
+        .iter()
+        .find(|(_, s)| (0.01..=0.3).contains(&(longest * s)))
+        .map_or_else(
+            || " (is the mesh in metres? set mesh_file.scale)".to_string(),
+            |(unit, s)| format!(": if the file is in {unit}, pass mesh_file.scale {s}"),
+        )
 }
 
 /// A point as a nalgebra point, finite.
