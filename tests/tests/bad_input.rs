@@ -254,6 +254,29 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
             Code::InvalidArgument,
             "page_size",
         ),
+        (
+            "garbage site page token",
+            Box::new(|mut c, _| Box::pin(async move { c.list_sites(pb::ListSitesRequest { page_size: 0, page_token: "garbage".into() }).await.unwrap_err() })),
+            Code::InvalidArgument,
+            "page_token",
+        ),
+        (
+            "a site id as a stone page token",
+            Box::new(|mut c, s| {
+                Box::pin(async move {
+                    let r = pb::ListStonesRequest { site_id: s.clone(), page_size: 0, page_token: s, unplaced_only: false, include_meshes: false };
+                    c.list_stones(r).await.unwrap_err()
+                })
+            }),
+            Code::InvalidArgument,
+            "page_token",
+        ),
+        (
+            "garbage placement page token",
+            Box::new(|mut c, s| Box::pin(async move { c.list_placements(pb::ListPlacementsRequest { site_id: s, page_size: 0, page_token: "-1".into() }).await.unwrap_err() })),
+            Code::InvalidArgument,
+            "page_token",
+        ),
     ];
 
     let count_state = |mut c: PlannerClient<Channel>, site: String| async move {

@@ -118,7 +118,7 @@ impl Planner for PlannerService {
     async fn list_sites(&self, request: Request<pb::ListSitesRequest>) -> Reply<pb::ListSitesResponse> {
         let pb::ListSitesRequest { page_size, page_token } = request.into_inner();
         ok(async {
-            let Page { size, token } = Page::of_ids(page_size, page_token)?;
+            let Page { size, token } = Page::of_ids(page_size, page_token, "site")?;
             let (sites, next_page_token) = page(self.store.list_sites(&token, size + 1).await?, size, |s| s.id.clone());
             Ok(pb::ListSitesResponse { sites, next_page_token })
         }
@@ -205,7 +205,7 @@ impl Planner for PlannerService {
         let pb::ListStonesRequest { site_id, page_size, page_token, unplaced_only, include_meshes } = request.into_inner();
         ok(async {
             validate::id("site_id", &site_id)?;
-            let Page { size, token } = Page::of_ids(page_size, page_token)?;
+            let Page { size, token } = Page::of_ids(page_size, page_token, "stone")?;
             let (mut stones, next_page_token) = page(self.store.list_stones(&site_id, &token, size + 1, unplaced_only).await?, size, |s| s.id.clone());
             if !include_meshes {
                 stones = stones.into_iter().map(strip_meshes).collect();

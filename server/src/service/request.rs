@@ -112,11 +112,18 @@ pub struct Page {
 }
 
 impl Page {
-    /// A page of ids: the token is the last id of the previous page.
-    pub fn of_ids(size: u32, token: String) -> Result<Self> {
+    /// A page of ids with `prefix` (`site`, `stone`): the token is the
+    /// last id of the previous page, `{prefix}-` and 32 lowercase hex
+    /// digits, or empty for the first page.
+    pub fn of_ids(size: u32, token: String, prefix: &str) -> Result<Self> {
         let size = validate::page_size("page_size", size)?;
-        if token.len() > MAX_ID_BYTES {
-            return Err(ServiceError::invalid("page_token", "is not a token this server issued"));
+        let issued = token.is_empty()
+            || token
+                .strip_prefix(prefix)
+                .and_then(|t| t.strip_prefix('-'))
+                .is_some_and(|hex| hex.len() == 32 && hex.bytes().all(|b| b.is_ascii_digit() || (b'a'..=b'f').contains(&b)));
+        if token.len() > MAX_ID_BYTES || !issued {
+            return Err(ServiceError::invalid("page_token", "is not a token this server issued (pass the next_page_token of the previous page, or empty)"));
         }
         Ok(Self { size, token })
     }
@@ -127,7 +134,7 @@ impl Page {
         let after = if token.is_empty() {
             0
         } else {
-            token.parse::<u64>().map_err(|_| ServiceError::invalid("page_token", "is not a token this server issued"))?
+            token.parse::<u64>().map_err(|_| ServiceError::invalid("page_token", "is not a token this server issued (pass the next_page_token of the previous page, or empty)"))?
         };
         Ok((size, after))
     }
