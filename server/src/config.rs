@@ -34,6 +34,11 @@ pub struct Config {
     /// with a `grpc-retry-pushback-ms` trailer.
     #[arg(long, env = "CAIRN_MAX_QUEUED", default_value_t = 64)]
     pub max_queued: usize,
+    /// Planner jobs one client may have running or waiting at once; more
+    /// get RESOURCE_EXHAUSTED at once, so that one client's burst cannot
+    /// fill the queue others need. 0 means no limit.
+    #[arg(long, env = "CAIRN_MAX_PER_CLIENT", default_value_t = 16)]
+    pub max_per_client: usize,
     /// Serve Prometheus metrics (text format, `/metrics`) on this address,
     /// e.g. 127.0.0.1:9464; off when not given.
     #[arg(long, env = "CAIRN_METRICS_LISTEN")]
@@ -71,6 +76,7 @@ impl Config {
             planner_threads: 0,
             max_running: 1,
             max_queued: 64,
+            max_per_client: 16,
             metrics_listen: None,
             max_message_bytes: 32 * 1024 * 1024,
             shutdown_grace: Duration::from_secs(10),
@@ -118,7 +124,7 @@ mod tests {
         assert!(!parsed.log_json);
         assert_eq!(parsed.shutdown_grace, d.shutdown_grace);
         assert_eq!(parsed.planner_threads, d.planner_threads);
-        assert_eq!((parsed.max_running, parsed.max_queued), (d.max_running, d.max_queued));
+        assert_eq!((parsed.max_running, parsed.max_queued, parsed.max_per_client), (d.max_running, d.max_queued, d.max_per_client));
         assert_eq!(parsed.metrics_listen, None);
         assert_eq!(parsed.log, d.log);
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
@@ -132,7 +138,7 @@ mod tests {
         if std::env::var_os(CHILD).is_none() {
             return run_child(
                 "config::tests::environment_variables_set_the_flags",
-                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3"), ("CAIRN_MAX_RUNNING", "2"), ("CAIRN_MAX_QUEUED", "9")],
+                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3"), ("CAIRN_MAX_RUNNING", "2"), ("CAIRN_MAX_QUEUED", "9"), ("CAIRN_MAX_PER_CLIENT", "5")],
             );
         }
         let parsed = Config::parse_from(["cairn-server"]);
@@ -140,7 +146,7 @@ mod tests {
         assert_eq!(parsed.database, PathBuf::from("/tmp/x.db"));
         assert_eq!(parsed.shutdown_grace, Duration::from_millis(250));
         assert_eq!(parsed.planner_threads, 3);
-        assert_eq!((parsed.max_running, parsed.max_queued), (2, 9));
+        assert_eq!((parsed.max_running, parsed.max_queued, parsed.max_per_client), (2, 9, 5));
         // A flag beats its variable.
         let flagged = Config::parse_from(["cairn-server", "--listen", "127.0.0.1:7000"]);
         assert_eq!(flagged.listen, "127.0.0.1:7000".parse().unwrap());

@@ -21,6 +21,10 @@
 //!   backlog, so the light client's estimate counts only its place in the
 //!   rotation, and a heavy client's backlog cannot get a light client
 //!   refused.
+//! - One client may have at most `max_per_client` jobs running or
+//!   waiting; more are refused at once (RESOURCE_EXHAUSTED naming
+//!   `--max-per-client`), so that one client's burst cannot fill the queue
+//!   the others need.
 //! - A queued request whose client goes away (tonic drops its future) or
 //!   whose deadline passes leaves the queue and costs nothing; one whose
 //!   turn comes too close to its deadline to finish (the mean job time
@@ -50,6 +54,8 @@ pub struct AdmissionStats {
     pub refused_full: u64,
     /// Refused: it could not start before its deadline.
     pub refused_deadline: u64,
+    /// Refused: its client had `max_per_client` jobs running or waiting.
+    pub refused_per_client: u64,
     /// Left the queue without running (client gone or deadline passed).
     pub abandoned: u64,
     /// Left the queue with DEADLINE_EXCEEDED when its turn came, too
@@ -64,6 +70,7 @@ pub struct AdmissionStats {
 
 struct Waiter {
     id: u64,
+    client: String,
     tx: oneshot::Sender<Result<Permit, ServiceError>>,
     queued_at: Instant,
     deadline: Option<Instant>,
@@ -83,10 +90,22 @@ struct State {
     mean_job_s: Option<f64>,
     /// Recent mean squared deviation from it, s^2.
     var_job_s2: f64,
+    /// Per client, its jobs running now.
+    running_of: HashMap<String, usize>,
     stats: AdmissionStats,
 }
 
 impl State {
+    /// One of `client`'s running jobs ended.
+    fn leave(&mut self, client: &str) {
+        if let Some(n) = self.running_of.get_mut(client) {
+            *n -= 1;
+            if *n == 0 {
+                self.running_of.remove(client);
+            }
+        }
+    }
+
     /// The next waiter, round robin across clients.
     fn pop_next(&mut self) -> Option<Waiter> {
         while let Some(client) = self.ring.pop_front() {
@@ -137,6 +156,8 @@ impl State {
 pub struct Admission {
     max_running: usize,
     max_queued: usize,
+    /// Jobs one client may have running or waiting; 0: no limit.
+    max_per_client: usize,
     state: Mutex<State>,
 }
 
@@ -150,6 +171,7 @@ impl std::fmt::Debug for Admission {
 #[must_use]
 pub struct Permit {
     admission: Arc<Admission>,
+    client: String,
     since: Instant,
     armed: bool,
 }
@@ -157,7 +179,7 @@ pub struct Permit {
 impl Drop for Permit {
     fn drop(&mut self) {
         if self.armed {
-            self.admission.release(self.since.elapsed());
+            self.admission.release(&self.client, self.since.elapsed());
         }
     }
 }
@@ -185,7 +207,19 @@ impl Admission {
     /// At most `max_running` (at least 1) jobs at once and `max_queued`
     /// waiting.
     pub fn new(max_running: usize, max_queued: usize) -> Arc<Self> {
-        Arc::new(Self { max_running: max_running.max(1), max_queued, state: Mutex::new(State::default()) })
+        Arc::new(Self { max_running: max_running.max(1), max_queued, max_per_client: 0, state: Mutex::new(State::default()) })
+    }
+
+    /// At most `n` jobs of one client running or waiting at once (0: no
+    /// limit); call before sharing the admission.
+    pub fn with_max_per_client(self: Arc<Self>, n: usize) -> Arc<Self> {
+        match Arc::try_unwrap(self) {
+            Ok(mut a) => {
+                a.max_per_client = n;
+                Arc::new(a)
+            }
+            Err(shared) => shared,
+        }
     }
 
     /// Jobs run at once.
@@ -226,12 +260,23 @@ impl Admission {
     pub async fn admit(self: &Arc<Self>, client: &str, deadline: Option<Instant>) -> Result<Permit, ServiceError> {
         let (id, rx) = {
             let mut st = self.lock();
+            let mine = st.running_of.get(client).copied().unwrap_or(0) + st.queues.get(client).map_or(0, VecDeque::len);
+            if self.max_per_client > 0 && mine >= self.max_per_client {
+                st.stats.refused_per_client += 1;
+                counter!(m::REFUSED, "reason" => "per_client").increment(1);
+                let wait = self.estimate(&st, st.ahead_of(client)).0;
+                return Err(self.overloaded(
+                    format!("this client already has {mine} planner requests running or queued, the most one client may (--max-per-client {})", self.max_per_client),
+                    wait,
+                ));
+            }
             if st.running < self.max_running && st.queued == 0 {
                 st.running += 1;
+                *st.running_of.entry(client.to_string()).or_default() += 1;
                 st.stats.admitted += 1;
                 gauge!(m::RUNNING).set(st.running as f64);
                 histogram!(m::QUEUE_WAIT).record(0.0);
-                return Ok(Permit { admission: self.clone(), since: Instant::now(), armed: true });
+                return Ok(Permit { admission: self.clone(), client: client.to_string(), since: Instant::now(), armed: true });
             }
             let ahead = st.ahead_of(client);
             let (wait, finish) = self.estimate(&st, ahead);
@@ -259,7 +304,7 @@ impl Admission {
             st.next_id += 1;
             let q = st.queues.entry(client.to_string()).or_default();
             let first = q.is_empty();
-            q.push_back(Waiter { id, tx, queued_at: Instant::now(), deadline });
+            q.push_back(Waiter { id, client: client.to_string(), tx, queued_at: Instant::now(), deadline });
             if first {
                 st.ring.push_back(client.to_string());
             }
@@ -278,9 +323,10 @@ impl Admission {
 
     /// A job finished after holding its permit for `held`: the next
     /// waiters in.
-    fn release(self: &Arc<Self>, held: Duration) {
+    fn release(self: &Arc<Self>, client: &str, held: Duration) {
         let mut st = self.lock();
         st.running -= 1;
+        st.leave(client);
         let s = held.as_secs_f64();
         histogram!(m::POOL_JOB).record(s);
         match st.mean_job_s {
@@ -305,7 +351,8 @@ impl Admission {
                 continue;
             }
             st.running += 1;
-            let permit = Permit { admission: self.clone(), since: Instant::now(), armed: true };
+            *st.running_of.entry(w.client.clone()).or_default() += 1;
+            let permit = Permit { admission: self.clone(), client: w.client.clone(), since: Instant::now(), armed: true };
             let waited = w.queued_at.elapsed().as_secs_f64();
             tracing::debug!(waited_ms = waited * 1e3, "admitted from the queue");
             match w.tx.send(Ok(permit)) {
@@ -320,6 +367,7 @@ impl Admission {
                         p.armed = false;
                     }
                     st.running -= 1;
+                    st.leave(&w.client);
                     st.stats.abandoned += 1;
                     counter!(m::ABANDONED).increment(1);
                 }
@@ -502,6 +550,48 @@ mod tests {
             assert_eq!((s.shed, s.abandoned, s.running, s.queued, s.admitted), (1, 0, 0, 0, 1));
             // The slot is free for the next.
             drop(adm.admit("c", None).await.unwrap());
+        });
+    }
+
+    /// With two jobs per client at most, a client's third (running or
+    /// waiting) is refused at once naming the limit, another client's is
+    /// not, and the count falls again as jobs end.
+    #[test]
+    fn one_client_may_hold_at_most_its_share() {
+        rt().block_on(async {
+            let adm = Admission::new(1, 16).with_max_per_client(2);
+            let running = adm.admit("a", None).await.unwrap();
+            let queued = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("a", None).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            match adm.admit("a", None).await.map(drop) {
+                Err(ServiceError::Overloaded { message, .. }) => assert!(message.contains("--max-per-client 2"), "{message}"),
+                other => panic!("a's third must be refused: {other:?}"),
+            }
+            let b = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("b", None).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 2);
+            drop(running);
+            queued.await.unwrap().unwrap();
+            b.await.unwrap().unwrap();
+            // All of a's ended: it may send two again.
+            let x = adm.admit("a", None).await.unwrap();
+            let y = tokio::spawn({
+                let adm = adm.clone();
+                async move { adm.admit("a", None).await.map(drop) }
+            });
+            tokio::task::yield_now().await;
+            assert_eq!(adm.stats().queued, 1);
+            drop(x);
+            y.await.unwrap().unwrap();
+            let s = adm.stats();
+            assert_eq!((s.refused_per_client, s.running, s.queued), (1, 0, 0));
+            assert!(adm.lock().running_of.is_empty());
         });
     }
 
