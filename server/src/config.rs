@@ -39,6 +39,14 @@ pub struct Config {
     /// fill the queue others need. 0 means no limit.
     #[arg(long, env = "CAIRN_MAX_PER_CLIENT", default_value_t = 16)]
     pub max_per_client: usize,
+    /// The most physics steps one PlanDeposition may simulate, counted as
+    /// its worst case before any search (every stone sent, every candidate
+    /// at `search.sim_iters`, level 5's releases); more is refused with
+    /// RESOURCE_EXHAUSTED. `cairn loadtest`'s plan (one stone, default
+    /// parameters, a 64 x 48 cm yard) counts 144 000 and takes 0.4 s on 2
+    /// cores. 0 means no limit.
+    #[arg(long, env = "CAIRN_MAX_PLAN_STEPS", default_value_t = 50_000_000)]
+    pub max_plan_steps: u64,
     /// Serve Prometheus metrics (text format, `/metrics`) on this address,
     /// e.g. 127.0.0.1:9464; off when not given.
     #[arg(long, env = "CAIRN_METRICS_LISTEN")]
@@ -77,6 +85,7 @@ impl Config {
             max_running: 1,
             max_queued: 64,
             max_per_client: 16,
+            max_plan_steps: 50_000_000,
             metrics_listen: None,
             max_message_bytes: 32 * 1024 * 1024,
             shutdown_grace: Duration::from_secs(10),
@@ -125,6 +134,7 @@ mod tests {
         assert_eq!(parsed.shutdown_grace, d.shutdown_grace);
         assert_eq!(parsed.planner_threads, d.planner_threads);
         assert_eq!((parsed.max_running, parsed.max_queued, parsed.max_per_client), (d.max_running, d.max_queued, d.max_per_client));
+        assert_eq!(parsed.max_plan_steps, d.max_plan_steps);
         assert_eq!(parsed.metrics_listen, None);
         assert_eq!(parsed.log, d.log);
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));

@@ -45,7 +45,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
     let max_running = if config.max_running == 0 { pool.current_num_threads() } else { config.max_running };
     let admission = service::admission::Admission::new(max_running, config.max_queued).with_max_per_client(config.max_per_client);
     tracing::info!(max_running, max_queued = config.max_queued, max_per_client = config.max_per_client, "admission");
-    let service = service::PlannerService::new(store.clone(), pool, admission);
+    let service = service::PlannerService::new(store.clone(), pool, admission).with_max_plan_steps(config.max_plan_steps);
     let planner = PlannerServer::new(service)
         .max_decoding_message_size(config.max_message_bytes)
         .max_encoding_message_size(config.max_message_bytes.saturating_mul(2));

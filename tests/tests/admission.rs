@@ -242,3 +242,49 @@ async fn cairn_loadtest_reports_latency_codes_and_fairness() {
         assert!(std::fs::metadata(&png).unwrap().len() > 1000);
     }
 }
+
+/// `--max-plan-steps` refuses a plan whose worst case is over it before
+/// any search, with RESOURCE_EXHAUSTED naming the flag and the bound; the
+/// same plan under a budget of exactly that bound runs; `--max-per-client`
+/// refuses a client's job beyond its share, naming the flag.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_step_budget_and_the_per_client_share_refuse_naming_their_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-plan-steps", "1000", "--max-per-client", "1", "--max-running", "1"]);
+    let mut c = server.client().await;
+    let (site, stone) = site_with_stone(&mut c).await;
+    let t = Instant::now();
+    let e = c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
+    assert!(e.message().contains("--max-plan-steps") && e.message().contains("1 stone(s)"), "{}", e.message());
+    assert!(t.elapsed() < Duration::from_secs(2), "refused before any search, after {:?}", t.elapsed());
+    let bound: u64 = e.message().split("up to ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(bound > 1000);
+    drop(c);
+    drop(server);
+
+    let dir = tempfile::tempdir().unwrap();
+    let limit = bound.to_string();
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-plan-steps", &limit, "--max-per-client", "1", "--max-running", "1"]);
+    let mut c = server.client().await;
+    let (site, stone) = site_with_stone(&mut c).await;
+    c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap();
+    // Three of a's at once: beyond the first running, a's are over its
+    // share and refused; b's plan alongside is not.
+    let burst: Vec<_> = (0..3)
+        .map(|_| {
+            let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
+            tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
+        })
+        .collect();
+    c.plan_deposition(plan(&site, &stone, "b", None)).await.unwrap();
+    let mut refused = 0;
+    for r in burst {
+        if let Err(e) = r.await.unwrap() {
+            assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
+            assert!(e.message().contains("--max-per-client 1"), "{}", e.message());
+            refused += 1;
+        }
+    }
+    assert!((1..=2).contains(&refused), "{refused} of a's three refused");
+}

@@ -157,6 +157,20 @@ pub struct DepositionRequest {
     pub max_results: usize,
     /// Where the robot is now; `None` means the site's start.
     pub robot_pose: Option<Pose2D>,
+    /// The most physics steps the request may simulate, counted as the
+    /// worst case before any search ([`work_bound`]); `None`: no limit.
+    pub max_steps: Option<u64>,
+}
+
+/// The most physics steps a plan of `stones` stones can take with
+/// `candidates` candidates each: every candidate runs `sim_iters` steps,
+/// and level 5 runs `dyn_samples` releases of `sim_iters` steps for each
+/// pose the shares of levels 1 to 4 keep of them.
+pub fn work_bound(params: &crate::params::Params, stones: usize, candidates: usize) -> u64 {
+    let f = &params.filter;
+    let kept = (candidates as f64 * f.keep_kinematics * f.keep_distance * f.keep_functionality * f.keep_mars).ceil();
+    let per_stone = (candidates as f64 + kept * f.dyn_samples as f64) * params.search.sim_iters as f64;
+    (per_stone * stones as f64).min(u64::MAX as f64) as u64
 }
 
 /// How one candidate stone fared.
@@ -254,6 +268,18 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             sp.pose_inits,
             sp.mesh_samples
         )));
+    }
+    if let Some(max) = req.max_steps {
+        let stones = req.stones.len();
+        let bound = work_bound(&st.params, stones, candidates);
+        if bound > max {
+            return Err(PlannerError::TooMuchWork(format!(
+                "this plan may simulate up to {bound} physics steps ({stones} stone(s) x {candidates} candidates x {} steps, and level 5's {} releases of the poses kept), \
+                 over the server's limit of {max} (--max-plan-steps); send fewer stones or raise parameters.search.point_stride",
+                sp.sim_iters,
+                st.params.filter.dyn_samples
+            )));
+        }
     }
     let own_pool;
     let run_pool = match sp.threads as usize {

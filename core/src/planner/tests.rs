@@ -41,7 +41,7 @@ fn candidate(id: &str) -> StoneCandidate {
 }
 
 fn request(stones: Vec<StoneCandidate>) -> DepositionRequest {
-    DepositionRequest { stones, seed: 7, max_results: 5, robot_pose: None }
+    DepositionRequest { stones, seed: 7, max_results: 5, robot_pose: None, max_steps: None }
 }
 
 #[test]
@@ -130,6 +130,33 @@ fn too_much_work_is_refused_before_any_search() {
     st.params.search.mesh_samples = 64;
     let e = plan_deposition(&st, &request(vec![candidate("a")]), &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
     assert!(matches!(&e, PlannerError::TooMuchWork(m) if m.contains("candidates")), "{e}");
+}
+
+/// The step budget counts the worst case of every stone sent, before any
+/// search: a budget one step under the bound of two stones refuses them,
+/// the bound itself does not, and one stone fits under it.
+#[test]
+fn the_step_budget_is_the_worst_case_of_every_stone() {
+    let st = ledge();
+    let pool = planner_pool(1).unwrap();
+    // The candidates of this site, from a plan's own count.
+    let out = plan_deposition(&st, &request(vec![candidate("a")]), &pool, &CancelToken::new()).unwrap();
+    let candidates = out.plan.as_ref().map(|p| p.search.candidates as usize).unwrap();
+    let two = work_bound(&st.params, 2, candidates);
+    assert_eq!(two, 2 * work_bound(&st.params, 1, candidates));
+    let f = &st.params.filter;
+    let kept = (candidates as f64 * f.keep_kinematics * f.keep_distance * f.keep_functionality * f.keep_mars).ceil();
+    assert_eq!(work_bound(&st.params, 1, candidates), ((candidates as f64 + kept * f.dyn_samples as f64) * st.params.search.sim_iters as f64) as u64);
+    let ask = |max: u64, n: usize| {
+        let stones = (0..n).map(|k| candidate(&format!("s{k}"))).collect();
+        plan_deposition(&st, &DepositionRequest { max_steps: Some(max), ..request(stones) }, &pool, &CancelToken::new())
+    };
+    let e = ask(two - 1, 2).unwrap_err();
+    assert!(matches!(&e, PlannerError::TooMuchWork(m) if m.contains("--max-plan-steps") && m.contains("2 stone(s)")), "{e}");
+    assert!(ask(two, 2).is_ok());
+    assert!(ask(two - 1, 1).is_ok());
+    // What the plan really simulated is within the bound.
+    assert!(out.plan.unwrap().search.physics_steps <= work_bound(&st.params, 1, candidates));
 }
 
 #[test]

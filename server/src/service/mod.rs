@@ -41,6 +41,9 @@ pub struct PlannerService {
     store: Arc<Store>,
     pool: Arc<rayon::ThreadPool>,
     admission: Arc<admission::Admission>,
+    /// `--max-plan-steps`: the worst-case physics steps one plan may
+    /// simulate; `None`: no limit.
+    max_plan_steps: Option<u64>,
 }
 
 impl std::fmt::Debug for PlannerService {
@@ -53,7 +56,15 @@ impl PlannerService {
     /// A service over an open store, running CPU work on `pool` as
     /// `admission` lets it.
     pub fn new(store: Arc<Store>, pool: Arc<rayon::ThreadPool>, admission: Arc<admission::Admission>) -> Self {
-        Self { store, pool, admission }
+        Self { store, pool, admission, max_plan_steps: None }
+    }
+
+    /// Plans whose worst case ([`planner::work_bound`]) exceeds `max`
+    /// physics steps are refused with RESOURCE_EXHAUSTED before any
+    /// search; 0 means no limit.
+    pub fn with_max_plan_steps(mut self, max: u64) -> Self {
+        self.max_plan_steps = (max > 0).then_some(max);
+        self
     }
 
     /// Waits for the request's turn on the planner pool ([`admission`]).
@@ -264,7 +275,7 @@ impl Planner for PlannerService {
             state::expect_version(&st, req.expected_structure_version)?;
             let robot_pose = req.robot_pose.as_ref().map(|p| validate::pose2d_on_map("robot_pose", p, &st.map)).transpose()?;
             let stones = state::stone_candidates(&self.store, &st, &req.stone_ids).await?;
-            let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose };
+            let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose, max_steps: self.max_plan_steps };
             let (st, pool, job_token) = (Arc::new(st), self.pool.clone(), token.clone());
             let st2 = st.clone();
             let permit = self.admit(&who).await?;
