@@ -70,10 +70,44 @@ fn index_list(p: &Property) -> Option<Vec<i64>> {
 
 type Ply = ply_rs::ply::Ply<ply_rs::ply::DefaultElement>;
 
+/// Most elements of one kind a PLY file may declare.
+pub const MAX_PLY_ELEMENTS: u64 = 10_000_000;
+
+/// Checks the header before ply-rs sees it: ply-rs 0.1 panics on an
+/// element count its integer type cannot hold and reserves what a count
+/// promises, so every `element NAME COUNT` must parse, be at most
+/// [`MAX_PLY_ELEMENTS`], and fit in the bytes after the header (one byte
+/// an element at least, as no element is smaller).
+fn check_ply_header(data: &[u8]) -> Result<(), MeshIoError> {
+    let end = data.windows(10).position(|w| w == b"end_header").ok_or_else(|| MeshIoError::Ply("no end_header line".into()))?;
+    let body = data.len().saturating_sub(end + 10) as u64;
+    let header = String::from_utf8_lossy(&data[..end]);
+    let mut total = 0u64;
+    for line in header.lines().map(str::trim) {
+        let mut words = line.split_whitespace();
+        if words.next() != Some("element") {
+            continue;
+        }
+        let (name, count) = (words.next().unwrap_or(""), words.next().unwrap_or(""));
+        let n: u64 = count.parse().map_err(|_| MeshIoError::Ply(format!("element '{name}' has count '{count}', not a whole number")))?;
+        if n > MAX_PLY_ELEMENTS {
+            return Err(MeshIoError::Ply(format!("element '{name}' declares {n} items; at most {MAX_PLY_ELEMENTS} are read")));
+        }
+        total += n;
+    }
+    if total > body {
+        return Err(MeshIoError::Ply(format!("the header declares {total} items but only {body} bytes follow it")));
+    }
+    Ok(())
+}
+
 fn parse_ply(data: &[u8]) -> Result<Ply, MeshIoError> {
+    check_ply_header(data)?;
     let mut reader = std::io::BufReader::new(data);
-    ply_rs::parser::Parser::<ply_rs::ply::DefaultElement>::new()
-        .read_ply(&mut reader)
+    // ply-rs unwraps inside its grammar; a panic there is a refused file,
+    // not a dead server.
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| ply_rs::parser::Parser::<ply_rs::ply::DefaultElement>::new().read_ply(&mut reader)))
+        .map_err(|_| MeshIoError::Ply("the PLY parser failed on this file".into()))?
         .map_err(|e| MeshIoError::Ply(e.to_string()))
 }
 
@@ -225,5 +259,147 @@ mod tests {
         assert!(notes[0].starts_with("welded 8 vertices"), "{notes:?}");
         fixed.validate_closed().unwrap();
         assert!((fixed.signed_volume() - 8.0).abs() < 1e-9, "{notes:?}");
+    }
+}
+
+/// Property tests: the readers never panic, whatever the bytes. A fixed
+/// budget (proptest's default 256 cases a property, or `PROPTEST_CASES`)
+/// keeps them in the normal test run; `PROPTEST_CASES=100000 cargo test
+/// -p cairn-core --lib fuzz` runs longer.
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Applies (position, byte, kind) edits: replace, insert or delete.
+    pub(crate) fn mutate(seed: &[u8], edits: &[(usize, u8, u8)]) -> Vec<u8> {
+        let mut b = seed.to_vec();
+        for &(at, byte, kind) in edits {
+            let i = if b.is_empty() { 0 } else { at % (b.len() + 1) };
+            match kind % 3 {
+                0 if i < b.len() => b[i] = byte,
+                1 => b.insert(i, byte),
+                _ if i < b.len() => {
+                    b.remove(i);
+                }
+                _ => b.push(byte),
+            }
+        }
+        b
+    }
+
+    fn cube_obj() -> Vec<u8> {
+        let mut s = write_obj(&TriMesh::cuboid(0.02, 0.015, 0.01));
+        s += "vt 0.5 0.5\nvn 0 0 1\nf 1/1/1 2/1/1 3/1/1 4/1/1\nf -1 -2 -3\n";
+        s.into_bytes()
+    }
+
+    fn cube_ply_binary() -> Vec<u8> {
+        let m = TriMesh::cuboid(0.02, 0.015, 0.01);
+        let mut out = format!(
+            "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar int vertex_indices\nend_header\n",
+            m.vertices.len(),
+            m.triangles.len()
+        )
+        .into_bytes();
+        for p in &m.vertices {
+            for c in [p.x, p.y, p.z] {
+                out.extend((c as f32).to_le_bytes());
+            }
+        }
+        for t in &m.triangles {
+            out.push(3);
+            for &i in t {
+                out.extend((i as i32).to_le_bytes());
+            }
+        }
+        out
+    }
+
+    fn check_mesh(r: Result<TriMesh, MeshIoError>) {
+        if let Ok(m) = r {
+            // Whatever parsed can be repaired and checked without a panic.
+            let (fixed, _) = crate::geom::repair::repair(&m);
+            let _ = fixed.validate_closed();
+            let _ = crate::geom::repair::describe_hole(&fixed);
+        }
+    }
+
+    fn edits() -> impl Strategy<Value = Vec<(usize, u8, u8)>> {
+        proptest::collection::vec((any::<usize>(), any::<u8>(), any::<u8>()), 1..12)
+    }
+
+    /// Headers that promise more than the file holds: an error, not an
+    /// allocation of the promise.
+    #[test]
+    fn huge_counts_in_a_header_are_an_error() {
+        for count in ["4000000000", "18446744073709551615", "99999999999999999999"] {
+            for format in ["ascii", "binary_little_endian"] {
+                let head = format!("ply\nformat {format} 1.0\nelement vertex {count}\nproperty float x\nproperty float y\nproperty float z\nend_header\n0 0 0\n");
+                assert!(read_ply_points(head.as_bytes()).is_err(), "{format} {count}");
+                assert!(read_ply_mesh(head.as_bytes()).is_err());
+            }
+        }
+    }
+
+    /// A binary face list whose count promises four billion indices.
+    #[test]
+    fn a_huge_list_count_is_an_error() {
+        let mut b = b"ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uint int vertex_indices\nend_header\n".to_vec();
+        b.extend([0u8; 36]);
+        b.extend(u32::MAX.to_le_bytes());
+        b.extend([0u8; 12]);
+        assert!(read_ply_mesh(&b).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn obj_reader_never_panics_on_mutated_files(e in edits()) {
+            check_mesh(read_obj(&mutate(&cube_obj(), &e)));
+        }
+
+        #[test]
+        fn ply_readers_never_panic_on_mutated_files(e in edits(), ascii in any::<bool>()) {
+            let seed = if ascii {
+                let mut s = write_ply_points(&TriMesh::cuboid(0.02, 0.015, 0.01).vertices).into_bytes();
+                s.extend(b"3 0 1 2\n");
+                s
+            } else {
+                cube_ply_binary()
+            };
+            let bytes = mutate(&seed, &e);
+            check_mesh(read_ply_mesh(&bytes));
+            let _ = read_ply_points(&bytes);
+        }
+
+        #[test]
+        fn readers_never_panic_on_random_bytes(bytes in proptest::collection::vec(any::<u8>(), 0..512)) {
+            check_mesh(read_obj(&bytes));
+            check_mesh(read_ply_mesh(&bytes));
+            let _ = read_ply_points(&bytes);
+        }
+
+        /// Random small meshes, indices in or out of range, coordinates
+        /// anything finite or not: repair and the checks never panic, and a
+        /// repaired mesh that passes the check encloses a positive volume.
+        #[test]
+        fn repair_never_panics(
+            verts in proptest::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), 0..12),
+            tris in proptest::collection::vec((0u32..14, 0u32..14, 0u32..14), 0..24),
+            nan in any::<bool>(),
+        ) {
+            let mut m = TriMesh {
+                vertices: verts.iter().map(|&(x, y, z)| nalgebra::Point3::new(x, y, z)).collect(),
+                triangles: tris.iter().map(|&(a, b, c)| [a, b, c]).collect(),
+            };
+            if nan && !m.vertices.is_empty() {
+                m.vertices[0].x = f64::NAN;
+            }
+            let (fixed, _) = crate::geom::repair::repair(&m);
+            if fixed.validate_closed().is_ok() {
+                prop_assert!(fixed.signed_volume() > 0.0);
+            }
+            let _ = crate::geom::repair::describe_hole(&fixed);
+        }
     }
 }
