@@ -22,6 +22,8 @@ pub mod params;
 pub mod request;
 pub mod state;
 pub mod validate;
+#[cfg(test)]
+mod fuzz;
 
 use crate::error::ServiceError;
 use crate::store::Store;
