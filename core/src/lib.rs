@@ -18,6 +18,7 @@
 #![warn(missing_docs)]
 
 pub mod filter;
+pub mod fuzz;
 pub mod geom;
 pub mod mars;
 pub mod model;

@@ -271,22 +271,7 @@ mod fuzz {
     use super::*;
     use proptest::prelude::*;
 
-    /// Applies (position, byte, kind) edits: replace, insert or delete.
-    pub(crate) fn mutate(seed: &[u8], edits: &[(usize, u8, u8)]) -> Vec<u8> {
-        let mut b = seed.to_vec();
-        for &(at, byte, kind) in edits {
-            let i = if b.is_empty() { 0 } else { at % (b.len() + 1) };
-            match kind % 3 {
-                0 if i < b.len() => b[i] = byte,
-                1 => b.insert(i, byte),
-                _ if i < b.len() => {
-                    b.remove(i);
-                }
-                _ => b.push(byte),
-            }
-        }
-        b
-    }
+    use crate::fuzz::mutate;
 
     fn cube_obj() -> Vec<u8> {
         let mut s = write_obj(&TriMesh::cuboid(0.02, 0.015, 0.01));

@@ -9,6 +9,7 @@
 use super::request::{CheckNavigability, CreateSite, PlanDeposition, RegisterStone, ReportPlacement, SiteView, UpdateStructure};
 use crate::error::ServiceError;
 use cairn_proto::v1 as pb;
+use cairn_core::fuzz::mutate;
 use prost::Message;
 use proptest::prelude::*;
 
@@ -125,22 +126,6 @@ fn nav() -> pb::CheckNavigabilityRequest {
 
 fn mars() -> pb::GetMarsGapRequest {
     pb::GetMarsGapRequest { site_id: "site-0".into(), structure_version: None, overrides: Some(pb::Parameters::default()) }
-}
-
-fn mutate(seed: &[u8], edits: &[(usize, u8, u8)]) -> Vec<u8> {
-    let mut b = seed.to_vec();
-    for &(at, byte, kind) in edits {
-        let i = at % (b.len() + 1);
-        match kind % 3 {
-            0 if i < b.len() => b[i] = byte,
-            1 => b.insert(i, byte),
-            _ if i < b.len() => {
-                b.remove(i);
-            }
-            _ => b.push(byte),
-        }
-    }
-    b
 }
 
 /// Accepted, or INVALID_ARGUMENT naming a field whose first segment is one
