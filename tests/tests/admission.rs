@@ -93,21 +93,37 @@ async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
     let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-running", "1", "--max-queued", "1"]);
     let mut c = server.client().await;
     let (site, stone) = site_with_stone(&mut c).await;
-    // One plan alone teaches the server how long a plan takes.
-    let t = Instant::now();
-    c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap();
-    let single = t.elapsed();
+    // Heavier plans than the other tests' (a 1 cm stride, 8 level-5
+    // samples) teach the estimate, so that the pool job, not the handler's
+    // own work, is most of a plan: half of one is then far below the
+    // estimated finish and far above the time a refusal takes on a loaded
+    // machine, and the plans below are still running when the next comes.
+    let heavy = |client: &str, timeout| {
+        let mut r = plan(&site, &stone, client, timeout);
+        r.get_mut().overrides = Some(pb::Parameters {
+            search: Some(pb::SearchParameters { point_stride: Some(0.01), pose_inits: Some(2), ..Default::default() }),
+            filter: Some(pb::FilterParameters { dyn_samples: Some(8), ..Default::default() }),
+            ..Default::default()
+        });
+        r
+    };
+    let mut took = Duration::ZERO;
+    for _ in 0..4 {
+        let t = Instant::now();
+        c.plan_deposition(heavy("a", None)).await.unwrap();
+        took = t.elapsed();
+    }
 
     // One running, one queued: the third is refused at once.
     let running: Vec<_> = (0..2)
         .map(|_| {
-            let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
+            let (mut c, r) = (c.clone(), heavy("a", None));
             tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
         })
         .collect();
-    tokio::time::sleep(single / 4).await;
+    tokio::time::sleep(took / 4).await;
     let t = Instant::now();
-    let e = c.plan_deposition(plan(&site, &stone, "b", None)).await.unwrap_err();
+    let e = c.plan_deposition(heavy("b", None)).await.unwrap_err();
     assert_eq!(e.code(), Code::ResourceExhausted, "{e:?}");
     assert!(e.message().contains("queued"), "{}", e.message());
     assert!(pushback_ms(&e) >= 50);
@@ -116,15 +132,17 @@ async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
         r.await.unwrap().unwrap();
     }
 
-    // One running: a deadline shorter than the wait is refused at once.
+    // One running: a deadline shorter than the estimated finish (the
+    // running plan's remainder, then this one's run: about two plans) is
+    // refused at once.
     let busy = {
-        let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
+        let (mut c, r) = (c.clone(), heavy("a", None));
         tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
     };
-    tokio::time::sleep(single / 4).await;
+    tokio::time::sleep(took / 4).await;
     let t = Instant::now();
-    let e = c.plan_deposition(plan(&site, &stone, "b", Some(single / 10 + Duration::from_millis(5)))).await.unwrap_err();
-    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?} after {:?} (a plan takes {single:?})", t.elapsed());
+    let e = c.plan_deposition(heavy("b", Some(took / 2))).await.unwrap_err();
+    assert_eq!(e.code(), Code::ResourceExhausted, "{e:?} after {:?} (a plan takes {took:?})", t.elapsed());
     assert!(e.message().contains("deadline"), "{}", e.message());
     assert!(pushback_ms(&e) >= 50);
     busy.await.unwrap().unwrap();
