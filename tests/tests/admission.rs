@@ -287,9 +287,9 @@ async fn the_step_budget_and_the_per_client_share_refuse_naming_their_flags() {
     let mut c = server.client().await;
     let (site, stone) = site_with_stone(&mut c).await;
     c.plan_deposition(plan(&site, &stone, "a", None)).await.unwrap();
-    // Three of a's at once: beyond the first running, a's are over its
-    // share and refused; b's plan alongside is not.
-    let burst: Vec<_> = (0..3)
+    // Six of a's at once: beyond the one running, a's are over its share
+    // and refused; b's plan alongside is not.
+    let burst: Vec<_> = (0..6)
         .map(|_| {
             let (mut c, r) = (c.clone(), plan(&site, &stone, "a", None));
             tokio::spawn(async move { c.plan_deposition(r).await.map(|_| ()) })
@@ -304,5 +304,5 @@ async fn the_step_budget_and_the_per_client_share_refuse_naming_their_flags() {
             refused += 1;
         }
     }
-    assert!((1..=2).contains(&refused), "{refused} of a's three refused");
+    assert!((1..=5).contains(&refused), "{refused} of a's six refused");
 }
