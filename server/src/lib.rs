@@ -43,7 +43,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
     }
     let pool = Arc::new(cairn_core::planner::planner_pool(config.planner_threads)?);
     let max_running = if config.max_running == 0 { pool.current_num_threads() } else { config.max_running };
-    let admission = service::admission::Admission::new(max_running, config.max_queued).with_max_per_client(config.max_per_client);
+    let admission = service::admission::Admission::new(max_running, config.max_queued, config.max_per_client);
     tracing::info!(max_running, max_queued = config.max_queued, max_per_client = config.max_per_client, "admission");
     let service = service::PlannerService::new(store.clone(), pool, admission).with_max_plan_steps(config.max_plan_steps);
     let planner = PlannerServer::new(service)

@@ -96,8 +96,15 @@ struct State {
 }
 
 impl State {
+    /// One of `client`'s jobs starts running.
+    fn start(&mut self, client: &str) {
+        self.running += 1;
+        *self.running_of.entry(client.to_string()).or_default() += 1;
+    }
+
     /// One of `client`'s running jobs ended.
     fn leave(&mut self, client: &str) {
+        self.running -= 1;
         if let Some(n) = self.running_of.get_mut(client) {
             *n -= 1;
             if *n == 0 {
@@ -204,22 +211,11 @@ impl Drop for Queued<'_> {
 }
 
 impl Admission {
-    /// At most `max_running` (at least 1) jobs at once and `max_queued`
-    /// waiting.
-    pub fn new(max_running: usize, max_queued: usize) -> Arc<Self> {
-        Arc::new(Self { max_running: max_running.max(1), max_queued, max_per_client: 0, state: Mutex::new(State::default()) })
-    }
-
-    /// At most `n` jobs of one client running or waiting at once (0: no
-    /// limit); call before sharing the admission.
-    pub fn with_max_per_client(self: Arc<Self>, n: usize) -> Arc<Self> {
-        match Arc::try_unwrap(self) {
-            Ok(mut a) => {
-                a.max_per_client = n;
-                Arc::new(a)
-            }
-            Err(shared) => shared,
-        }
+    /// At most `max_running` (at least 1) jobs at once, `max_queued`
+    /// waiting, and `max_per_client` of one client running or waiting (0:
+    /// no limit).
+    pub fn new(max_running: usize, max_queued: usize, max_per_client: usize) -> Arc<Self> {
+        Arc::new(Self { max_running: max_running.max(1), max_queued, max_per_client, state: Mutex::new(State::default()) })
     }
 
     /// Jobs run at once.
@@ -243,10 +239,14 @@ impl Admission {
     /// `max_running` at a time, at the mean job time; then its own, at the
     /// mean plus two standard deviations (a slow job should not overrun).
     fn estimate(&self, st: &State, ahead: usize) -> (Duration, Duration) {
-        let mean = st.mean_job_s.unwrap_or(0.0);
-        let wait = mean * (ahead + 1) as f64 / self.max_running as f64;
-        let run = mean + 2.0 * st.var_job_s2.max(0.0).sqrt();
-        (Duration::from_secs_f64(wait), Duration::from_secs_f64(wait + run))
+        let wait = Duration::from_secs_f64(st.mean_job_s.unwrap_or(0.0) * (ahead + 1) as f64 / self.max_running as f64);
+        (wait, wait + Self::run_estimate(st))
+    }
+
+    /// How long a job should take at most: the mean plus two standard
+    /// deviations.
+    fn run_estimate(st: &State) -> Duration {
+        Duration::from_secs_f64(st.mean_job_s.unwrap_or(0.0) + 2.0 * st.var_job_s2.max(0.0).sqrt())
     }
 
     fn overloaded(&self, message: String, wait: Duration) -> ServiceError {
@@ -271,8 +271,7 @@ impl Admission {
                 ));
             }
             if st.running < self.max_running && st.queued == 0 {
-                st.running += 1;
-                *st.running_of.entry(client.to_string()).or_default() += 1;
+                st.start(client);
                 st.stats.admitted += 1;
                 gauge!(m::RUNNING).set(st.running as f64);
                 histogram!(m::QUEUE_WAIT).record(0.0);
@@ -325,7 +324,6 @@ impl Admission {
     /// waiters in.
     fn release(self: &Arc<Self>, client: &str, held: Duration) {
         let mut st = self.lock();
-        st.running -= 1;
         st.leave(client);
         let s = held.as_secs_f64();
         histogram!(m::POOL_JOB).record(s);
@@ -337,7 +335,7 @@ impl Admission {
                 st.var_job_s2 = (1.0 - EWMA_WEIGHT) * (st.var_job_s2 + EWMA_WEIGHT * d * d);
             }
         }
-        let run = self.estimate(&st, 0).1 - self.estimate(&st, 0).0;
+        let run = Self::run_estimate(&st);
         while st.running < self.max_running {
             let Some(w) = st.pop_next() else { break };
             // Its turn came too late to finish before its deadline: it
@@ -350,8 +348,7 @@ impl Admission {
                 let _ = w.tx.send(Err(ServiceError::DeadlineExceeded));
                 continue;
             }
-            st.running += 1;
-            *st.running_of.entry(w.client.clone()).or_default() += 1;
+            st.start(&w.client);
             let permit = Permit { admission: self.clone(), client: w.client.clone(), since: Instant::now(), armed: true };
             let waited = w.queued_at.elapsed().as_secs_f64();
             tracing::debug!(waited_ms = waited * 1e3, "admitted from the queue");
@@ -366,7 +363,6 @@ impl Admission {
                     if let Ok(mut p) = p {
                         p.armed = false;
                     }
-                    st.running -= 1;
                     st.leave(&w.client);
                     st.stats.abandoned += 1;
                     counter!(m::ABANDONED).increment(1);
@@ -405,7 +401,7 @@ mod tests {
     #[test]
     fn the_queue_is_round_robin_across_clients() {
         rt().block_on(async {
-            let adm = Admission::new(1, 16);
+            let adm = Admission::new(1, 16, 0);
             let first = adm.admit("a", None).await.unwrap();
             let order = Arc::new(Mutex::new(Vec::new()));
             let mut tasks = Vec::new();
@@ -437,7 +433,7 @@ mod tests {
     #[test]
     fn full_queue_deadline_and_abandonment() {
         rt().block_on(async {
-            let adm = Admission::new(1, 1);
+            let adm = Admission::new(1, 1, 0);
             let running = adm.admit("a", None).await.unwrap();
             let waiting = tokio::spawn({
                 let adm = adm.clone();
@@ -492,7 +488,7 @@ mod tests {
     #[test]
     fn a_heavy_clients_backlog_does_not_get_a_light_client_refused() {
         rt().block_on(async {
-            let adm = Admission::new(1, 16);
+            let adm = Admission::new(1, 16, 0);
             let running = adm.admit("a", None).await.unwrap();
             adm.lock().mean_job_s = Some(0.2);
             let mut queued = Vec::new();
@@ -531,7 +527,7 @@ mod tests {
     #[test]
     fn a_turn_that_comes_too_late_is_shed_not_started() {
         rt().block_on(async {
-            let adm = Admission::new(1, 16);
+            let adm = Admission::new(1, 16, 0);
             let running = adm.admit("a", None).await.unwrap();
             adm.lock().mean_job_s = Some(0.2);
             let deadline = Instant::now() + Duration::from_millis(450);
@@ -559,7 +555,7 @@ mod tests {
     #[test]
     fn one_client_may_hold_at_most_its_share() {
         rt().block_on(async {
-            let adm = Admission::new(1, 16).with_max_per_client(2);
+            let adm = Admission::new(1, 16, 2);
             let running = adm.admit("a", None).await.unwrap();
             let queued = tokio::spawn({
                 let adm = adm.clone();
@@ -599,7 +595,7 @@ mod tests {
     #[test]
     fn jobs_up_to_the_limit_start_at_once() {
         rt().block_on(async {
-            let adm = Admission::new(2, 4);
+            let adm = Admission::new(2, 4, 0);
             let a = adm.admit("a", None).await.unwrap();
             let b = adm.admit("a", None).await.unwrap();
             assert_eq!(adm.stats().running, 2);
