@@ -18,7 +18,7 @@ use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
 use std::collections::{HashMap, HashSet};
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
+use crate::Conn;
 
 /// A stone the robot can fetch, as it will be registered: its robot-side
 /// handle becomes the stone's name on the server.
@@ -265,7 +265,7 @@ pub struct Report {
 }
 
 /// Every placement report of a site, in order.
-pub async fn placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Vec<pb::PlacementReport>> {
+pub async fn placements(c: &mut PlannerClient<Conn>, site: &str) -> Result<Vec<pb::PlacementReport>> {
     crate::all_pages(|page_token| {
         let (mut c, req) = (c.clone(), pb::ListPlacementsRequest { site_id: site.into(), page_size: 1000, page_token });
         async move {
@@ -276,7 +276,7 @@ pub async fn placements(c: &mut PlannerClient<Channel>, site: &str) -> Result<Ve
     .await
 }
 
-async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone], stones: Vec<QuarryStone>, seed: u64, mesh_samples: Option<u32>) -> Result<usize> {
+async fn register(c: &mut PlannerClient<Conn>, site: &str, known: &[pb::Stone], stones: Vec<QuarryStone>, seed: u64, mesh_samples: Option<u32>) -> Result<usize> {
     let mut n = 0;
     for s in stones {
         if known.iter().any(|k| k.name == s.handle) {
@@ -299,7 +299,7 @@ async fn register(c: &mut PlannerClient<Channel>, site: &str, known: &[pb::Stone
 /// Asks the robot for more stones and registers them; tells `observe`
 /// how many came.
 async fn ask_for_more<R: Robot>(
-    c: &mut PlannerClient<Channel>,
+    c: &mut PlannerClient<Conn>,
     site: &str,
     robot: &mut R,
     known: &[pb::Stone],
@@ -314,13 +314,13 @@ async fn ask_for_more<R: Robot>(
 
 /// Runs Algorithm 2 on `site` with `robot` until the goal is reached or a
 /// budget or the quarry runs out. Resumes where an earlier run stopped.
-pub async fn build<R: Robot>(c: &mut PlannerClient<Channel>, site: &str, robot: &mut R, budget: &Budget, seed: u64) -> Result<Report> {
+pub async fn build<R: Robot>(c: &mut PlannerClient<Conn>, site: &str, robot: &mut R, budget: &Budget, seed: u64) -> Result<Report> {
     build_observed(c, site, robot, budget, seed, &mut |_| {}).await
 }
 
 /// [`build`], telling `observe` what happens.
 pub async fn build_observed<R: Robot>(
-    c: &mut PlannerClient<Channel>,
+    c: &mut PlannerClient<Conn>,
     site: &str,
     robot: &mut R,
     budget: &Budget,
@@ -512,7 +512,7 @@ pub async fn build_observed<R: Robot>(
 /// A fresh scan of the structure from the robot, sent as a new structure
 /// version (after a drive that did not arrive: the world may differ from
 /// what the server last saw).
-async fn rescan<R: Robot>(c: &mut PlannerClient<Channel>, site: &str, robot: &mut R) -> Result<()> {
+async fn rescan<R: Robot>(c: &mut PlannerClient<Conn>, site: &str, robot: &mut R) -> Result<()> {
     let map = robot.scan_structure().await?;
     c.update_structure(pb::UpdateStructureRequest {
         site_id: site.into(),

@@ -14,7 +14,9 @@ pub mod render;
 
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use tonic::transport::{Channel, Endpoint};
+use std::path::PathBuf;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
 
 /// The default server address.
 pub const DEFAULT_SERVER: &str = "http://127.0.0.1:50051";
@@ -22,21 +24,158 @@ pub const DEFAULT_SERVER: &str = "http://127.0.0.1:50051";
 /// Largest message the client accepts, bytes (the server's default).
 pub const MAX_MESSAGE_BYTES: usize = 64 * 1024 * 1024;
 
-/// Connects to a Cairn server, e.g. `http://127.0.0.1:50051`.
-pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Channel>> {
-    Ok(planner(channel(addr).await?))
+/// A connection to the server, carrying the bearer token (if any) on
+/// every request: what every stub here runs over.
+pub type Conn = InterceptedService<Channel, Bearer>;
+
+/// Puts `authorization: Bearer TOKEN` on every request (nothing without a
+/// token).
+#[derive(Clone, Default)]
+pub struct Bearer(Option<tonic::metadata::MetadataValue<tonic::metadata::Ascii>>);
+
+impl std::fmt::Debug for Bearer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(if self.0.is_some() { "Bearer(<token>)" } else { "Bearer(none)" })
+    }
 }
 
-/// A connection to the server at `addr` (5 s to connect), for any stub.
-pub async fn channel(addr: &str) -> anyhow::Result<Channel> {
-    let endpoint = Endpoint::from_shared(addr.to_string())
-        .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
-        .connect_timeout(std::time::Duration::from_secs(5));
-    endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {e}"))
+impl tonic::service::Interceptor for Bearer {
+    fn call(&mut self, mut request: tonic::Request<()>) -> Result<tonic::Request<()>, tonic::Status> {
+        if let Some(v) = &self.0 {
+            request.metadata_mut().insert("authorization", v.clone());
+        }
+        Ok(request)
+    }
+}
+
+/// How to reach a server: its address, TLS trust and credentials, and a
+/// bearer token. `cairn`, `cairn loadtest` and `cairn-sim` take these as
+/// flags (or `CAIRN_*` variables); docs/SECURITY.md shows them in use.
+#[derive(Clone, Default, clap::Args)]
+pub struct Connection {
+    /// Server address: http://HOST:PORT, or https://HOST:PORT for TLS
+    /// (HOST:PORT alone means http://) [default: http://127.0.0.1:50051].
+    #[arg(long, global = true, env = "CAIRN_SERVER")]
+    pub server: Option<String>,
+    /// For an https:// server: trust this CA certificate (PEM) instead of
+    /// the system's roots.
+    #[arg(long, global = true, env = "CAIRN_TLS_CA", value_name = "PEM")]
+    pub tls_ca: Option<PathBuf>,
+    /// For a server with mutual TLS: this client's certificate (PEM);
+    /// needs --client-key.
+    #[arg(long, global = true, env = "CAIRN_CLIENT_CERT", value_name = "PEM")]
+    pub client_cert: Option<PathBuf>,
+    /// The private key of --client-cert (PEM).
+    #[arg(long, global = true, env = "CAIRN_CLIENT_KEY", value_name = "PEM")]
+    pub client_key: Option<PathBuf>,
+    /// Bearer token sent with every request, for a server with
+    /// --auth-tokens. Prefer the environment variable: a flag shows in the
+    /// process list.
+    #[arg(long, global = true, env = "CAIRN_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
+}
+
+impl std::fmt::Debug for Connection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Connection")
+            .field("server", &self.address())
+            .field("tls_ca", &self.tls_ca)
+            .field("client_cert", &self.client_cert)
+            .field("token", &self.token.as_ref().map(|_| "<token>"))
+            .finish()
+    }
+}
+
+impl Connection {
+    /// Plaintext, no token, to `server`.
+    pub fn new(server: impl Into<String>) -> Self {
+        Self { server: Some(server.into()), ..Self::default() }
+    }
+
+    /// The address with its scheme (`http://` when it had none).
+    pub fn address(&self) -> String {
+        let s = self.server.as_deref().unwrap_or(DEFAULT_SERVER).trim();
+        if s.contains("://") { s.to_string() } else { format!("http://{s}") }
+    }
+
+    /// The TLS settings for an https:// address; `None` for http://. The
+    /// files are read now, so a bad path is named before any connection.
+    fn tls(&self, addr: &str) -> anyhow::Result<Option<ClientTlsConfig>> {
+        let read = |flag: &str, p: &PathBuf| std::fs::read(p).map_err(|e| anyhow::anyhow!("{flag} {}: {e}", p.display()));
+        if !addr.starts_with("https://") {
+            if self.tls_ca.is_some() || self.client_cert.is_some() || self.client_key.is_some() {
+                anyhow::bail!("--tls-ca, --client-cert and --client-key are for TLS: give an https:// server address, not {addr}");
+            }
+            return Ok(None);
+        }
+        let mut tls = ClientTlsConfig::new();
+        tls = match &self.tls_ca {
+            Some(ca) => tls.ca_certificate(Certificate::from_pem(read("--tls-ca", ca)?)),
+            None => tls.with_native_roots(),
+        };
+        match (&self.client_cert, &self.client_key) {
+            (Some(cert), Some(key)) => tls = tls.identity(Identity::from_pem(read("--client-cert", cert)?, read("--client-key", key)?)),
+            (None, None) => {}
+            _ => anyhow::bail!("--client-cert and --client-key go together"),
+        }
+        Ok(Some(tls))
+    }
+
+    fn bearer(&self) -> anyhow::Result<Bearer> {
+        let Some(t) = self.token.as_deref().map(str::trim).filter(|t| !t.is_empty()) else {
+            return Ok(Bearer(None));
+        };
+        let v = format!("Bearer {t}").parse().map_err(|_| anyhow::anyhow!("--token (CAIRN_TOKEN): a token must be printable ASCII"))?;
+        Ok(Bearer(Some(v)))
+    }
+
+    /// A connection (5 s to connect), for any stub.
+    pub async fn channel(&self) -> anyhow::Result<Conn> {
+        let addr = self.address();
+        let mut endpoint = Endpoint::from_shared(addr.clone())
+            .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
+            .connect_timeout(std::time::Duration::from_secs(5));
+        if let Some(tls) = self.tls(&addr)? {
+            endpoint = endpoint.tls_config(tls).map_err(|e| anyhow::anyhow!("TLS settings for {addr}: {e}"))?;
+        }
+        let bearer = self.bearer()?;
+        let channel = endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {}", error_chain(&e)))?;
+        Ok(InterceptedService::new(channel, bearer))
+    }
+
+    /// The Planner stub on a new connection.
+    pub async fn connect(&self) -> anyhow::Result<PlannerClient<Conn>> {
+        Ok(planner(self.channel().await?))
+    }
+}
+
+/// An error with its sources, which is where TLS failures say what was
+/// wrong ("invalid peer certificate: UnknownIssuer").
+fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(c) = src {
+        s.push_str(": ");
+        s.push_str(&c.to_string());
+        src = c.source();
+    }
+    s
+}
+
+/// Connects to a Cairn server in plaintext without a token, e.g.
+/// `http://127.0.0.1:50051` ([`Connection`] for TLS and tokens).
+pub async fn connect(addr: &str) -> anyhow::Result<PlannerClient<Conn>> {
+    Connection::new(addr).connect().await
+}
+
+/// A plaintext connection to the server at `addr` (5 s to connect), for
+/// any stub.
+pub async fn channel(addr: &str) -> anyhow::Result<Conn> {
+    Connection::new(addr).channel().await
 }
 
 /// The Planner stub on `channel`, with the message size limits.
-pub fn planner(channel: Channel) -> PlannerClient<Channel> {
+pub fn planner(channel: Conn) -> PlannerClient<Conn> {
     PlannerClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES).max_encoding_message_size(MAX_MESSAGE_BYTES)
 }
 
@@ -49,7 +188,7 @@ pub fn planner(channel: Channel) -> PlannerClient<Channel> {
 /// shares the connection), so that the whole stays `Send`.
 ///
 /// ```no_run
-/// # async fn f(c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>) -> anyhow::Result<()> {
+/// # async fn f(c: &mut cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>) -> anyhow::Result<()> {
 /// use cairn_proto::v1 as pb;
 /// let sites = cairn_client::all_pages(|page_token| {
 ///     let mut c = c.clone();
@@ -79,7 +218,7 @@ where
 }
 
 /// Every site on the server, following the pages (`page_size` a page).
-pub async fn list_sites(c: &mut PlannerClient<Channel>, page_size: u32) -> anyhow::Result<Vec<pb::Site>> {
+pub async fn list_sites(c: &mut PlannerClient<Conn>, page_size: u32) -> anyhow::Result<Vec<pb::Site>> {
     all_pages(|page_token| {
         let (mut c, req) = (c.clone(), pb::ListSitesRequest { page_size, page_token });
         async move {
@@ -92,7 +231,7 @@ pub async fn list_sites(c: &mut PlannerClient<Channel>, page_size: u32) -> anyho
 
 /// Every stone of a site, following the pages (meshes left out); with
 /// `unplaced_only`, only the stones not yet placed.
-pub async fn list_stones(c: &mut PlannerClient<Channel>, site: &str, unplaced_only: bool) -> anyhow::Result<Vec<pb::Stone>> {
+pub async fn list_stones(c: &mut PlannerClient<Conn>, site: &str, unplaced_only: bool) -> anyhow::Result<Vec<pb::Stone>> {
     all_pages(|page_token| {
         let (mut c, req) = (c.clone(), pb::ListStonesRequest { site_id: site.to_string(), page_size: 1000, page_token, unplaced_only, include_meshes: false });
         async move {

@@ -34,7 +34,7 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
+use crate::Conn;
 use tonic_health::pb::HealthCheckRequest;
 use tonic_health::pb::health_client::HealthClient;
 
@@ -103,8 +103,10 @@ pub fn parse_mix(s: &str) -> Result<Vec<(Op, u32)>, String> {
 /// How to load the server.
 #[derive(Debug, Clone)]
 pub struct LoadSpec {
-    /// Server URL.
-    pub server: String,
+    /// The server and how to reach it (TLS, token). Every client shares
+    /// the token, so on a server with --auth-tokens they are one client to
+    /// its fair queue.
+    pub connection: crate::Connection,
     /// Clients (connections), at least 1.
     pub clients: usize,
     /// How long requests are sent.
@@ -235,7 +237,7 @@ const STONE_OBJ: &[u8] = include_bytes!("../../data/stones/stone_003.obj");
 const STONE_SCALE: f64 = 0.002;
 
 /// The site and a stone to plan for.
-async fn prepare(c: &mut PlannerClient<Channel>, spec: &LoadSpec) -> Result<(String, String)> {
+async fn prepare(c: &mut PlannerClient<Conn>, spec: &LoadSpec) -> Result<(String, String)> {
     let site = match &spec.site {
         Some(id) => id.clone(),
         None => c.create_site(yard()).await.map_err(status)?.into_inner().id,
@@ -278,7 +280,7 @@ fn status(s: tonic::Status) -> anyhow::Error {
 }
 
 /// Sends one `op` as `client`; the status code.
-async fn send(c: &mut PlannerClient<Channel>, h: &mut HealthClient<Channel>, op: Op, site: &str, stone: &str, client: &str, seed: u64, timeout: Duration) -> tonic::Code {
+async fn send(c: &mut PlannerClient<Conn>, h: &mut HealthClient<Conn>, op: Op, site: &str, stone: &str, client: &str, seed: u64, timeout: Duration) -> tonic::Code {
     fn req<T>(m: T, client: &str, timeout: Duration) -> tonic::Request<T> {
         let mut r = tonic::Request::new(m);
         r.set_timeout(timeout);
@@ -356,12 +358,12 @@ struct Shared {
 pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<LoadReport> {
     anyhow::ensure!(spec.clients >= 1, "--clients must be at least 1");
     anyhow::ensure!(spec.rate.is_none_or(|r| r > 0.0 && r.is_finite()), "--rate must be a positive number of requests per second");
-    let mut c = crate::connect(&spec.server).await?;
+    let mut c = spec.connection.connect().await?;
     let (site, stone) = prepare(&mut c, spec).await.context("preparing the site")?;
     // One connection per client, so the server sees them apart.
     let mut conns = Vec::with_capacity(spec.clients);
     for _ in 0..spec.clients {
-        conns.push(connect_both(&spec.server).await?);
+        conns.push(connect_both(&spec.connection).await?);
     }
     let shared = Arc::new(Mutex::new(Shared::default()));
     let t0 = Instant::now();
@@ -369,7 +371,7 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
     let mut tasks = Vec::new();
     if let Some(every) = spec.probe {
         let name = format!("{}-probe", spec.name);
-        tasks.push(probe(connect_both(&spec.server).await?, every, (t0, end), site.clone(), name, shared.clone()));
+        tasks.push(probe(connect_both(&spec.connection).await?, every, (t0, end), site.clone(), name, shared.clone()));
     }
     match spec.rate {
         None => {
@@ -437,8 +439,8 @@ pub async fn run(spec: &LoadSpec, progress: &(dyn Fn(u64) + Sync)) -> Result<Loa
 }
 
 /// Both stubs on one connection.
-async fn connect_both(server: &str) -> Result<(PlannerClient<Channel>, HealthClient<Channel>)> {
-    let ch = crate::channel(server).await?;
+async fn connect_both(connection: &crate::Connection) -> Result<(PlannerClient<Conn>, HealthClient<Conn>)> {
+    let ch = connection.channel().await?;
     Ok((crate::planner(ch.clone()), HealthClient::new(ch)))
 }
 
@@ -448,7 +450,7 @@ const PROBE: usize = usize::MAX;
 /// Health checks and GetSites, alternately, one due every `every` from
 /// `t0` to `end`, each sent when due on its own task.
 fn probe(
-    conn: (PlannerClient<Channel>, HealthClient<Channel>),
+    conn: (PlannerClient<Conn>, HealthClient<Conn>),
     every: Duration,
     (t0, end): (Instant, Instant),
     site: String,
@@ -503,7 +505,7 @@ fn summarise(spec: &LoadSpec, site_id: String, samples: Vec<Sample>) -> LoadRepo
         jain: jain(&per),
     };
     LoadReport {
-        server: spec.server.clone(),
+        server: spec.connection.address(),
         site_id,
         clients: spec.clients,
         mode: if spec.rate.is_some() { "open" } else { "closed" }.into(),

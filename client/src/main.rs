@@ -14,9 +14,8 @@ use std::path::PathBuf;
     after_help = "The simulated robot (demo, experiments, virtual stone scans) is the cairn-sim binary: cairn-sim demo."
 )]
 struct Cli {
-    /// Server address (default http://127.0.0.1:50051).
-    #[arg(long, global = true, env = "CAIRN_SERVER")]
-    server: Option<String>,
+    #[command(flatten)]
+    connection: cairn_client::Connection,
     /// Print responses as JSON, for scripts.
     #[arg(long, global = true)]
     json: bool,
@@ -474,11 +473,10 @@ fn status_error(e: tonic::Status) -> anyhow::Error {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let server = cli.server.unwrap_or_else(|| cairn_client::DEFAULT_SERVER.to_string());
     if let Command::Loadtest(a) = &cli.command {
-        return loadtest(&server, a, cli.json).await;
+        return loadtest(&cli.connection, a, cli.json).await;
     }
-    let mut c = cairn_client::connect(&server).await?;
+    let mut c = cli.connection.connect().await?;
     match cli.command {
         Command::Loadtest(_) => unreachable!("handled above"),
         Command::Site(SiteCmd::Create(a)) => {
@@ -705,10 +703,10 @@ async fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
-async fn loadtest(server: &str, a: &LoadtestArgs, json: bool) -> anyhow::Result<()> {
+async fn loadtest(connection: &cairn_client::Connection, a: &LoadtestArgs, json: bool) -> anyhow::Result<()> {
     use cairn_client::loadtest;
     let spec = loadtest::LoadSpec {
-        server: server.to_string(),
+        connection: connection.clone(),
         clients: a.clients,
         duration: a.duration,
         rate: a.rate,

@@ -55,6 +55,26 @@ pub struct Config {
     /// RESOURCE_EXHAUSTED.
     #[arg(long, env = "CAIRN_MAX_MESSAGE_BYTES", default_value_t = 32 * 1024 * 1024)]
     pub max_message_bytes: usize,
+    /// Bearer tokens, one a line as `TOKEN [NAME]` (docs/SECURITY.md).
+    /// With it, every RPC but health checks needs `authorization: Bearer
+    /// TOKEN`, else UNAUTHENTICATED; the token's name is the client's
+    /// identity and is recorded on what it writes. SIGHUP reloads the
+    /// file. Off when not given.
+    #[arg(long, env = "CAIRN_AUTH_TOKENS")]
+    pub auth_tokens: Option<PathBuf>,
+    /// With --auth-tokens, serve gRPC reflection without a token too.
+    #[arg(long, env = "CAIRN_OPEN_REFLECTION")]
+    pub open_reflection: bool,
+    /// Serve TLS only, with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, env = "CAIRN_TLS_CERT", requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM).
+    #[arg(long, env = "CAIRN_TLS_KEY", requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+    /// Mutual TLS: accept only clients with a certificate signed by this
+    /// CA (PEM); needs --tls-cert.
+    #[arg(long, env = "CAIRN_TLS_CLIENT_CA", requires = "tls_cert")]
+    pub tls_client_ca: Option<PathBuf>,
     /// After SIGINT or SIGTERM, how long in-flight requests may take to
     /// finish before open connections are dropped (e.g. `10s`, `500ms`).
     #[arg(long, env = "CAIRN_SHUTDOWN_GRACE", default_value = "10s", value_parser = parse_duration)]
@@ -89,6 +109,11 @@ impl Config {
             metrics_listen: None,
             max_message_bytes: 32 * 1024 * 1024,
             shutdown_grace: Duration::from_secs(10),
+            auth_tokens: None,
+            open_reflection: false,
+            tls_cert: None,
+            tls_key: None,
+            tls_client_ca: None,
         }
     }
 }
@@ -137,6 +162,13 @@ mod tests {
         assert_eq!(parsed.max_plan_steps, d.max_plan_steps);
         assert_eq!(parsed.metrics_listen, None);
         assert_eq!(parsed.log, d.log);
+        assert_eq!((parsed.auth_tokens, parsed.open_reflection), (None, false));
+        assert_eq!((parsed.tls_cert, parsed.tls_key, parsed.tls_client_ca), (None, None, None));
+        // A certificate without its key, or a client CA without a
+        // certificate, is refused when the flags are parsed.
+        assert!(Config::try_parse_from(["cairn-server", "--tls-cert", "c.pem"]).is_err());
+        assert!(Config::try_parse_from(["cairn-server", "--tls-client-ca", "ca.pem"]).is_err());
+        assert!(Config::try_parse_from(["cairn-server", "--tls-cert", "c.pem", "--tls-key", "k.pem", "--tls-client-ca", "ca.pem"]).is_ok());
         assert_eq!(parse_duration("500ms"), Ok(Duration::from_millis(500)));
         assert!(parse_duration("ten").is_err());
     }
@@ -148,7 +180,7 @@ mod tests {
         if std::env::var_os(CHILD).is_none() {
             return run_child(
                 "config::tests::environment_variables_set_the_flags",
-                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3"), ("CAIRN_MAX_RUNNING", "2"), ("CAIRN_MAX_QUEUED", "9"), ("CAIRN_MAX_PER_CLIENT", "5")],
+                &[("CAIRN_LISTEN", "127.0.0.1:6000"), ("CAIRN_DATABASE", "/tmp/x.db"), ("CAIRN_SHUTDOWN_GRACE", "250ms"), ("CAIRN_PLANNER_THREADS", "3"), ("CAIRN_MAX_RUNNING", "2"), ("CAIRN_MAX_QUEUED", "9"), ("CAIRN_MAX_PER_CLIENT", "5"), ("CAIRN_AUTH_TOKENS", "/etc/cairn/tokens"), ("CAIRN_TLS_CERT", "c.pem"), ("CAIRN_TLS_KEY", "k.pem")],
             );
         }
         let parsed = Config::parse_from(["cairn-server"]);
@@ -157,6 +189,8 @@ mod tests {
         assert_eq!(parsed.shutdown_grace, Duration::from_millis(250));
         assert_eq!(parsed.planner_threads, 3);
         assert_eq!((parsed.max_running, parsed.max_queued, parsed.max_per_client), (2, 9, 5));
+        assert_eq!(parsed.auth_tokens, Some(PathBuf::from("/etc/cairn/tokens")));
+        assert_eq!((parsed.tls_cert, parsed.tls_key), (Some(PathBuf::from("c.pem")), Some(PathBuf::from("k.pem"))));
         // A flag beats its variable.
         let flagged = Config::parse_from(["cairn-server", "--listen", "127.0.0.1:7000"]);
         assert_eq!(flagged.listen, "127.0.0.1:7000".parse().unwrap());

@@ -4,6 +4,9 @@
 //! - Service layer: [`service`] (tonic handlers, validated requests,
 //!   conversions), [`error`] (the one mapping onto gRPC codes), [`limits`],
 //!   [`config`].
+//! - In front of every service: [`auth`] (bearer tokens) and
+//!   [`metrics`]' RPC counters, as tower layers; TLS through tonic's
+//!   rustls ([`tls_config`]).
 //! - State: [`store`] (sqlx on SQLite).
 //!
 //! [`run`] serves the API on a listener that is already bound, so tests can
@@ -11,6 +14,7 @@
 
 #![warn(missing_docs)]
 
+pub mod auth;
 pub mod config;
 pub mod error;
 pub mod limits;
@@ -22,7 +26,7 @@ pub use config::Config;
 
 use cairn_proto::v1::planner_server::PlannerServer;
 use std::future::Future;
-use std::sync::Arc;
+use std::sync::{Arc, RwLock};
 use tokio::net::TcpListener;
 use tokio_stream::wrappers::TcpListenerStream;
 
@@ -30,6 +34,20 @@ use tokio_stream::wrappers::TcpListenerStream;
 /// reflection on `listener` until `shutdown` resolves; in-flight requests
 /// finish, then the store is closed.
 pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Output = ()> + Send) -> anyhow::Result<()> {
+    let tokens = match &config.auth_tokens {
+        Some(path) => {
+            let set = auth::TokenSet::load(path)?;
+            tracing::info!(tokens = set.len(), path = %path.display(), open_reflection = config.open_reflection, "bearer-token authentication on");
+            let shared: auth::SharedTokens = Arc::new(RwLock::new(Arc::new(set)));
+            Some(shared)
+        }
+        None => None,
+    };
+    let tls = tls_config(&config)?;
+    let addr = listener.local_addr()?;
+    if !addr.ip().is_loopback() && (tokens.is_none() || tls.is_none()) {
+        tracing::warn!(%addr, auth = tokens.is_some(), tls = tls.is_some(), "listening beyond this machine without both --auth-tokens and TLS (docs/SECURITY.md)");
+    }
     let store = Arc::new(
         store::Store::open(&config.database)
             .await
@@ -40,6 +58,9 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             Ok(()) => tracing::info!(%addr, "metrics listening"),
             Err(e) => tracing::warn!(%addr, error = %e, "no metrics"),
         }
+    }
+    if let (Some(path), Some(shared)) = (&config.auth_tokens, &tokens) {
+        auth::watch_reloads(path.clone(), shared.clone());
     }
     let pool = Arc::new(cairn_core::planner::planner_pool(config.planner_threads)?);
     let max_running = if config.max_running == 0 { pool.current_num_threads() } else { config.max_running };
@@ -62,8 +83,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
 
-    let addr = listener.local_addr()?;
-    tracing::info!(%addr, database = %config.database.display(), "cairn-server listening");
+    tracing::info!(%addr, database = %config.database.display(), tls = tls.is_some(), auth = tokens.is_some(), "cairn-server listening");
     // After the shutdown signal, in-flight requests get `shutdown_grace`
     // to finish; connections still open after that are dropped.
     let (signalled_tx, signalled_rx) = tokio::sync::oneshot::channel::<()>();
@@ -71,9 +91,14 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
         shutdown.await;
         let _ = signalled_tx.send(());
     };
-    let serve = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = tls {
+        builder = builder.tls_config(tls)?;
+    }
+    let serve = builder
         .layer(metrics::RpcMetricsLayer)
         .layer(tower::util::MapResponseLayer::new(size_limit_is_resource_exhausted))
+        .layer(auth::AuthLayer::new(tokens, config.open_reflection))
         .add_service(health)
         .add_service(reflection)
         .add_service(reflection_alpha)
@@ -93,6 +118,37 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
     store.close().await;
     tracing::info!("cairn-server stopped");
     Ok(())
+}
+
+/// The TLS settings of `--tls-cert`, `--tls-key` and `--tls-client-ca`,
+/// read now so that a missing or unreadable file stops the start with its
+/// flag named; `None` without `--tls-cert`.
+pub fn tls_config(config: &Config) -> anyhow::Result<Option<tonic::transport::ServerTlsConfig>> {
+    use tonic::transport::{Certificate, Identity, ServerTlsConfig};
+    let read = |flag: &str, path: &std::path::Path| {
+        std::fs::read(path).map_err(|e| anyhow::anyhow!("{flag} {}: {e}", path.display()))
+    };
+    let (Some(cert), Some(key)) = (&config.tls_cert, &config.tls_key) else {
+        if config.tls_cert.is_some() || config.tls_key.is_some() || config.tls_client_ca.is_some() {
+            anyhow::bail!("TLS needs both --tls-cert and --tls-key");
+        }
+        return Ok(None);
+    };
+    let (cert_pem, key_pem) = (read("--tls-cert", cert)?, read("--tls-key", key)?);
+    for (flag, pem, what) in [("--tls-cert", &cert_pem, "CERTIFICATE"), ("--tls-key", &key_pem, "PRIVATE KEY")] {
+        if !String::from_utf8_lossy(pem).contains(&format!("{what}-----")) {
+            anyhow::bail!("{flag}: not a PEM file with a {what} block");
+        }
+    }
+    let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(cert_pem, key_pem));
+    if let Some(ca) = &config.tls_client_ca {
+        let pem = read("--tls-client-ca", ca)?;
+        if !String::from_utf8_lossy(&pem).contains("CERTIFICATE-----") {
+            anyhow::bail!("--tls-client-ca: not a PEM file with a CERTIFICATE block");
+        }
+        tls = tls.client_ca_root(Certificate::from_pem(pem));
+    }
+    Ok(Some(tls))
 }
 
 /// tonic answers a request over the decoding limit with OUT_OF_RANGE; gRPC

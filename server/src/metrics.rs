@@ -43,6 +43,10 @@ pub const PLANS_RUNNING: &str = "cairn_plans_running";
 pub const CANDIDATES: &str = "cairn_planner_candidates_total";
 /// Physics steps of Valid Pose Search.
 pub const PHYSICS_STEPS: &str = "cairn_planner_physics_steps_total";
+/// Requests refused with UNAUTHENTICATED, by reason.
+pub const AUTH_REFUSED: &str = "cairn_auth_refused_total";
+/// Token file reloads (SIGHUP), by result.
+pub const AUTH_RELOADS: &str = "cairn_auth_reloads_total";
 /// Store operation latency, by operation.
 pub const STORE: &str = "cairn_store_operation_seconds";
 
@@ -75,6 +79,8 @@ fn describe() {
     describe_counter!(ABANDONED, "Queued planner jobs that left without running (client gone, deadline passed).");
     describe_counter!(SHED, "Queued planner jobs whose turn came too close to their deadline to finish; they left with DEADLINE_EXCEEDED without running.");
     describe_histogram!(POOL_JOB, Unit::Seconds, "Time each planner job held its admission permit; rate(_sum) is the pool's busy time per second.");
+    describe_counter!(AUTH_REFUSED, "Requests refused with UNAUTHENTICATED, by reason (missing, malformed, unknown token).");
+    describe_counter!(AUTH_RELOADS, "Token file reloads on SIGHUP, by result (ok, error: the previous tokens stay).");
     describe_gauge!(PLANS_RUNNING, "PlanDeposition jobs running now.");
     describe_counter!(CANDIDATES, "Valid Pose Search candidates simulated (rate: candidates per second).");
     describe_counter!(PHYSICS_STEPS, "Physics steps of Valid Pose Search (rate: steps per second).");

@@ -14,7 +14,7 @@ use serde::{Deserialize, Deserializer, Serialize};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
+use cairn_client::Conn;
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -284,7 +284,7 @@ pub fn median(v: &[f64]) -> f64 {
 }
 
 /// The first site called `name`, in the server's order.
-async fn find_site(c: &mut PlannerClient<Channel>, name: &str) -> Result<Option<pb::Site>> {
+async fn find_site(c: &mut PlannerClient<Conn>, name: &str) -> Result<Option<pb::Site>> {
     Ok(cairn_client::list_sites(c, 1000).await?.into_iter().find(|s| s.name == name))
 }
 
@@ -305,7 +305,7 @@ pub struct Progress {
 
 /// Runs `spec` against the server behind `c`, calling `progress` after
 /// every event.
-pub async fn run(c: &mut PlannerClient<Channel>, spec: &Spec, progress: &mut (dyn FnMut(&Progress) + Send)) -> Result<Outcome> {
+pub async fn run(c: &mut PlannerClient<Conn>, spec: &Spec, progress: &mut (dyn FnMut(&Progress) + Send)) -> Result<Outcome> {
     let t0 = Instant::now();
     // Opening the quarry reads and settles its meshes: off the runtime.
     let (terrain, rover, sim) = (spec.terrain.clone(), spec.true_rover.clone(), spec.sim.clone());

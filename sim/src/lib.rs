@@ -929,7 +929,7 @@ mod tests {
     /// multi-threaded runtime (`tokio::spawn`): its future is `Send`.
     #[allow(dead_code)]
     fn the_loop_with_a_sim_robot_is_send(
-        c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>,
+        c: &mut cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>,
         robot: &mut SimRobot,
         budget: &cairn_client::construct::Budget,
     ) {

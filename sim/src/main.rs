@@ -16,10 +16,10 @@ use std::time::Duration;
 #[derive(Parser)]
 #[command(name = "cairn-sim", version, about = "The simulated robot of the Cairn ramp-building planner")]
 struct Cli {
-    /// Server address (`demo` and `experiments` start an embedded server
-    /// when it is not given).
-    #[arg(long, global = true, env = "CAIRN_SERVER")]
-    server: Option<String>,
+    /// The server (`demo` and `experiments` start an embedded server when
+    /// --server is not given) and its TLS and token settings.
+    #[command(flatten)]
+    connection: cairn_client::Connection,
     /// Print the result as JSON, for scripts (`scan`).
     #[arg(long, global = true)]
     json: bool,
@@ -67,10 +67,10 @@ struct ScanArgs {
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
-        Command::Demo(a) => demo(cli.server, a).await,
+        Command::Demo(a) => demo(cli.connection, a).await,
         Command::Experiments(a) => {
             let line = std::iter::once("cairn-sim".to_string()).chain(std::env::args().skip(1).map(|a| shell_word(&a))).collect::<Vec<_>>().join(" ");
-            experiments(cli.server, a, line).await
+            experiments(cli.connection, a, line).await
         }
         Command::Scan(a) => virtual_scan(&a, cli.json),
     }
@@ -176,18 +176,19 @@ struct ExperimentsArgs {
 
 struct Server {
     addr: String,
+    connection: cairn_client::Connection,
     embedded: Option<EmbeddedServer>,
 }
 
-async fn server(addr: Option<String>, database: &Path) -> anyhow::Result<Server> {
-    match addr {
-        Some(addr) => Ok(Server { addr, embedded: None }),
+async fn server(connection: cairn_client::Connection, database: &Path) -> anyhow::Result<Server> {
+    match connection.server {
+        Some(_) => Ok(Server { addr: connection.address(), connection, embedded: None }),
         None => {
             if let Some(dir) = database.parent().filter(|d| !d.as_os_str().is_empty()) {
                 std::fs::create_dir_all(dir)?;
             }
             let e = EmbeddedServer::start(database.to_path_buf()).await?;
-            Ok(Server { addr: e.addr.clone(), embedded: Some(e) })
+            Ok(Server { addr: e.addr.clone(), connection: cairn_client::Connection::new(e.addr.clone()), embedded: Some(e) })
         }
     }
 }
@@ -210,7 +211,7 @@ fn update(pb: &ProgressBar, p: &Progress) {
 }
 
 /// `cairn-sim demo`.
-async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
+async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()> {
     let kind = Kind::from_number(a.experiment).ok_or_else(|| anyhow::anyhow!("--experiment must be 1 to 5"))?;
     let mut spec = Spec::experiment(kind, a.seed);
     if let Some(h) = a.small {
@@ -232,7 +233,7 @@ async fn demo(addr: Option<String>, a: DemoArgs) -> anyhow::Result<()> {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));
     }
     let srv = server(addr, &a.database).await?;
-    let mut c = cairn_client::connect(&srv.addr).await?;
+    let mut c = srv.connection.connect().await?;
     let what = if a.small.is_some() { "the small test scenario".to_string() } else { format!("experiment {} ({})", kind.number(), kind.describe()) };
     println!(
         "Cairn demo: {what}, target {:.0} cm, server {}{}",
@@ -274,7 +275,7 @@ fn one_line(o: &Outcome) -> String {
 }
 
 /// `cairn-sim experiments`.
-async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
+async fn experiments(addr: cairn_client::Connection, a: ExperimentsArgs, command_line: String) -> anyhow::Result<()> {
     let kinds: Vec<Kind> = if a.kinds.is_empty() {
         Kind::ALL.to_vec()
     } else {
@@ -290,7 +291,7 @@ async fn experiments(addr: Option<String>, a: ExperimentsArgs, command_line: Str
         Some(_) => format!("embedded, on {}", a.database.display()),
         None => format!("{} (--server or CAIRN_SERVER)", srv.addr),
     };
-    let mut c = cairn_client::connect(&srv.addr).await?;
+    let mut c = srv.connection.connect().await?;
     let mut outcomes = Vec::new();
     for kind in &kinds {
         for seed in 1..=a.runs as u64 {

@@ -7,6 +7,8 @@
 
 #![warn(missing_docs)]
 
+pub mod certs;
+
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
 use std::io::{BufRead, BufReader};
@@ -88,13 +90,24 @@ impl TestServer {
     }
 
     /// A connected client.
-    pub async fn client(&self) -> PlannerClient<Channel> {
+    pub async fn client(&self) -> PlannerClient<cairn_client::Conn> {
         cairn_client::connect(&self.url).await.expect("connect")
     }
 
     /// A raw channel, for health and reflection clients.
     pub async fn channel(&self) -> Channel {
         Channel::from_shared(self.url.clone()).expect("url").connect().await.expect("connect")
+    }
+
+    /// The port the server listens on.
+    pub fn port(&self) -> u16 {
+        self.url.rsplit(':').next().and_then(|p| p.parse().ok()).expect("port in the url")
+    }
+
+    /// Sends SIGHUP (reload the token file).
+    pub fn hangup(&self) {
+        let ok = Command::new("kill").args(["-HUP", &self.child.id().to_string()]).status().expect("run kill").success();
+        assert!(ok, "kill -HUP failed");
     }
 
     /// Sends SIGTERM and waits for a clean exit; returns the exit status.

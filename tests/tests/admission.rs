@@ -6,11 +6,11 @@ use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
 use cairn_tests::{box_stone, platform_site, TestServer};
 use std::time::{Duration, Instant};
-use tonic::transport::Channel;
+use cairn_client::Conn;
 use tonic::Code;
 
 /// A site with cheap plans (a coarse search) and one box stone.
-async fn site_with_stone(c: &mut PlannerClient<Channel>) -> (String, String) {
+async fn site_with_stone(c: &mut PlannerClient<Conn>) -> (String, String) {
     let mut req = platform_site("admission", 0.04);
     req.parameters = Some(pb::Parameters {
         search: Some(pb::SearchParameters { point_stride: Some(0.03), pose_inits: Some(1), ..Default::default() }),

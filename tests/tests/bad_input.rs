@@ -4,10 +4,10 @@
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
 use cairn_tests::{box_mesh, small_site_request, TestServer};
-use tonic::transport::Channel;
+use cairn_client::Conn;
 use tonic::Code;
 
-type Rpc = Box<dyn Fn(PlannerClient<Channel>, String) -> std::pin::Pin<Box<dyn std::future::Future<Output = tonic::Status> + Send>>>;
+type Rpc = Box<dyn Fn(PlannerClient<Conn>, String) -> std::pin::Pin<Box<dyn std::future::Future<Output = tonic::Status> + Send>>>;
 
 fn create(f: impl Fn(&mut pb::CreateSiteRequest) + Send + Sync + 'static) -> Rpc {
     let f = std::sync::Arc::new(f);
@@ -279,7 +279,7 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
         ),
     ];
 
-    let count_state = |mut c: PlannerClient<Channel>, site: String| async move {
+    let count_state = |mut c: PlannerClient<Conn>, site: String| async move {
         let sites = c.list_sites(pb::ListSitesRequest { page_size: 1000, page_token: String::new() }).await.unwrap().into_inner().sites.len();
         let stones = c
             .list_stones(pb::ListStonesRequest { site_id: site.clone(), page_size: 1000, page_token: String::new(), unplaced_only: false, include_meshes: false })

@@ -14,7 +14,7 @@ fn fast(threads: u32) -> pb::Parameters {
     }
 }
 
-async fn setup(c: &mut cairn_proto::v1::planner_client::PlannerClient<tonic::transport::Channel>) -> (String, String) {
+async fn setup(c: &mut cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>) -> (String, String) {
     let s = c.create_site(platform_site("plan", 0.04)).await.unwrap().into_inner();
     let stone = c.register_stone(box_stone(&s.id, "box", 0.015, 0.012, 0.01)).await.unwrap().into_inner();
     (s.id, stone.id)

@@ -374,9 +374,14 @@ impl Admission {
     }
 }
 
-/// Who a request comes from, for fair queueing: its `x-cairn-client`
-/// metadata, else its `authorization` token, else its address.
+/// Who a request comes from, for fair queueing: on a server with
+/// `--auth-tokens`, its token's name (so that a client cannot dodge its
+/// share by changing its metadata); else its `x-cairn-client` metadata,
+/// else its `authorization` metadata, else its address.
 pub fn client_of<T>(request: &tonic::Request<T>) -> String {
+    if let Some(crate::auth::Authenticated(name)) = request.extensions().get() {
+        return format!("user:{name}");
+    }
     let md = request.metadata();
     if let Some(v) = md.get("x-cairn-client").and_then(|v| v.to_str().ok()).filter(|v| !v.is_empty()) {
         return format!("id:{v}");
@@ -385,6 +390,17 @@ pub fn client_of<T>(request: &tonic::Request<T>) -> String {
         return format!("token:{v}");
     }
     request.remote_addr().map_or_else(|| "unknown".to_string(), |a| format!("addr:{a}"))
+}
+
+/// Who is recorded as having written what a request writes: its token's
+/// name on a server with `--auth-tokens`; else its (unverified)
+/// `x-cairn-client` metadata, at most 128 characters; else empty.
+pub fn writer_of<T>(request: &tonic::Request<T>) -> String {
+    if let Some(crate::auth::Authenticated(name)) = request.extensions().get() {
+        return name.to_string();
+    }
+    let claimed = request.metadata().get("x-cairn-client").and_then(|v| v.to_str().ok()).unwrap_or_default();
+    claimed.chars().take(128).collect()
 }
 
 #[cfg(test)]

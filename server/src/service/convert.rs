@@ -64,6 +64,7 @@ pub fn stone_to_pb(site_id: &str, name: &str, density: f64, source: pb::StoneSou
         hull_fallback: *hull_fallback,
         notes: notes.clone(),
         created_at_unix_ms: 0,
+        created_by: String::new(),
         placed: false,
     }
 }
@@ -224,6 +225,7 @@ pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPl
         target: Some(pb::Vec2 { x: sel.target.0, y: sel.target.1 }),
         gap_volume: sel.gap_volume,
         created_at_unix_ms: 0,
+        created_by: String::new(),
         threads: *threads as u32,
         robot_pose: Some(pb::Pose2D::from(robot_pose)),
     }

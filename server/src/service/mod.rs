@@ -71,7 +71,7 @@ impl PlannerService {
 
     /// Waits for the request's turn on the planner pool ([`admission`]).
     async fn admit(&self, who: &Caller) -> Result<admission::Permit, ServiceError> {
-        self.admission.admit(&who.0, who.1).await
+        self.admission.admit(&who.client, who.deadline).await
     }
 
     /// The site, after checking the id.
@@ -81,11 +81,22 @@ impl PlannerService {
     }
 }
 
-/// Who sent a request (for fair queueing) and its deadline.
-type Caller = (String, Option<Instant>);
+/// Who sent a request and when it must be answered.
+struct Caller {
+    /// The key of admission's fair queue ([`admission::client_of`]).
+    client: String,
+    /// Recorded as `created_by` on what the request writes
+    /// ([`admission::writer_of`]).
+    by: String,
+    deadline: Option<Instant>,
+}
 
 fn caller<T>(request: &Request<T>) -> Caller {
-    (admission::client_of(request), cancel::deadline(request.metadata(), Instant::now()))
+    Caller {
+        client: admission::client_of(request),
+        by: admission::writer_of(request),
+        deadline: cancel::deadline(request.metadata(), Instant::now()),
+    }
 }
 
 fn ok<T>(r: Result<T, ServiceError>) -> Reply<T> {
@@ -114,10 +125,11 @@ fn strip_meshes(mut s: pb::Stone) -> pb::Stone {
 impl Planner for PlannerService {
     #[tracing::instrument(skip_all, fields(name = %request.get_ref().name))]
     async fn create_site(&self, request: Request<pb::CreateSiteRequest>) -> Reply<pb::Site> {
+        let who = caller(&request);
         ok(async {
             let CreateSite { site, height_map } = request.into_inner().try_into()?;
-            let site = self.store.create_site(site, &height_map).await?;
-            tracing::info!(site_id = %site.id, nx = site.nx, ny = site.ny, "site created");
+            let site = self.store.create_site(site, &height_map, &who.by).await?;
+            tracing::info!(site_id = %site.id, nx = site.nx, ny = site.ny, by = %who.by, "site created");
             Ok(site)
         }
         .await)
@@ -140,11 +152,12 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn delete_site(&self, request: Request<pb::DeleteSiteRequest>) -> Reply<pb::DeleteSiteResponse> {
+        let who = caller(&request);
         let pb::DeleteSiteRequest { site_id } = request.into_inner();
         ok(async {
             validate::id("site_id", &site_id)?;
             self.store.delete_site(&site_id).await?;
-            tracing::info!("site deleted");
+            tracing::info!(by = %who.by, "site deleted");
             Ok(pb::DeleteSiteResponse {})
         }
         .await)
@@ -152,12 +165,13 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn update_structure(&self, request: Request<pb::UpdateStructureRequest>) -> Reply<pb::Structure> {
+        let who = caller(&request);
         ok(async {
             let UpdateStructure { site_id, height_map: (hm, map), cause, expected_version } = request.into_inner().try_into()?;
             let site = self.load_site(&site_id).await?;
             validate::same_grid("height_map", &map, &site)?;
-            let s = self.store.add_structure(&site_id, &hm, cause, expected_version).await?;
-            tracing::info!(version = s.version, "structure updated");
+            let s = self.store.add_structure(&site_id, &hm, cause, expected_version, &who.by).await?;
+            tracing::info!(version = s.version, by = %who.by, "structure updated");
             Ok(s)
         }
         .await)
@@ -197,8 +211,8 @@ impl Planner for PlannerService {
                 }
             };
             drop(permit);
-            let stone = self.store.insert_stone(convert::stone_to_pb(&site_id, &name, density, source, &model?)).await?;
-            tracing::info!(stone_id = %stone.id, mass = stone.mass, "stone registered");
+            let stone = self.store.insert_stone(convert::stone_to_pb(&site_id, &name, density, source, &model?), &who.by).await?;
+            tracing::info!(stone_id = %stone.id, mass = stone.mass, by = %who.by, "stone registered");
             Ok(stone)
         }
         .await)
@@ -287,11 +301,11 @@ impl Planner for PlannerService {
             crate::metrics::plan_work(&plan);
             // A plan whose client has gone is not stored.
             token.check()?;
-            Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed), &message).await?)
+            Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed), &message, &who.by).await?)
         }
         .await;
         match &r {
-            Ok(p) => tracing::info!(plan_id = %p.id, stone_id = %p.stone_id, poses = p.poses.len(), ms = p.timings.map(|t| t.total_ms).unwrap_or_default(), "plan"),
+            Ok(p) => tracing::info!(plan_id = %p.id, stone_id = %p.stone_id, by = %p.created_by, poses = p.poses.len(), ms = p.timings.map(|t| t.total_ms).unwrap_or_default(), "plan"),
             Err(e) => tracing::info!(error = %e, "plan failed"),
         }
         ok(r)
@@ -308,14 +322,15 @@ impl Planner for PlannerService {
 
     #[tracing::instrument(skip_all, fields(site_id = %request.get_ref().site_id))]
     async fn report_placement(&self, request: Request<pb::ReportPlacementRequest>) -> Reply<pb::PlacementReport> {
+        let who = caller(&request);
         ok(async {
             let ReportPlacement { report, structure, expected_structure_version } = request.into_inner().try_into()?;
             let site = self.load_site(&report.site_id).await?;
             if let Some((_, map)) = &structure {
                 validate::same_grid("structure", map, &site)?;
             }
-            let r = self.store.report_placement(report, structure.as_ref().map(|(hm, _)| hm), expected_structure_version).await?;
-            tracing::info!(placement_id = %r.id, sequence = r.sequence, version = r.structure_version, "placement reported");
+            let r = self.store.report_placement(report, structure.as_ref().map(|(hm, _)| hm), expected_structure_version, &who.by).await?;
+            tracing::info!(placement_id = %r.id, sequence = r.sequence, version = r.structure_version, by = %who.by, "placement reported");
             Ok(r)
         }
         .await)

@@ -50,6 +50,7 @@ impl TryFrom<pb::CreateSiteRequest> for CreateSite {
             parameters: Some(params::to_pb(&params::apply_overrides(&Params::default(), &over))),
             structure_version: 1,
             created_at_unix_ms: 0,
+            created_by: String::new(),
             nx: height_map.nx,
             ny: height_map.ny,
             cell: height_map.cell,
@@ -440,6 +441,7 @@ impl TryFrom<pb::ReportPlacementRequest> for ReportPlacement {
             rotation_deviation,
             request_id,
             created_at_unix_ms: 0,
+            created_by: String::new(),
             sequence: 0,
         };
         Ok(Self { report, structure, expected_structure_version })

@@ -84,18 +84,20 @@ impl Store {
         self.pool.close().await;
     }
 
-    /// Stores a new site with its first structure version. `site.id` and
-    /// `site.created_at_unix_ms` are filled in.
-    pub async fn create_site(&self, mut site: pb::Site, height_map: &pb::HeightMap) -> Result<pb::Site> {
+    /// Stores a new site with its first structure version, both written by
+    /// `by`. `site.id`, `site.created_at_unix_ms` and `site.created_by`
+    /// are filled in.
+    pub async fn create_site(&self, mut site: pb::Site, height_map: &pb::HeightMap, by: &str) -> Result<pb::Site> {
         let _timer = OpTimer::start("create_site");
         site.id = new_id("site");
+        site.created_by = by.to_string();
         site.created_at_unix_ms = now_ms();
         site.structure_version = 1;
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         sqlx::query(
-            "INSERT INTO sites (id, name, created_at_ms, nx, ny, cell, origin_x, origin_y, robot, start, target, parameters, structure_version) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 1)",
+            "INSERT INTO sites (id, name, created_at_ms, nx, ny, cell, origin_x, origin_y, robot, start, target, parameters, structure_version, created_by) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 1, ?)",
         )
         .bind(&site.id)
         .bind(&site.name)
@@ -109,13 +111,15 @@ impl Store {
         .bind(site.start.as_ref().map(Message::encode_to_vec).unwrap_or_default())
         .bind(site.target.as_ref().map(Message::encode_to_vec).unwrap_or_default())
         .bind(site.parameters.as_ref().map(Message::encode_to_vec).unwrap_or_default())
+        .bind(by)
         .execute(&mut *tx)
         .await?;
-        sqlx::query("INSERT INTO structures (site_id, version, cause, created_at_ms, height_map) VALUES (?, 1, ?, ?, ?)")
+        sqlx::query("INSERT INTO structures (site_id, version, cause, created_at_ms, height_map, created_by) VALUES (?, 1, ?, ?, ?, ?)")
             .bind(&site.id)
             .bind(pb::StructureCause::InitialScan as i32)
             .bind(site.created_at_unix_ms)
             .bind(height_map.encode_to_vec())
+            .bind(by)
             .execute(&mut *tx)
             .await?;
         tx.commit().await?;
@@ -137,6 +141,7 @@ impl Store {
             cell: row.try_get("cell")?,
             origin_x: row.try_get("origin_x")?,
             origin_y: row.try_get("origin_y")?,
+            created_by: row.try_get("created_by")?,
         })
     }
 
@@ -197,15 +202,16 @@ impl Store {
         height_map: &pb::HeightMap,
         cause: pb::StructureCause,
         placement_id: &str,
-        at: i64,
+        (at, by): (i64, &str),
     ) -> Result<pb::Structure> {
-        sqlx::query("INSERT INTO structures (site_id, version, cause, placement_id, created_at_ms, height_map) VALUES (?, ?, ?, ?, ?, ?)")
+        sqlx::query("INSERT INTO structures (site_id, version, cause, placement_id, created_at_ms, height_map, created_by) VALUES (?, ?, ?, ?, ?, ?, ?)")
             .bind(site_id)
             .bind(version as i64)
             .bind(cause as i32)
             .bind(placement_id)
             .bind(at)
             .bind(height_map.encode_to_vec())
+            .bind(by)
             .execute(&mut *tx)
             .await?;
         sqlx::query("UPDATE sites SET structure_version = ? WHERE id = ?").bind(version as i64).bind(site_id).execute(&mut *tx).await?;
@@ -216,24 +222,26 @@ impl Store {
             cause: cause as i32,
             placement_id: placement_id.to_string(),
             created_at_unix_ms: at,
+            created_by: by.to_string(),
         })
     }
 
-    /// Appends a structure version. With `expected`, it applies only when
-    /// the latest version is that one.
+    /// Appends a structure version written by `by`. With `expected`, it
+    /// applies only when the latest version is that one.
     pub async fn add_structure(
         &self,
         site_id: &str,
         height_map: &pb::HeightMap,
         cause: pb::StructureCause,
         expected: Option<u64>,
+        by: &str,
     ) -> Result<pb::Structure> {
         let _timer = OpTimer::start("add_structure");
         let _w = self.write.lock().await;
         let mut tx = self.pool.begin().await?;
         let latest = Self::latest_version(&mut tx, site_id).await?;
         Self::check_expected(latest, expected)?;
-        let s = Self::insert_structure(&mut tx, site_id, latest + 1, height_map, cause, "", now_ms()).await?;
+        let s = Self::insert_structure(&mut tx, site_id, latest + 1, height_map, cause, "", (now_ms(), by)).await?;
         tx.commit().await?;
         Ok(s)
     }
@@ -267,26 +275,29 @@ impl Store {
             cause: row.try_get("cause")?,
             placement_id: row.try_get("placement_id")?,
             created_at_unix_ms: row.try_get("created_at_ms")?,
+            created_by: row.try_get("created_by")?,
         })
     }
 
-    /// Stores a registered stone; `id` and `created_at_unix_ms` are filled
-    /// in.
-    pub async fn insert_stone(&self, mut stone: pb::Stone) -> Result<pb::Stone> {
+    /// Stores a stone registered by `by`; `id`, `created_at_unix_ms` and
+    /// `created_by` are filled in.
+    pub async fn insert_stone(&self, mut stone: pb::Stone, by: &str) -> Result<pb::Stone> {
         let _timer = OpTimer::start("insert_stone");
         stone.id = new_id("stone");
+        stone.created_by = by.to_string();
         stone.created_at_unix_ms = now_ms();
         stone.placed = false;
         let _w = self.write.lock().await;
         let done = sqlx::query(
-            "INSERT INTO stones (id, site_id, created_at_ms, volume, mass, placed, stone) \
-             SELECT ?, id, ?, ?, ?, 0, ? FROM sites WHERE id = ?",
+            "INSERT INTO stones (id, site_id, created_at_ms, volume, mass, placed, stone, created_by) \
+             SELECT ?, id, ?, ?, ?, 0, ?, ? FROM sites WHERE id = ?",
         )
         .bind(&stone.id)
         .bind(stone.created_at_unix_ms)
         .bind(stone.volume)
         .bind(stone.mass)
         .bind(stone.encode_to_vec())
+        .bind(by)
         .bind(&stone.site_id)
         .execute(&self.pool)
         .await?;
@@ -335,14 +346,16 @@ impl Store {
         Ok(sqlx::query_scalar("SELECT AVG(volume) FROM stones WHERE site_id = ?").bind(site_id).fetch_one(&self.pool).await?)
     }
 
-    /// Stores a plan with the request that produced it; `plan.id` and
-    /// `plan.created_at_unix_ms` are filled in.
-    pub async fn insert_plan(&self, mut plan: pb::DepositionPlan, request: &pb::PlanDepositionRequest) -> Result<pb::DepositionPlan> {
+    /// Stores a plan made for `by` with the request that produced it;
+    /// `plan.id`, `plan.created_at_unix_ms` and `plan.created_by` are
+    /// filled in.
+    pub async fn insert_plan(&self, mut plan: pb::DepositionPlan, request: &pb::PlanDepositionRequest, by: &str) -> Result<pb::DepositionPlan> {
         let _timer = OpTimer::start("insert_plan");
         plan.id = new_id("plan");
+        plan.created_by = by.to_string();
         plan.created_at_unix_ms = now_ms();
         let _w = self.write.lock().await;
-        sqlx::query("INSERT INTO plans (id, site_id, structure_version, stone_id, created_at_ms, request, plan) VALUES (?, ?, ?, ?, ?, ?, ?)")
+        sqlx::query("INSERT INTO plans (id, site_id, structure_version, stone_id, created_at_ms, request, plan, created_by) VALUES (?, ?, ?, ?, ?, ?, ?, ?)")
             .bind(&plan.id)
             .bind(&plan.site_id)
             .bind(plan.structure_version as i64)
@@ -350,6 +363,7 @@ impl Store {
             .bind(plan.created_at_unix_ms)
             .bind(request.encode_to_vec())
             .bind(plan.encode_to_vec())
+            .bind(by)
             .execute(&self.pool)
             .await?;
         Ok(plan)
@@ -366,14 +380,15 @@ impl Store {
         decode(&bytes)
     }
 
-    /// Records a placement report, and the rescan it carries as a new
-    /// structure version, in one transaction. A report whose non-empty
+    /// Records a placement report by `by`, and the rescan it carries as a
+    /// new structure version, in one transaction. A report whose non-empty
     /// `request_id` was seen before returns the first report unchanged.
     pub async fn report_placement(
         &self,
         mut report: pb::PlacementReport,
         structure: Option<&pb::HeightMap>,
         expected: Option<u64>,
+        by: &str,
     ) -> Result<pb::PlacementReport> {
         let _timer = OpTimer::start("report_placement");
         let _w = self.write.lock().await;
@@ -418,9 +433,10 @@ impl Store {
         report.id = new_id("placement");
         report.sequence = sequence as u64;
         report.created_at_unix_ms = now_ms();
+        report.created_by = by.to_string();
         report.structure_version = latest;
         if let Some(hm) = structure {
-            let s = Self::insert_structure(&mut tx, &report.site_id, latest + 1, hm, pb::StructureCause::Placement, &report.id, report.created_at_unix_ms)
+            let s = Self::insert_structure(&mut tx, &report.site_id, latest + 1, hm, pb::StructureCause::Placement, &report.id, (report.created_at_unix_ms, by))
                 .await?;
             report.structure_version = s.version;
         }
@@ -428,8 +444,8 @@ impl Store {
             sqlx::query("UPDATE stones SET placed = 1 WHERE id = ?").bind(&report.stone_id).execute(&mut *tx).await?;
         }
         sqlx::query(
-            "INSERT INTO placements (id, site_id, sequence, stone_id, outcome, request_id, structure_version, created_at_ms, report) \
-             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO placements (id, site_id, sequence, stone_id, outcome, request_id, structure_version, created_at_ms, report, created_by) \
+             VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
         )
         .bind(&report.id)
         .bind(&report.site_id)
@@ -440,6 +456,7 @@ impl Store {
         .bind(report.structure_version as i64)
         .bind(report.created_at_unix_ms)
         .bind(report.encode_to_vec())
+        .bind(by)
         .execute(&mut *tx)
         .await?;
         tx.commit().await?;
