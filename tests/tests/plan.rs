@@ -60,8 +60,9 @@ async fn plans_are_ranked_under_mars_stored_and_deterministic() {
         let (ix, iy) = ((pos.x / 0.01).round() as u32, (pos.y / 0.01).round() as u32);
         assert!(gap.corridor.as_ref().unwrap().cells.contains(&(iy * 80 + ix)), "pose {i} at {pos:?} outside the corridor");
     }
-    let scores: Vec<f64> = plan.poses.iter().map(|p| p.score).collect();
-    assert!(scores.windows(2).all(|w| w[0] <= w[1]), "ranked by score: {scores:?}");
+    // Ranked by success probability, then score.
+    let keys: Vec<(f64, f64)> = plan.poses.iter().map(|p| (-p.success_probability, p.score)).collect();
+    assert!(keys.windows(2).all(|w| w[0] <= w[1]), "ranked by (success desc, score): {keys:?}");
     let sc = plan.search.unwrap();
     assert_eq!(sc.candidates, sc.sample_points * 2);
     assert!(sc.valid > 0 && sc.valid <= sc.settled && sc.settled <= sc.candidates);

@@ -11,7 +11,9 @@
 //! 4. MARS proximity: most clearance under u first.
 //! 5. System dynamics: Monte Carlo samples of the robot's stand pose error
 //!    and the gripper's release error, propagated to the release and
-//!    simulated, scored by the L2 norm of the mean placement error.
+//!    simulated, scored by the L2 norm of the mean placement error and
+//!    ranked by the share of samples that stayed valid, then by score
+//!    ([`level5_order`]).
 
 use std::cmp::Ordering;
 
@@ -353,8 +355,8 @@ pub fn noisy_release(rng: &mut impl Rng, planned: &Isometry3<f64>, stand: Option
 /// ([`release_sample`]), all run in parallel on the current pool (call
 /// inside `pool.install`). score = |mean error| over the samples that found
 /// contact (infinity if none did); success = valid samples / dyn_samples.
-/// Sorted by score, then success (higher first), then candidate index.
-/// With `dyn_samples = 0` level 5 is off: score 0, success 1 for all.
+/// Sorted by [`level5_order`]. With `dyn_samples = 0` level 5 is off:
+/// score 0, success 1 for all.
 pub fn level5_dynamics(
     ctx: &SearchContext,
     poses: Vec<ValidPose>,
@@ -393,13 +395,24 @@ pub fn level5_dynamics(
             RankedPose { rank: 0, pose, score, success_probability: success, mean_error, mean_rotation_error: mean_rot, drive_path: Vec::new() }
         })
         .collect();
-    out.sort_by(|a, b| {
-        a.score
-            .total_cmp(&b.score)
-            .then(b.success_probability.partial_cmp(&a.success_probability).unwrap_or(Ordering::Equal))
-            .then(a.pose.index.cmp(&b.pose.index))
-    });
+    out.sort_by(level5_order);
     Ok(Level5 { poses: out, simulations: samples.len() as u32 })
+}
+
+/// Level 5's ranking: the higher success probability first, then the lower
+/// score, then the lower candidate index.
+///
+/// The paper ranks by the score alone. Here the success probability comes
+/// first because it is what predicts a failure: in simulated experiments 1
+/// to 4 at 8a2f074, the chosen pose failed in 57 % of the depositions
+/// whose level-5 success was 0.25 (39 of 68) and in 26 % of those where it
+/// was 1 (9 of 35) (docs/ALGORITHMS.md). A low mean error can hide samples that scatter
+/// both ways; the share that stayed valid cannot.
+pub fn level5_order(a: &RankedPose, b: &RankedPose) -> Ordering {
+    b.success_probability
+        .total_cmp(&a.success_probability)
+        .then(a.score.total_cmp(&b.score))
+        .then(a.pose.index.cmp(&b.pose.index))
 }
 
 /// The nominal pose of a valid pose as an isometry.
@@ -588,6 +601,30 @@ mod tests {
         assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
         assert!(best.score < worst.score);
         assert!(best.success_probability >= worst.success_probability);
+    }
+
+    /// The ranking puts success first: of two poses, the one whose samples
+    /// stayed valid more often wins even with a larger mean error; at equal
+    /// success the lower score wins, and at equal both the lower index.
+    #[test]
+    fn level_five_ranks_success_then_score_then_index() {
+        let base = RankedPose { rank: 0, pose: synthetic(1).remove(0), score: 0.0, success_probability: 0.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
+        let mk = |index: u32, success: f64, score: f64| {
+            let mut p = base.clone();
+            p.pose.index = index;
+            (p.success_probability, p.score) = (success, score);
+            p
+        };
+        let mut v = vec![mk(0, 0.5, 0.001), mk(1, 1.0, 0.004), mk(2, 1.0, 0.002), mk(3, 0.5, 0.001), mk(4, 0.875, f64::INFINITY), mk(5, 0.0, 0.0)];
+        v.sort_by(level5_order);
+        let order: Vec<u32> = v.iter().map(|p| p.pose.index).collect();
+        assert_eq!(order, vec![2, 1, 4, 0, 3, 5]);
+        // A brute-force check of the same order: every pair agrees with
+        // the lexicographic key (-success, score, index).
+        for w in v.windows(2) {
+            let key = |p: &RankedPose| (-p.success_probability, p.score, p.pose.index);
+            assert!(key(&w[0]) <= key(&w[1]));
+        }
     }
 
     /// Level 5 simulates the stone as a random one of its mesh samples,

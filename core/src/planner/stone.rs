@@ -253,9 +253,9 @@ mod tests {
         assert!(!a.poses.is_empty(), "{:?} {:?}", a.search, a.filter);
         assert_eq!((a.threads, b.threads), (1, 2));
         assert_eq!(fingerprint(&a), fingerprint(&b));
-        // Ranks are 1.., scores ascending, and the counts chain down.
+        // Ranks are 1.., in level 5's order, and the counts chain down.
         assert!(a.poses.iter().enumerate().all(|(i, p)| p.rank == i as u32 + 1));
-        assert!(a.poses.windows(2).all(|w| w[0].score <= w[1].score));
+        assert!(a.poses.windows(2).all(|w| crate::filter::level5_order(&w[0], &w[1]).is_le()));
         let f = a.filter;
         assert_eq!(f.input, a.search.valid);
         assert!(f.after_kinematics <= f.input && f.after_distance <= f.after_kinematics);
