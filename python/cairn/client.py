@@ -40,13 +40,24 @@ PoseLike = Union[pb.Pose, np.ndarray, Sequence[Sequence[float]]]
 ParamsLike = Union[pb.Parameters, Mapping[str, Any], None]
 
 
-def _address(address: str) -> str:
-    for scheme in ("http://", "grpc://"):
+def _address(address: str) -> tuple[str, bool]:
+    """``host:port`` and whether the address asks for TLS (``https://``)."""
+    for scheme, tls in (("http://", False), ("grpc://", False), ("https://", True)):
         if address.startswith(scheme):
-            return address[len(scheme) :].rstrip("/")
+            return address[len(scheme) :].rstrip("/"), tls
     if "://" in address:
-        raise ValueError(f"address {address!r}: only plaintext addresses (host:port or http://host:port) are supported")
-    return address
+        raise ValueError(f"address {address!r}: use host:port, http://host:port, or https://host:port for TLS")
+    return address, False
+
+
+def _read(path: str | os.PathLike[str] | None, what: str) -> bytes | None:
+    if path is None:
+        return None
+    try:
+        with open(path, "rb") as f:
+            return f.read()
+    except OSError as e:
+        raise ValueError(f"{what} {os.fspath(path)!r}: {e.strerror}") from None
 
 
 def _pose(value: PoseLike) -> pb.Pose:
@@ -60,15 +71,25 @@ def _params(value: ParamsLike) -> pb.Parameters | None:
 class Client:
     """A connection to a Cairn server.
 
-    ``address`` is ``host:port`` (``http://host:port`` is accepted too);
+    ``address`` is ``host:port`` (``http://host:port`` is accepted too),
+    or ``https://host:port`` for a server with TLS: then ``ca_file`` is
+    the CA certificate (PEM) to trust (default: the system's roots), and
+    ``client_cert`` and ``client_key`` (PEM files) are this client's
+    certificate for a server with mutual TLS. ``token`` is the bearer
+    token for a server with ``--auth-tokens``, sent as ``authorization:
+    Bearer TOKEN`` on every call; ``None`` means ``$CAIRN_TOKEN`` if set,
+    and ``""`` none.
+
     ``timeout`` is the default deadline of every call in seconds (``None``
     for none), which each method's ``timeout`` argument overrides;
     ``wait_for_ready`` makes calls wait for the server to come up instead of
     failing at once with :class:`~cairn.errors.Unavailable`. Pass a ready
-    ``channel`` to use your own (TLS, interceptors); the client then does
-    not close it. ``client_id`` names this client to the server's fair
-    queue (the ``x-cairn-client`` metadata key): give each robot its own,
-    so that one robot's burst of plans cannot starve another's.
+    ``channel`` to use your own (interceptors, other credentials); the
+    client then does not close it. ``client_id`` names this client to the
+    server's fair queue (the ``x-cairn-client`` metadata key): give each
+    robot its own, so that one robot's burst of plans cannot starve
+    another's. On a server with tokens the token's name is the identity
+    instead.
     """
 
     def __init__(
@@ -80,20 +101,44 @@ class Client:
         max_message_bytes: int = DEFAULT_MAX_MESSAGE_BYTES,
         channel: grpc.Channel | None = None,
         client_id: str | None = None,
+        token: str | None = None,
+        ca_file: str | os.PathLike[str] | None = None,
+        client_cert: str | os.PathLike[str] | None = None,
+        client_key: str | os.PathLike[str] | None = None,
     ) -> None:
-        self.address = _address(address)
-        self._metadata: tuple[tuple[str, str], ...] = (("x-cairn-client", client_id),) if client_id else ()
+        self.address, self.tls = _address(address)
+        if token is None:
+            token = os.environ.get("CAIRN_TOKEN", "")
+        token = token.strip()
+        if token and not (token.isascii() and token.isprintable()):
+            raise ValueError("token: a token must be printable ASCII (it travels in a header)")
+        metadata: list[tuple[str, str]] = []
+        if client_id:
+            metadata.append(("x-cairn-client", client_id))
+        if token:
+            metadata.append(("authorization", f"Bearer {token}"))
+        self._metadata: tuple[tuple[str, str], ...] = tuple(metadata)
         self.timeout = timeout
         self.wait_for_ready = wait_for_ready
         self._owns_channel = channel is None
+        if not self.tls and (ca_file or client_cert or client_key):
+            raise ValueError(f"ca_file, client_cert and client_key are for TLS: use an https:// address, not {address!r}")
+        if (client_cert is None) != (client_key is None):
+            raise ValueError("client_cert and client_key go together")
         if channel is None:
-            channel = grpc.insecure_channel(
-                self.address,
-                options=[
-                    ("grpc.max_send_message_length", max_message_bytes),
-                    ("grpc.max_receive_message_length", max_message_bytes),
-                ],
-            )
+            options = [
+                ("grpc.max_send_message_length", max_message_bytes),
+                ("grpc.max_receive_message_length", max_message_bytes),
+            ]
+            if self.tls:
+                credentials = grpc.ssl_channel_credentials(
+                    root_certificates=_read(ca_file, "ca_file"),
+                    private_key=_read(client_key, "client_key"),
+                    certificate_chain=_read(client_cert, "client_cert"),
+                )
+                channel = grpc.secure_channel(self.address, credentials, options=options)
+            else:
+                channel = grpc.insecure_channel(self.address, options=options)
         self._channel = channel
         #: The generated stub, for anything the wrapper does not cover.
         self.stub = pb.PlannerStub(channel)
@@ -102,8 +147,16 @@ class Client:
     @classmethod
     def from_env(cls, **kwargs: Any) -> Client:
         """A client for the address in ``$CAIRN_SERVER`` (default
-        ``127.0.0.1:50051``)."""
-        return cls(os.environ.get("CAIRN_SERVER", DEFAULT_ADDRESS), **kwargs)
+        ``127.0.0.1:50051``), with ``$CAIRN_TOKEN``, and for an https://
+        address ``$CAIRN_TLS_CA``, ``$CAIRN_CLIENT_CERT`` and
+        ``$CAIRN_CLIENT_KEY``, as the ``cairn`` CLI reads them. Keyword
+        arguments win."""
+        address = os.environ.get("CAIRN_SERVER", DEFAULT_ADDRESS)
+        if _address(address)[1]:
+            for key, var in (("ca_file", "CAIRN_TLS_CA"), ("client_cert", "CAIRN_CLIENT_CERT"), ("client_key", "CAIRN_CLIENT_KEY")):
+                if os.environ.get(var):
+                    kwargs.setdefault(key, os.environ[var])
+        return cls(address, **kwargs)
 
     # --- lifetime ------------------------------------------------------
 
@@ -121,7 +174,8 @@ class Client:
 
     def __repr__(self) -> str:
         state = "closed" if self._closed else "open"
-        return f"Client({self.address!r}, timeout={self.timeout}, {state})"
+        scheme = "https://" if self.tls else ""
+        return f"Client({scheme + self.address!r}, timeout={self.timeout}, {state})"
 
     def wait_until_ready(self, timeout: float = 10.0) -> None:
         """Blocks until the channel connects; raises

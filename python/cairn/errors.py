@@ -102,6 +102,14 @@ class Unavailable(CairnError):
     grpc_code = grpc.StatusCode.UNAVAILABLE
 
 
+class Unauthenticated(CairnError):
+    """The server needs a bearer token and the call had none, or one it
+    does not accept (UNAUTHENTICATED): pass ``token=`` or set
+    ``$CAIRN_TOKEN``."""
+
+    grpc_code = grpc.StatusCode.UNAUTHENTICATED
+
+
 class Internal(CairnError):
     """The server failed (INTERNAL); its log holds the detail."""
 
@@ -120,6 +128,7 @@ _BY_CODE: dict[grpc.StatusCode, type[CairnError]] = {
         Cancelled,
         Unimplemented,
         Unavailable,
+        Unauthenticated,
         Internal,
     )
     if cls.grpc_code is not None

@@ -53,8 +53,10 @@ def test_client_context_manager_closes_and_accepts_urls(server) -> None:
     with pytest.raises(RuntimeError, match="closed"):
         c.list_sites()
     c.close()  # idempotent
-    with pytest.raises(ValueError, match="plaintext"):
-        cairn.Client("https://example.invalid:443")
+    with pytest.raises(ValueError, match="https://host:port for TLS"):
+        cairn.Client("ftp://example.invalid:443")
+    with pytest.raises(ValueError, match="are for TLS"):
+        cairn.Client(server.address, ca_file="ca.pem")
 
 
 def test_a_client_id_goes_with_every_call(server) -> None:
