@@ -35,7 +35,7 @@ pub fn parse_npy_height_map(bytes: &[u8], cell: f64, origin: (f64, f64)) -> anyh
     let Some(cells) = cells else { bail!("shape {shape:?} has more than {MAX_NPY_CELLS} cells") };
     let (ny, nx) = (shape[0] as u32, shape[1] as u32);
     let size = match npy.dtype() {
-        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && matches!(t.size_field(), 4 | 8) => t.size_field() as u64,
+        npyz::DType::Plain(t) if t.type_char() == npyz::TypeChar::Float && matches!(t.size_field(), 4 | 8) => t.size_field(),
         other => bail!("expected float32 or float64 data, got {other:?}"),
     };
     if cells * size > bytes.len() as u64 {

@@ -615,7 +615,7 @@ mod tests {
             (p.success_probability, p.score) = (success, score);
             p
         };
-        let mut v = vec![mk(0, 0.5, 0.001), mk(1, 1.0, 0.004), mk(2, 1.0, 0.002), mk(3, 0.5, 0.001), mk(4, 0.875, f64::INFINITY), mk(5, 0.0, 0.0)];
+        let mut v = [mk(0, 0.5, 0.001), mk(1, 1.0, 0.004), mk(2, 1.0, 0.002), mk(3, 0.5, 0.001), mk(4, 0.875, f64::INFINITY), mk(5, 0.0, 0.0)];
         v.sort_by(level5_order);
         let order: Vec<u32> = v.iter().map(|p| p.pose.index).collect();
         assert_eq!(order, vec![2, 1, 4, 0, 3, 5]);

@@ -130,11 +130,11 @@ fn weld(vertices: &[Point3<f64>], tol: f64) -> (Vec<u32>, usize) {
         'search: for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
-                    if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) {
-                        if let Some(&k) = list.iter().find(|&&k| (vertices[k as usize] - p).norm() <= tol) {
-                            found = Some(k);
-                            break 'search;
-                        }
+                    if let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz])
+                        && let Some(&k) = list.iter().find(|&&k| (vertices[k as usize] - p).norm() <= tol)
+                    {
+                        found = Some(k);
+                        break 'search;
                     }
                 }
             }
