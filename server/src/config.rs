@@ -11,9 +11,11 @@ pub struct Config {
     /// Address to listen on.
     #[arg(long, env = "CAIRN_LISTEN", default_value = "127.0.0.1:50051")]
     pub listen: SocketAddr,
-    /// SQLite database file, created and migrated at start.
+    /// The state: a SQLite file (`cairn.db`, `sqlite://cairn.db`), created
+    /// if missing, or a PostgreSQL URL (`postgres://user@host/db`) that
+    /// several replicas share (docs/SCALING.md). Migrated at start.
     #[arg(long, env = "CAIRN_DATABASE", default_value = "cairn.db")]
-    pub database: PathBuf,
+    pub database: crate::store::Location,
     /// Log as JSON lines instead of human-readable text.
     #[arg(long, env = "CAIRN_LOG_JSON")]
     pub log_json: bool,
@@ -98,7 +100,7 @@ impl Config {
     pub fn defaults() -> Self {
         Self {
             listen: SocketAddr::from(([127, 0, 0, 1], 50051)),
-            database: PathBuf::from("cairn.db"),
+            database: crate::store::Location::Sqlite(PathBuf::from("cairn.db")),
             log_json: false,
             log: "info".into(),
             planner_threads: 0,
@@ -185,7 +187,7 @@ mod tests {
         }
         let parsed = Config::parse_from(["cairn-server"]);
         assert_eq!(parsed.listen, "127.0.0.1:6000".parse().unwrap());
-        assert_eq!(parsed.database, PathBuf::from("/tmp/x.db"));
+        assert_eq!(parsed.database, crate::store::Location::Sqlite(PathBuf::from("/tmp/x.db")));
         assert_eq!(parsed.shutdown_grace, Duration::from_millis(250));
         assert_eq!(parsed.planner_threads, 3);
         assert_eq!((parsed.max_running, parsed.max_queued, parsed.max_per_client), (2, 9, 5));

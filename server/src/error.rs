@@ -38,6 +38,11 @@ pub enum ServiceError {
         /// When to retry, ms.
         retry_after_ms: u64,
     },
+    /// The state cannot be reached now (the database is down or
+    /// unreachable): UNAVAILABLE, which clients may retry. The detail is
+    /// logged, not sent.
+    #[error("the database is unavailable; retry later")]
+    Unavailable(String),
     /// The client went away or cancelled.
     #[error("request cancelled")]
     Cancelled,
@@ -77,7 +82,9 @@ impl From<StoreError> for ServiceError {
         match e {
             StoreError::NotFound(what) => Self::NotFound(what),
             StoreError::Conflict(msg) => Self::FailedPrecondition(msg),
+            StoreError::Unavailable(e) => Self::Unavailable(e.to_string()),
             StoreError::Database(e) => Self::Internal(format!("database: {e}")),
+            StoreError::NewerSchema(v) => Self::Internal(format!("database schema: migration {v} unknown")),
             StoreError::Corrupt(e) => Self::Internal(format!("stored value does not decode: {e}")),
             StoreError::Migrate(e) => Self::Internal(format!("migration: {e}")),
         }
@@ -123,6 +130,10 @@ impl From<ServiceError> for Status {
                 let mut md = tonic::metadata::MetadataMap::new();
                 md.insert("grpc-retry-pushback-ms", tonic::metadata::MetadataValue::from(*retry_after_ms));
                 return Status::with_metadata(Code::ResourceExhausted, message.clone(), md);
+            }
+            ServiceError::Unavailable(detail) => {
+                tracing::warn!(%detail, "database unavailable");
+                Code::Unavailable
             }
             ServiceError::Cancelled => Code::Cancelled,
             ServiceError::DeadlineExceeded => Code::DeadlineExceeded,

@@ -51,7 +51,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
     let store = Arc::new(
         store::Store::open(&config.database)
             .await
-            .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database.display()))?,
+            .map_err(|e| anyhow::anyhow!("opening database {}: {e}", config.database))?,
     );
     if let Some(addr) = config.metrics_listen {
         match metrics::install(addr) {
@@ -73,6 +73,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
 
     let (health_reporter, health) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<PlannerServer<service::PlannerService>>().await;
+    let health_task = tokio::spawn(watch_database(store.clone(), health_reporter));
 
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(cairn_proto::FILE_DESCRIPTOR_SET)
@@ -83,7 +84,7 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
 
-    tracing::info!(%addr, database = %config.database.display(), tls = tls.is_some(), auth = tokens.is_some(), "cairn-server listening");
+    tracing::info!(%addr, database = %config.database, backend = store.backend(), tls = tls.is_some(), auth = tokens.is_some(), "cairn-server listening");
     // After the shutdown signal, in-flight requests get `shutdown_grace`
     // to finish; connections still open after that are dropped.
     let (signalled_tx, signalled_rx) = tokio::sync::oneshot::channel::<()>();
@@ -115,9 +116,43 @@ pub async fn run(listener: TcpListener, config: Config, shutdown: impl Future<Ou
             }
         } => tracing::warn!(grace_s = grace.as_secs_f64(), "shutdown grace period over; dropping open connections"),
     }
+    health_task.abort();
     store.close().await;
     tracing::info!("cairn-server stopped");
     Ok(())
+}
+
+/// How often the health status checks the database.
+const DATABASE_CHECK_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Keeps the health status true to the database: NOT_SERVING (for `""`
+/// and `cairn.v1.Planner`) while a round trip to it fails or takes more
+/// than 2 s, SERVING again when it answers. The server itself keeps
+/// running; requests that need the database get UNAVAILABLE meanwhile.
+async fn watch_database(store: Arc<store::Store>, reporter: tonic_health::server::HealthReporter) {
+    use tonic_health::ServingStatus;
+    let mut serving = true;
+    loop {
+        tokio::time::sleep(DATABASE_CHECK_EVERY).await;
+        let check = tokio::time::timeout(std::time::Duration::from_secs(2), store.ping()).await;
+        let ok = matches!(check, Ok(Ok(())));
+        if ok == serving {
+            continue;
+        }
+        serving = ok;
+        let status = if ok { ServingStatus::Serving } else { ServingStatus::NotServing };
+        reporter.set_service_status("", status).await;
+        reporter.set_service_status(<PlannerServer<service::PlannerService> as tonic::server::NamedService>::NAME, status).await;
+        if ok {
+            tracing::info!("database reachable again: SERVING");
+        } else {
+            let error = match check {
+                Ok(Err(e)) => e.to_string(),
+                _ => "no answer within 2 s".to_string(),
+            };
+            tracing::error!(%error, "database unreachable: NOT_SERVING until it answers");
+        }
+    }
 }
 
 /// The TLS settings of `--tls-cert`, `--tls-key` and `--tls-client-ca`,

@@ -792,7 +792,7 @@ impl EmbeddedServer {
     pub async fn start(database: PathBuf) -> Result<Self> {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.context("binding a local port")?;
         let addr = format!("http://{}", listener.local_addr()?);
-        let config = cairn_server::config::Config { database, shutdown_grace: std::time::Duration::from_secs(2), ..cairn_server::config::Config::defaults() };
+        let config = cairn_server::config::Config { database: database.into(), shutdown_grace: std::time::Duration::from_secs(2), ..cairn_server::config::Config::defaults() };
         let (tx, rx) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(async move {
             cairn_server::run(listener, config, async move {

@@ -4,6 +4,11 @@
 //!
 //! The binaries are found next to the test executable (`target/<profile>/`);
 //! the README's test command builds them first (`cargo build --bins`).
+//!
+//! The backend: SQLite files by default; with `CAIRN_TEST_BACKEND=postgres`
+//! every server gets its own database on the PostgreSQL cluster at
+//! `CAIRN_TEST_POSTGRES` (a `postgres://` URL; `tests/run.sh` starts a
+//! throwaway one), so the same suite runs on both.
 
 #![warn(missing_docs)]
 
@@ -33,8 +38,11 @@ pub struct TestServer {
     child: Child,
     /// `http://127.0.0.1:PORT`.
     pub url: String,
-    /// The database file.
+    /// The database file (on PostgreSQL, the key its database is named
+    /// after, so that a restart on the same path finds the same state).
     pub database: PathBuf,
+    /// What `--database` was: the file, or the PostgreSQL URL.
+    pub database_url: String,
     _dir: Option<tempfile::TempDir>,
 }
 
@@ -55,9 +63,18 @@ impl TestServer {
 
     /// Starts a server with extra flags.
     pub fn start_with_args(db: &Path, extra: &[&str]) -> Self {
+        let database_url = if std::env::var("CAIRN_TEST_BACKEND").as_deref() == Ok("postgres") {
+            postgres_database(&format!("t_{:016x}", path_key(db)))
+        } else {
+            db.display().to_string()
+        };
+        Self::start_with_database(db, &database_url, extra)
+    }
+
+    /// Starts a server on `--database database_url` with extra flags.
+    pub fn start_with_database(db: &Path, database_url: &str, extra: &[&str]) -> Self {
         let mut child = Command::new(binary("cairn-server"))
-            .args(["--listen", "127.0.0.1:0", "--log-json", "--log", "info", "--database"])
-            .arg(db)
+            .args(["--listen", "127.0.0.1:0", "--log-json", "--log", "info", "--database", database_url])
             .args(extra)
             .env_remove("CAIRN_LISTEN")
             .stdin(Stdio::null())
@@ -86,7 +103,7 @@ impl TestServer {
             }
         });
         let addr = rx.recv_timeout(Duration::from_secs(30)).expect("cairn-server did not start listening within 30 s");
-        Self { child, url: format!("http://{addr}"), database: db.to_path_buf(), _dir: None }
+        Self { child, url: format!("http://{addr}"), database: db.to_path_buf(), database_url: database_url.to_string(), _dir: None }
     }
 
     /// A connected client.
@@ -137,6 +154,38 @@ impl Drop for TestServer {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+fn path_key(p: &Path) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    p.hash(&mut h);
+    h.finish()
+}
+
+/// The PostgreSQL cluster of the tests: `CAIRN_TEST_POSTGRES`, which
+/// `tests/run.sh` (the README's test command) sets.
+pub fn postgres_cluster() -> String {
+    std::env::var("CAIRN_TEST_POSTGRES").unwrap_or_else(|_| {
+        panic!("CAIRN_TEST_POSTGRES is not set: run the tests with tests/run.sh, which starts a throwaway PostgreSQL (tests/postgres.sh), or set it to a postgres:// URL of a cluster where the tests may create databases")
+    })
+}
+
+/// The URL of database `name` on the test cluster, created if it does not
+/// exist yet.
+pub fn postgres_database(name: &str) -> String {
+    let cluster = postgres_cluster();
+    let exists = Command::new("psql")
+        .args([&cluster, "-tAc", &format!("SELECT 1 FROM pg_database WHERE datname = '{name}'")])
+        .output()
+        .expect("run psql (Debian's postgresql-client)");
+    assert!(exists.status.success(), "psql {cluster}: {}", String::from_utf8_lossy(&exists.stderr));
+    if String::from_utf8_lossy(&exists.stdout).trim() != "1" {
+        let out = Command::new("psql").args([&cluster, "-c", &format!("CREATE DATABASE {name}")]).output().expect("run psql");
+        assert!(out.status.success(), "CREATE DATABASE {name}: {}", String::from_utf8_lossy(&out.stderr));
+    }
+    let base = cluster.rsplit_once('/').map_or(cluster.as_str(), |(b, _)| b);
+    format!("{base}/{name}")
 }
 
 /// A small sloped site: `n x n` cells of 1 cm, start at the low corner,
