@@ -55,6 +55,8 @@ impl tonic::service::Interceptor for Bearer {
 pub struct Connection {
     /// Server address: http://HOST:PORT, or https://HOST:PORT for TLS
     /// (HOST:PORT alone means http://) [default: http://127.0.0.1:50051].
+    /// Several, comma-separated (or a name with several addresses): calls
+    /// are balanced over the replicas that report SERVING.
     #[arg(long, global = true, env = "CAIRN_SERVER")]
     pub server: Option<String>,
     /// For an https:// server: trust this CA certificate (PEM) instead of
@@ -92,10 +94,68 @@ impl Connection {
         Self { server: Some(server.into()), ..Self::default() }
     }
 
-    /// The address with its scheme (`http://` when it had none).
+    /// The address with its scheme (`http://` when it had none); several
+    /// comma-separated.
     pub fn address(&self) -> String {
-        let s = self.server.as_deref().unwrap_or(DEFAULT_SERVER).trim();
-        if s.contains("://") { s.to_string() } else { format!("http://{s}") }
+        self.addresses().join(",")
+    }
+
+    /// Each address, with its scheme.
+    pub fn addresses(&self) -> Vec<String> {
+        let s = self.server.as_deref().unwrap_or(DEFAULT_SERVER);
+        s.split(',')
+            .map(str::trim)
+            .filter(|a| !a.is_empty())
+            .map(|a| if a.contains("://") { a.to_string() } else { format!("http://{a}") })
+            .collect()
+    }
+
+    /// The endpoint of one address, with TLS settings for https:// (the
+    /// certificate checked against `tls_name` when given).
+    fn endpoint(&self, addr: &str, tls_name: Option<&str>) -> anyhow::Result<Endpoint> {
+        let mut endpoint = Endpoint::from_shared(addr.to_string())
+            .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
+            .connect_timeout(std::time::Duration::from_secs(5));
+        if let Some(mut tls) = self.tls(addr)? {
+            if let Some(name) = tls_name {
+                tls = tls.domain_name(name);
+            }
+            endpoint = endpoint.tls_config(tls).map_err(|e| anyhow::anyhow!("TLS settings for {addr}: {e}"))?;
+        }
+        Ok(endpoint)
+    }
+
+    /// Every endpoint to balance over: each address, and each of the
+    /// addresses a name resolves to when it has more than one of one
+    /// family (IPv4 first: `localhost`, with one IPv4 and one IPv6
+    /// address, stays one endpoint).
+    async fn endpoints(&self) -> anyhow::Result<Vec<(String, Endpoint)>> {
+        let mut out = Vec::new();
+        for addr in self.addresses() {
+            let uri: http::Uri = addr.parse().map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?;
+            let (host, port) = (uri.host().unwrap_or_default().to_string(), uri.port_u16().unwrap_or(if addr.starts_with("https://") { 443 } else { 80 }));
+            let mut ips: Vec<std::net::SocketAddr> = match tokio::net::lookup_host((host.trim_matches(['[', ']']), port)).await {
+                Ok(found) => found.collect(),
+                Err(_) => Vec::new(),
+            };
+            ips.sort();
+            ips.dedup();
+            let v4: Vec<_> = ips.iter().copied().filter(std::net::SocketAddr::is_ipv4).collect();
+            if !v4.is_empty() {
+                ips = v4;
+            }
+            if ips.len() > 1 && host.parse::<std::net::IpAddr>().is_err() {
+                let scheme = uri.scheme_str().unwrap_or("http");
+                for ip in ips {
+                    let one = format!("{scheme}://{ip}");
+                    out.push((format!("{addr} ({ip})"), self.endpoint(&one, Some(&host))?));
+                }
+            } else {
+                out.push((addr.clone(), self.endpoint(&addr, None)?));
+            }
+        }
+        anyhow::ensure!(!out.is_empty(), "no server address given");
+        Ok(out)
     }
 
     /// The TLS settings for an https:// address; `None` for http://. The
@@ -129,17 +189,19 @@ impl Connection {
         Ok(Bearer(Some(v)))
     }
 
-    /// A connection (5 s to connect), for any stub.
+    /// A connection (5 s to connect), for any stub. With several
+    /// endpoints ([`Connection::addresses`], or a name with several
+    /// addresses), a channel balanced over those whose health is SERVING
+    /// ([`balanced`]).
     pub async fn channel(&self) -> anyhow::Result<Conn> {
-        let addr = self.address();
-        let mut endpoint = Endpoint::from_shared(addr.clone())
-            .map_err(|e| anyhow::anyhow!("bad server address '{addr}': {e}"))?
-            .connect_timeout(std::time::Duration::from_secs(5));
-        if let Some(tls) = self.tls(&addr)? {
-            endpoint = endpoint.tls_config(tls).map_err(|e| anyhow::anyhow!("TLS settings for {addr}: {e}"))?;
-        }
         let bearer = self.bearer()?;
-        let channel = endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {}", error_chain(&e)))?;
+        let mut endpoints = self.endpoints().await?;
+        let channel = if endpoints.len() == 1 {
+            let (addr, endpoint) = endpoints.remove(0);
+            endpoint.connect().await.map_err(|e| anyhow::anyhow!("cannot reach the Cairn server at {addr}: {}", error_chain(&e)))?
+        } else {
+            balanced(endpoints).await?
+        };
         Ok(InterceptedService::new(channel, bearer))
     }
 
@@ -147,6 +209,56 @@ impl Connection {
     pub async fn connect(&self) -> anyhow::Result<PlannerClient<Conn>> {
         Ok(planner(self.channel().await?))
     }
+}
+
+/// How often a balanced channel checks each replica's health.
+pub const HEALTH_EVERY: std::time::Duration = std::time::Duration::from_secs(1);
+
+/// Whether the server at `endpoint` reports `cairn.v1.Planner` SERVING.
+async fn serving(channel: &Channel) -> bool {
+    let mut h = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+    let req = tonic_health::pb::HealthCheckRequest { service: "cairn.v1.Planner".into() };
+    let check = tokio::time::timeout(std::time::Duration::from_secs(2), h.check(req)).await;
+    matches!(check, Ok(Ok(r)) if r.get_ref().status == tonic_health::pb::health_check_response::ServingStatus::Serving as i32)
+}
+
+/// A channel balanced over `endpoints` (tonic's power-of-two-choices
+/// balancer) that holds only the replicas whose health is SERVING: each is
+/// checked now and then every [`HEALTH_EVERY`], and joins or leaves the
+/// balancer as its health changes (a replica whose database is down says
+/// NOT_SERVING). Fails when none is SERVING now.
+pub async fn balanced(endpoints: Vec<(String, Endpoint)>) -> anyhow::Result<Channel> {
+    use tonic::transport::channel::Change;
+    let (channel, tx) = Channel::balance_channel::<usize>(endpoints.len().max(1) * 2);
+    let names: Vec<String> = endpoints.iter().map(|(a, _)| a.clone()).collect();
+    let mut any = false;
+    for (i, (_, endpoint)) in endpoints.into_iter().enumerate() {
+        let probe = endpoint.connect_lazy();
+        let mut up = serving(&probe).await;
+        if up {
+            any = true;
+            tx.send(Change::Insert(i, endpoint.clone())).await.map_err(|_| anyhow::anyhow!("the balancer stopped"))?;
+        }
+        let tx = tx.clone();
+        tokio::spawn(async move {
+            loop {
+                tokio::time::sleep(HEALTH_EVERY).await;
+                if tx.is_closed() {
+                    return;
+                }
+                let now = serving(&probe).await;
+                if now != up {
+                    up = now;
+                    let change = if now { Change::Insert(i, endpoint.clone()) } else { Change::Remove(i) };
+                    if tx.send(change).await.is_err() {
+                        return;
+                    }
+                }
+            }
+        });
+    }
+    anyhow::ensure!(any, "none of the Cairn servers {} reports SERVING", names.join(", "));
+    Ok(channel)
 }
 
 /// An error with its sources, which is where TLS failures say what was

@@ -15,7 +15,9 @@ API has geometry, or the messages themselves.
 
 from __future__ import annotations
 
+import json
 import os
+import socket
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, TypeVar, Union
 
@@ -40,14 +42,43 @@ PoseLike = Union[pb.Pose, np.ndarray, Sequence[Sequence[float]]]
 ParamsLike = Union[pb.Parameters, Mapping[str, Any], None]
 
 
-def _address(address: str) -> tuple[str, bool]:
-    """``host:port`` and whether the address asks for TLS (``https://``)."""
+def _one_address(address: str) -> tuple[str, bool]:
     for scheme, tls in (("http://", False), ("grpc://", False), ("https://", True)):
         if address.startswith(scheme):
             return address[len(scheme) :].rstrip("/"), tls
     if "://" in address:
         raise ValueError(f"address {address!r}: use host:port, http://host:port, or https://host:port for TLS")
     return address, False
+
+
+def _address(address: str) -> tuple[str, bool]:
+    """The gRPC target and whether the address asks for TLS (``https://``).
+    Several comma-separated ``IP:port`` addresses become one ``ipv4:`` (or
+    ``ipv6:``) target, balanced round robin."""
+    parts = [_one_address(a.strip()) for a in address.split(",") if a.strip()]
+    if not parts:
+        raise ValueError("address: give host:port")
+    if len(parts) == 1:
+        return parts[0]
+    if len({tls for _, tls in parts}) != 1:
+        raise ValueError(f"address {address!r}: every replica must be http:// or every one https://")
+    hosts = [h for h, _ in parts]
+    for family, prefix in ((socket.AF_INET, "ipv4:"), (socket.AF_INET6, "ipv6:")):
+        try:
+            for h in hosts:
+                socket.inet_pton(family, h.rsplit(":", 1)[0].strip("[]"))
+        except OSError:
+            continue
+        return prefix + ",".join(hosts), parts[0][1]
+    raise ValueError(f"address {address!r}: several replicas must be IP:port (or give one DNS name with several addresses)")
+
+
+#: The channel's service config: round robin over every address of the
+#: target (several replicas, or a DNS name with several addresses), each
+#: taken out of the rotation while its health check says NOT_SERVING.
+_SERVICE_CONFIG = json.dumps(
+    {"loadBalancingConfig": [{"round_robin": {}}], "healthCheckConfig": {"serviceName": "cairn.v1.Planner"}}
+)
 
 
 def _read(path: str | os.PathLike[str] | None, what: str) -> bytes | None:
@@ -72,7 +103,10 @@ class Client:
     """A connection to a Cairn server.
 
     ``address`` is ``host:port`` (``http://host:port`` is accepted too),
-    or ``https://host:port`` for a server with TLS: then ``ca_file`` is
+    several comma-separated ``IP:port`` replicas (balanced round robin
+    over those whose health is SERVING; a DNS name with several addresses
+    is balanced the same way), or ``https://host:port`` for a server with
+    TLS: then ``ca_file`` is
     the CA certificate (PEM) to trust (default: the system's roots), and
     ``client_cert`` and ``client_key`` (PEM files) are this client's
     certificate for a server with mutual TLS. ``token`` is the bearer
@@ -129,7 +163,12 @@ class Client:
             options = [
                 ("grpc.max_send_message_length", max_message_bytes),
                 ("grpc.max_receive_message_length", max_message_bytes),
+                ("grpc.service_config", _SERVICE_CONFIG),
             ]
+            if "," in self.address:
+                # A list target has no authority of its own (the list is
+                # not a valid :authority header): name the first replica.
+                options.append(("grpc.default_authority", self.address.split(":", 1)[1].split(",")[0]))
             if self.tls:
                 credentials = grpc.ssl_channel_credentials(
                     root_certificates=_read(ca_file, "ca_file"),

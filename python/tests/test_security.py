@@ -115,3 +115,23 @@ def test_mutual_tls_needs_a_client_certificate(pki: Path, tmp_path: Path) -> Non
             cairn.Client(url, ca_file=pki / "missing.pem")
     finally:
         assert s.stop() == 0
+
+
+def test_several_replicas_are_balanced_round_robin(tmp_path: Path) -> None:
+    # Two independent servers: where each site was created shows where
+    # each call went.
+    a, b = ServerProcess(tmp_path / "a.db"), ServerProcess(tmp_path / "b.db")
+    try:
+        with cairn.Client(f"{a.address},{b.address}", timeout=30, token="") as c:
+            c.wait_until_ready(10.0)
+            for i in range(8):
+                c.create_site(f"rr-{i}", ledge_terrain(), cell=CELL, start=START, target=TARGET)
+        counts = []
+        for s in (a, b):
+            with cairn.Client(s.address, timeout=10, token="") as one:
+                counts.append(len(list(one.iter_sites())))
+        assert sum(counts) == 8 and min(counts) >= 2, counts
+    finally:
+        assert a.stop() == 0 and b.stop() == 0
+    with pytest.raises(ValueError, match="IP:port"):
+        cairn.Client("localhost:1,localhost:2")

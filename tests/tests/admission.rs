@@ -4,7 +4,7 @@
 
 use cairn_proto::v1 as pb;
 use cairn_proto::v1::planner_client::PlannerClient;
-use cairn_tests::{box_stone, platform_site, TestServer};
+use cairn_tests::{box_stone, free_port, platform_site, sample, scrape, TestServer};
 use std::time::{Duration, Instant};
 use cairn_client::Conn;
 use tonic::Code;
@@ -148,31 +148,6 @@ async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
     busy.await.unwrap().unwrap();
     // Cheap RPCs never wait behind planning.
     c.get_site(pb::GetSiteRequest { site_id: site }).await.unwrap();
-}
-
-/// A free local port (bound, then released).
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// GET /metrics over plain HTTP/1.1.
-fn scrape(port: u16) -> String {
-    use std::io::{Read, Write};
-    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap();
-    s.write_all(b"GET /metrics HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n").unwrap();
-    let mut out = String::new();
-    s.read_to_string(&mut out).unwrap();
-    assert!(out.starts_with("HTTP/1.1 200"), "{out}");
-    out
-}
-
-/// The value of the first sample whose line starts with `name{` and
-/// contains every label in `labels`.
-fn sample(text: &str, name: &str, labels: &[&str]) -> Option<f64> {
-    text.lines()
-        .filter(|l| l.starts_with(&format!("{name}{{")) || l.starts_with(&format!("{name} ")))
-        .find(|l| labels.iter().all(|p| l.contains(p)))
-        .and_then(|l| l.rsplit(' ').next()?.parse().ok())
 }
 
 /// `--metrics-listen` serves the documented names in the Prometheus text

@@ -207,3 +207,49 @@ async fn a_database_outage_is_unavailable_and_not_serving_then_heals() {
     }
     assert!(ra.stop().await.success() && rb.stop().await.success());
 }
+
+/// `cairn loadtest --server A,B` spreads its plans over both replicas (each
+/// replica's own metrics count about half), and a balanced client keeps
+/// working on the other replica when one stops.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn clients_balance_over_replicas_that_are_serving() {
+    let dir = tempfile::tempdir().unwrap();
+    let url = postgres_database(&format!("balance_{}", std::process::id()));
+    let (pa, pb_) = (cairn_tests::free_port(), cairn_tests::free_port());
+    let ra = TestServer::start_with_database(&dir.path().join("a"), &url, &["--metrics-listen", &format!("127.0.0.1:{pa}")]);
+    let rb = TestServer::start_with_database(&dir.path().join("b"), &url, &["--metrics-listen", &format!("127.0.0.1:{pb_}")]);
+    let both = format!("{},{}", ra.url, rb.url);
+    let out = Command::new(binary("cairn"))
+        .args(["--server", &both, "--json", "loadtest", "--clients", "4", "--duration", "8s", "--probe", "0s", "--timeout", "30s"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let plans = |port| cairn_tests::sample(&cairn_tests::scrape(port), "grpc_server_handled_total", &["grpc_method=\"PlanDeposition\"", "grpc_code=\"OK\""]).unwrap_or(0.0);
+    let (na, nb) = (plans(pa), plans(pb_));
+    let share = na / (na + nb);
+    assert!(na + nb >= 8.0 && (0.25..=0.75).contains(&share), "plans on A {na}, on B {nb}");
+
+    // A balanced client, then B goes away: calls keep succeeding on A.
+    let conn = cairn_client::Connection::new(both.clone());
+    let mut c = conn.connect().await.unwrap();
+    for _ in 0..4 {
+        c.list_sites(pb::ListSitesRequest::default()).await.unwrap();
+    }
+    assert!(rb.stop().await.success());
+    let t0 = Instant::now();
+    let mut ok_in_a_row = 0;
+    while ok_in_a_row < 10 {
+        match c.list_sites(pb::ListSitesRequest::default()).await {
+            Ok(_) => ok_in_a_row += 1,
+            Err(e) => {
+                ok_in_a_row = 0;
+                assert!(t0.elapsed() < Duration::from_secs(10), "still failing 10 s after B stopped: {e:?}");
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        }
+    }
+    // A new balanced connection starts with only the replica that serves.
+    let mut fresh = conn.connect().await.unwrap();
+    fresh.list_sites(pb::ListSitesRequest::default()).await.unwrap();
+    drop(ra);
+}

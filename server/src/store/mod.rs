@@ -681,3 +681,46 @@ impl Drop for OpTimer {
         metrics::histogram!(crate::metrics::STORE, "operation" => self.op).record(self.t0.elapsed().as_secs_f64());
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn locations_are_files_or_postgres_urls() {
+        assert_eq!("cairn.db".parse::<Location>(), Ok(Location::Sqlite("cairn.db".into())));
+        assert_eq!("sqlite:///var/lib/cairn.db".parse::<Location>(), Ok(Location::Sqlite("/var/lib/cairn.db".into())));
+        assert_eq!("sqlite:x.db".parse::<Location>(), Ok(Location::Sqlite("x.db".into())));
+        let pg: Location = "postgres://cairn:secret@db.yard:5432/cairn".parse().unwrap();
+        assert_eq!(pg, Location::Postgres("postgres://cairn:secret@db.yard:5432/cairn".into()));
+        assert_eq!(pg.to_string(), "postgres://cairn:***@db.yard:5432/cairn", "the password is never shown");
+        assert_eq!("postgresql://u@h/d".parse::<Location>().unwrap().to_string(), "postgresql://u@h/d");
+        assert!("mysql://h/d".parse::<Location>().unwrap_err().contains("only sqlite:// and postgres://"));
+        assert!("".parse::<Location>().is_err());
+    }
+
+    /// A SQLite database a newer server migrated (a migration this one
+    /// does not know) is refused, naming the migration, and left as it was.
+    #[tokio::test]
+    async fn a_newer_sqlite_schema_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let at = Location::Sqlite(dir.path().join("c.db"));
+        let store = Store::open(&at).await.unwrap();
+        let Pool::Sqlite(p) = &store.pool else { unreachable!() };
+        sqlx::query("INSERT INTO _sqlx_migrations (version, description, success, checksum, execution_time) VALUES (9999, 'future', 1, x'00', 0)")
+            .execute(p)
+            .await
+            .unwrap();
+        store.close().await;
+        let e = Store::open(&at).await.unwrap_err();
+        assert!(matches!(e, StoreError::NewerSchema(9999)), "{e:?}");
+        assert!(e.to_string().contains("upgrade cairn-server"), "{e}");
+    }
+
+    #[test]
+    fn lost_connections_are_unavailable_and_refused_statements_are_not() {
+        assert!(matches!(StoreError::from(sqlx::Error::PoolTimedOut), StoreError::Unavailable(_)));
+        assert!(matches!(StoreError::from(sqlx::Error::Io(std::io::Error::from(std::io::ErrorKind::ConnectionRefused))), StoreError::Unavailable(_)));
+        assert!(matches!(StoreError::from(sqlx::Error::RowNotFound), StoreError::Database(_)));
+    }
+}
