@@ -223,41 +223,62 @@ async fn serving(channel: &Channel) -> bool {
 }
 
 /// A channel balanced over `endpoints` (tonic's power-of-two-choices
-/// balancer) that holds only the replicas whose health is SERVING: each is
-/// checked now and then every [`HEALTH_EVERY`], and joins or leaves the
-/// balancer as its health changes (a replica whose database is down says
-/// NOT_SERVING). Fails when none is SERVING now.
+/// balancer) that holds the replicas whose health is SERVING: each is
+/// checked now and then every [`HEALTH_EVERY`], and the balancer's set
+/// follows (a replica whose database is down says NOT_SERVING). When none
+/// is SERVING the set is every replica, so that calls fail at once with
+/// the replicas' own UNAVAILABLE instead of waiting for one to come back.
+/// Fails when no replica answers at all now.
 pub async fn balanced(endpoints: Vec<(String, Endpoint)>) -> anyhow::Result<Channel> {
     use tonic::transport::channel::Change;
     let (channel, tx) = Channel::balance_channel::<usize>(endpoints.len().max(1) * 2);
     let names: Vec<String> = endpoints.iter().map(|(a, _)| a.clone()).collect();
-    let mut any = false;
-    for (i, (_, endpoint)) in endpoints.into_iter().enumerate() {
-        let probe = endpoint.connect_lazy();
-        let mut up = serving(&probe).await;
-        if up {
-            any = true;
-            tx.send(Change::Insert(i, endpoint.clone())).await.map_err(|_| anyhow::anyhow!("the balancer stopped"))?;
+    let probes: Vec<Channel> = endpoints.iter().map(|(_, e)| e.connect_lazy()).collect();
+    let endpoints: Vec<Endpoint> = endpoints.into_iter().map(|(_, e)| e).collect();
+    // The members the health says the balancer should hold.
+    async fn wanted(probes: &[Channel]) -> (Vec<bool>, bool) {
+        let mut up = Vec::with_capacity(probes.len());
+        for p in probes {
+            up.push(serving(p).await);
         }
-        let tx = tx.clone();
-        tokio::spawn(async move {
-            loop {
-                tokio::time::sleep(HEALTH_EVERY).await;
-                if tx.is_closed() {
+        let any = up.iter().any(|&u| u);
+        (if any { up } else { vec![true; probes.len()] }, any)
+    }
+    let (mut members, any) = wanted(&probes).await;
+    if !any {
+        // None SERVING: is any there at all?
+        let mut reachable = false;
+        for p in &probes {
+            let mut h = tonic_health::pb::health_client::HealthClient::new(p.clone());
+            reachable |= tokio::time::timeout(std::time::Duration::from_secs(2), h.check(tonic_health::pb::HealthCheckRequest::default())).await.is_ok_and(|r| r.is_ok());
+        }
+        anyhow::ensure!(reachable, "none of the Cairn servers {} answers", names.join(", "));
+    }
+    for (i, &m) in members.iter().enumerate() {
+        if m {
+            tx.send(Change::Insert(i, endpoints[i].clone())).await.map_err(|_| anyhow::anyhow!("the balancer stopped"))?;
+        }
+    }
+    tokio::spawn(async move {
+        loop {
+            tokio::time::sleep(HEALTH_EVERY).await;
+            if tx.is_closed() {
+                return;
+            }
+            let (now, _) = wanted(&probes).await;
+            for (i, (&was, &is)) in members.iter().zip(&now).enumerate() {
+                let change = match (was, is) {
+                    (false, true) => Change::Insert(i, endpoints[i].clone()),
+                    (true, false) => Change::Remove(i),
+                    _ => continue,
+                };
+                if tx.send(change).await.is_err() {
                     return;
                 }
-                let now = serving(&probe).await;
-                if now != up {
-                    up = now;
-                    let change = if now { Change::Insert(i, endpoint.clone()) } else { Change::Remove(i) };
-                    if tx.send(change).await.is_err() {
-                        return;
-                    }
-                }
             }
-        });
-    }
-    anyhow::ensure!(any, "none of the Cairn servers {} reports SERVING", names.join(", "));
+            members = now;
+        }
+    });
     Ok(channel)
 }
 

@@ -173,6 +173,8 @@ async fn a_database_outage_is_unavailable_and_not_serving_then_heals() {
         acked = c.update_structure(update(acked)).await.unwrap().into_inner().version;
     }
 
+    let mut balanced = cairn_client::Connection::new(format!("{},{}", ra.url, rb.url)).connect().await.unwrap();
+    balanced.get_site(pb::GetSiteRequest { site_id: site.id.clone() }).await.unwrap();
     cluster.run("crash");
     // Writes and reads fail with UNAVAILABLE (never a crash, never a hang
     // past the pool's 5 s wait), and health turns NOT_SERVING.
@@ -187,6 +189,13 @@ async fn a_database_outage_is_unavailable_and_not_serving_then_heals() {
     }
     wait_for(&mut ha, ServingStatus::NotServing, Duration::from_secs(10)).await;
     wait_for(&mut hb, ServingStatus::NotServing, Duration::from_secs(10)).await;
+    // A client balanced over both, with neither SERVING, gets their
+    // UNAVAILABLE at once rather than waiting for one to come back.
+    tokio::time::sleep(cairn_client::HEALTH_EVERY * 2).await;
+    let t0 = Instant::now();
+    let e = balanced.get_site(pb::GetSiteRequest { site_id: site.id.clone() }).await.unwrap_err();
+    assert_eq!(e.code(), Code::Unavailable, "{e:?}");
+    assert!(t0.elapsed() < Duration::from_secs(10), "took {:?}", t0.elapsed());
 
     cluster.run("resume");
     wait_for(&mut ha, ServingStatus::Serving, Duration::from_secs(20)).await;
@@ -202,6 +211,12 @@ async fn a_database_outage_is_unavailable_and_not_serving_then_heals() {
         }
     };
     assert_eq!(next, acked + 1);
+    // The balanced client serves again too.
+    let t0 = Instant::now();
+    while let Err(e) = balanced.get_site(pb::GetSiteRequest { site_id: site.id.clone() }).await {
+        assert!(t0.elapsed() < Duration::from_secs(10), "the balanced client still fails: {e:?}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
     for v in 1..=next {
         a.get_structure(pb::GetStructureRequest { site_id: site.id.clone(), version: Some(v) }).await.unwrap_or_else(|e| panic!("version {v} lost: {e:?}"));
     }
