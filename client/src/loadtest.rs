@@ -280,6 +280,7 @@ fn status(s: tonic::Status) -> anyhow::Error {
 }
 
 /// Sends one `op` as `client`; the status code.
+#[allow(clippy::too_many_arguments)]
 async fn send(c: &mut PlannerClient<Conn>, h: &mut HealthClient<Conn>, op: Op, site: &str, stone: &str, client: &str, seed: u64, timeout: Duration) -> tonic::Code {
     fn req<T>(m: T, client: &str, timeout: Duration) -> tonic::Request<T> {
         let mut r = tonic::Request::new(m);

@@ -31,7 +31,7 @@ use anyhow::{Context, Result};
 use cairn_client::construct::{Deposition, Pickup, Placement, QuarryStone, Robot};
 use cairn_core::geom::HeightMap;
 use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
-use cairn_core::filter::noisy_release;
+use cairn_core::filter::noisy_stand_and_release;
 use cairn_core::nav::{PoseChecker, wheel_step};
 use cairn_core::params::PlacementNoise;
 use cairn_core::stone::scanner;
@@ -510,11 +510,19 @@ impl State {
     /// exactly the planner's capability (its own robot model): the index
     /// of the first pose it cannot stand at or move to, and why.
     fn blocked(&self, path: &[Pose2D]) -> Option<(usize, String)> {
+        self.blocked_after(path, 0)
+    }
+
+    /// [`State::blocked`] for a robot already standing at `path[0]` when
+    /// `standing` is 1: that pose is not checked again (the robot was in
+    /// the world as a body there, so nothing can have settled into it),
+    /// the moves off it are.
+    fn blocked_after(&self, path: &[Pose2D], standing: usize) -> Option<(usize, String)> {
         let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
         for (i, p) in path.iter().enumerate() {
             let c = checker.check(&surface, p);
-            if !c.navigable {
+            if i >= standing && !c.navigable {
                 return Some((i, format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason)));
             }
             if i > 0 {
@@ -585,16 +593,19 @@ impl State {
     ///    every pose and move checked on the true surface with the
     ///    planner's own robot model; where it cannot go on, it backs out
     ///    the way it came and puts the stone back in the quarry;
-    /// 2. stands at the stand pose with its localisation error, and moves
-    ///    the arm to the planned release pose in its own frame, so the
-    ///    release moves rigidly with the robot's error; the gripper adds
-    ///    its own error (horizontal, height, orientation); the arm lowers
-    ///    the stone from above to that pose, stopping early at contact, and
-    ///    opens: physics settles the stone on the true pile;
+    /// 2. stands at the stand pose with its localisation error, as a body
+    ///    in the true world (chassis and wheels, its weight on what is
+    ///    under it), and moves the arm to the planned release pose in its
+    ///    own frame, so the release moves rigidly with the robot's error;
+    ///    the gripper adds its own error (horizontal, height, orientation);
+    ///    the arm lowers the stone from above to that pose, stopping early
+    ///    at contact (with the pile or the robot), and opens: physics
+    ///    settles the stone on the true pile, against the robot where it
+    ///    touches it; the robot backs away and the stones settle again;
     /// 3. compares where it came to rest with the predicted rest pose, and
-    ///    drives back to the quarry along the reversed path (checked again:
-    ///    the new stone may now be in the way, and then the robot is
-    ///    stranded).
+    ///    drives back to the quarry along the reversed path (every move
+    ///    off the stand pose checked again: the new stone may now be in
+    ///    the way, and then the robot is stranded).
     fn place(&mut self, c: Vector3<f64>, plan: &pb::RankedPose) -> Result<Placement> {
         let handle = self.held.clone().context("place without a stone in the gripper")?;
         let path: Vec<Pose2D> = plan.drive_path.as_ref().map(|p| p.poses.iter().map(Pose2D::from).collect()).unwrap_or_default();
@@ -623,15 +634,16 @@ impl State {
             stand_position_sigma: self.cfg.stand_position_sigma,
             stand_yaw_sigma: self.cfg.stand_yaw_sigma,
         };
-        let target = noisy_release(&mut self.rng, &release, Some(&stand), &noise);
-        let shape = World::shape(&truth.mesh).context("a stone without a collision shape")?;
+        let (stood, target) = noisy_stand_and_release(&mut self.rng, &release, Some(&stand), &noise);
+        World::shape(&truth.mesh).context("a stone without a collision shape")?;
         let target_mesh = target * Translation3::from(-c);
-        let contact = self.world.lower_to_contact(&shape, &target_mesh);
-        // The arm goes down to the target and no further; it stops early
-        // where the true stone touches something first.
-        let start = if contact.translation.vector.z > target_mesh.translation.vector.z { contact } else { target_mesh };
-        self.last_release = Some(start * Translation3::from(c));
-        let outcome = self.world.release(&handle, &truth.mesh, DEFAULT_DENSITY, &start);
+        // The robot stands where it really is (its localisation error) as
+        // a body in the world; the arm goes down to the target and no
+        // further, stopping early where the true stone touches something
+        // first (the robot too); the robot backs away after the release.
+        let (outcome, opened) =
+            self.world.release_from_stand(&self.rover, &stood.unwrap_or(stand), (&handle, &truth.mesh, DEFAULT_DENSITY), &target_mesh);
+        self.last_release = Some(opened * Translation3::from(c));
         self.stats.deposited_mass += truth.mass;
         if !outcome.disturbed.is_empty() {
             self.stats.disturbing_placements += 1;
@@ -656,14 +668,14 @@ impl State {
             }
         };
         let back: Vec<Pose2D> = path.iter().rev().copied().collect();
-        if let Some((i, why)) = self.blocked(&back) {
+        if let Some((i, why)) = self.blocked_after(&back, 1) {
             // The way it came is blocked (the stone rolled under it): it
             // plans a way back on its own last view of the site, which
             // must then work on the true surface.
             let start = self.terrain.start;
             let goal: Vec<usize> = self.last_known.cell_of(start.x, start.y).map(|(ix, iy)| self.last_known.index(ix, iy)).into_iter().collect();
             let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &cairn_core::nav::NavOptions::default());
-            if !replanned.reachable || self.blocked(&replanned.path).is_some() {
+            if !replanned.reachable || self.blocked_after(&replanned.path, 1).is_some() {
                 self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len()));
             }
         }

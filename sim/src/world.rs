@@ -23,4 +23,4 @@ pub mod shape;
 
 pub use bodies::{CALM_STEPS, DT, FRICTION, GRAVITY, MAX_SETTLE_S, REST_ANGULAR, REST_LINEAR, Release, World};
 pub use camera::{Camera, CameraScan, camera_for};
-pub use rover::DriveOutcome;
+pub use rover::{DriveOutcome, Standing};

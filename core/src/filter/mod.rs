@@ -335,20 +335,33 @@ pub fn gauss(rng: &mut impl Rng, sigma: f64) -> f64 {
 /// mass by a rotation vector of N(0, orientation_sigma) per axis. Draws in
 /// that order. The planner's level 5 and the simulated robot both use it.
 pub fn noisy_release(rng: &mut impl Rng, planned: &Isometry3<f64>, stand: Option<&Pose2D>, noise: &PlacementNoise) -> Isometry3<f64> {
+    noisy_stand_and_release(rng, planned, stand, noise).1
+}
+
+/// [`noisy_release`], and where the robot really stood: `stand` moved by
+/// the same draw of its error (`None` without a stand pose). The same
+/// draws in the same order, so both give the same release for one seed.
+pub fn noisy_stand_and_release(
+    rng: &mut impl Rng,
+    planned: &Isometry3<f64>,
+    stand: Option<&Pose2D>,
+    noise: &PlacementNoise,
+) -> (Option<Pose2D>, Isometry3<f64>) {
     let (sx, sy, syaw) = (gauss(rng, noise.stand_position_sigma), gauss(rng, noise.stand_position_sigma), gauss(rng, noise.stand_yaw_sigma));
     let (dx, dy, dz) = (gauss(rng, noise.position_sigma), gauss(rng, noise.position_sigma), gauss(rng, noise.height_sigma));
     let w = Vector3::new(gauss(rng, noise.orientation_sigma), gauss(rng, noise.orientation_sigma), gauss(rng, noise.orientation_sigma));
-    let moved = match stand {
+    let (stood, moved) = match stand {
         Some(s) => {
             let about = Vector3::new(s.x, s.y, 0.0);
-            Translation3::from(about + Vector3::new(sx, sy, 0.0))
+            let moved = Translation3::from(about + Vector3::new(sx, sy, 0.0))
                 * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), syaw)
                 * Translation3::from(-about)
-                * planned
+                * planned;
+            (Some(Pose2D { x: s.x + sx, y: s.y + sy, yaw: s.yaw + syaw }), moved)
         }
-        None => *planned,
+        None => (None, *planned),
     };
-    isometry(moved.translation.vector + Vector3::new(dx, dy, dz), UnitQuaternion::from_scaled_axis(w) * moved.rotation)
+    (stood, isometry(moved.translation.vector + Vector3::new(dx, dy, dz), UnitQuaternion::from_scaled_axis(w) * moved.rotation))
 }
 
 /// Level 5, system dynamics: `dyn_samples` noisy releases per pose

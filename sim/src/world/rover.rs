@@ -64,16 +64,22 @@
 //! folded into the chassis box. After the drive the rover is taken out of
 //! the world and the stones settle again: the stones it moved stay moved.
 //!
+//! While the arm releases a stone the rover stands at its stand pose in
+//! the world ([`World::stand_rover`]): settled on its wheels, then held
+//! still. The stone meets its chassis and wheels; once the rover backs
+//! away ([`World::take_rover`]) the stones settle again, so a stone that
+//! leaned on it falls where the robot stood.
+//!
 //! Cost (dev profile, dependencies at opt-level 3, this machine shared
 //! with other builds): see [`COST_NOTE`].
 
-use super::bodies::{DT, FRICTION, World};
+use super::bodies::{DT, FRICTION, Release, World};
 use cairn_core::model::{Pose2D, RobotModel};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::query::{self, ShapeCastOptions};
 use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::{
-    ActiveHooks, ColliderBuilder, ColliderHandle, ContactModificationContext, PhysicsHooks, RigidBodyBuilder, RigidBodyHandle,
+    ActiveHooks, ColliderBuilder, ColliderHandle, ContactModificationContext, PhysicsHooks, RigidBodyBuilder, RigidBodyHandle, RigidBodyType,
 };
 use std::collections::HashMap;
 
@@ -159,6 +165,14 @@ impl PhysicsHooks for Traction {
             c.tangent_velocity = t;
         }
     }
+}
+
+/// The rover standing in the world ([`World::stand_rover`]) until it is
+/// taken out ([`World::take_rover`]).
+#[derive(Debug)]
+#[must_use = "a standing rover stays in the world until it is taken out"]
+pub struct Standing {
+    body: RigidBodyHandle,
 }
 
 /// The rover in the world during a drive.
@@ -310,6 +324,64 @@ impl World {
             })
             .collect();
         Body { body, chassis, wheels, radius: r }
+    }
+
+    /// Stands the rover at `pose` while its arm works: lowered level onto
+    /// whatever is under it, left [`START_S`] on its wheels under gravity
+    /// (its weight on the stones there), then held still (brakes on) as a
+    /// fixed body. A stone released beside it meets its chassis and wheels
+    /// and cannot settle into the space the robot takes up.
+    pub fn stand_rover(&mut self, rover: &RobotModel, pose: &Pose2D) -> Standing {
+        let start = self.rover_start(rover, pose);
+        let rb = self.add_rover(rover, &start);
+        for _ in 0..(START_S / DT).round() as u32 {
+            self.step(&());
+            self.drop_lost();
+        }
+        self.bodies[rb.body].set_body_type(RigidBodyType::Fixed, true);
+        Standing { body: rb.body }
+    }
+
+    /// Takes the standing rover out of the world (it backs away) and lets
+    /// the stones settle again: a stone that leaned on it falls. Returns
+    /// the simulated settling time, s.
+    pub fn take_rover(&mut self, standing: Standing) -> f64 {
+        self.bodies.remove(standing.body, &mut self.islands, &mut self.colliders, &mut self.joints, &mut self.multibody, true);
+        self.settle()
+    }
+
+    /// A stone released by the robot standing at `stood`
+    /// ([`World::stand_rover`]): the arm lowers the stone, held with its
+    /// mesh frame at `held`, straight down, stopping early where it first
+    /// touches something (the rover included), and opens; the world
+    /// settles; the rover backs away ([`World::take_rover`]) and the world
+    /// settles again. The rest pose and the disturbed stones are those
+    /// after both. Also returns the pose of the mesh frame where the
+    /// gripper opened.
+    pub fn release_from_stand(
+        &mut self,
+        rover: &RobotModel,
+        stood: &Pose2D,
+        (handle, mesh, density): (&str, &cairn_core::geom::TriMesh, f64),
+        held: &Isometry3<f64>,
+    ) -> (Release, Isometry3<f64>) {
+        let before: Vec<(String, Vector3<f64>)> = self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].translation())).collect();
+        let standing = self.stand_rover(rover, stood);
+        let opened = match World::shape(mesh) {
+            Some(shape) => {
+                let contact = self.lower_to_contact(&shape, held);
+                if contact.translation.vector.z > held.translation.vector.z { contact } else { *held }
+            }
+            None => *held,
+        };
+        let first = self.release(handle, mesh, density, &opened);
+        let settle_s = first.settle_s + self.take_rover(standing);
+        let disturbed = before
+            .iter()
+            .filter(|(h, p)| self.pose(h).is_none_or(|q| (q.translation.vector - p).norm() > 0.005))
+            .map(|(h, _)| h.clone())
+            .collect();
+        (Release { rest: self.pose(handle), disturbed, settle_s }, opened)
     }
 
     /// Drives `rover` along `path` in the physics; see the module docs.
@@ -581,6 +653,37 @@ mod tests {
         let ground = HeightMap::from_fn(100, 50, 0.01, |x, y| if (0.40..0.45).contains(&x) && (y - 0.25).abs() < 0.02 { low } else { 0.0 });
         let out = World::new(ground).drive(&rover, &straight(0.2, 0.7, 0.25));
         assert!(out.arrived, "{out:?}");
+    }
+
+    /// The standing rover is a body: a stone lowered towards a target
+    /// inside its chassis stops on the chassis top (the oracle: the same
+    /// lowering without the rover reaches the ground), and falls to the ground inside the
+    /// footprint once the rover backs away. A stone released beyond its
+    /// front does not touch it and rests where it was released.
+    #[test]
+    fn a_stone_released_over_the_standing_rover_meets_it_and_falls_when_it_backs_away() {
+        let rover = rover();
+        let ground = HeightMap::flat(100, 50, 0.01, 0.0);
+        let mesh = TriMesh::cuboid(0.015, 0.015, 0.01);
+        let stood = Pose2D { x: 0.3, y: 0.25, yaw: 0.0 };
+        // The target: 1.5 cm below the chassis top, inside the chassis
+        // (the arm starts 3 cm above its target, above the chassis).
+        let top = rover.ground_clearance + CHASSIS_HEIGHT + 0.01;
+        let held = Isometry3::translation(0.3, 0.25, top - 0.015);
+        let shape = World::shape(&mesh).unwrap();
+        assert!(World::new(ground.clone()).lower_to_contact(&shape, &held).translation.z < 0.0115);
+        let mut w = World::new(ground.clone());
+        let (r, opened) = w.release_from_stand(&rover, &stood, ("on-top", &mesh, 2300.0), &held);
+        assert!((opened.translation.z - top).abs() < 2e-3, "opened at {opened:?}, chassis top {top}");
+        let rest = r.rest.unwrap();
+        assert!(rest.translation.z < 0.02 && (rest.translation.x - 0.3).abs() < 0.05, "on the ground: {rest:?}");
+        assert_eq!(w.colliders.len(), 2, "the terrain and the stone: the rover is gone");
+        // Beyond the front (the footprint ends 12 cm ahead of the centre).
+        let mut w = World::new(ground);
+        let ahead = Isometry3::translation(0.3 + 0.12 + 0.05, 0.25, 0.0105);
+        let (r, opened) = w.release_from_stand(&rover, &stood, ("ahead", &mesh, 2300.0), &ahead);
+        assert!((opened.translation.vector - ahead.translation.vector).norm() < 1e-3, "{opened:?}");
+        assert!((r.rest.unwrap().translation.vector - ahead.translation.vector).norm() < 2e-3, "{r:?}");
     }
 
     #[test]
