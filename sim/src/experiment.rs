@@ -1047,9 +1047,10 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          - **Rest deviation** is the distance from the intended (predicted rest) pose to where the stone came to rest in \
          the true physics, per deposition; the median and the 90th percentile (nearest rank) of a run's depositions, per \
          kind of all its runs' depositions pooled.\n\
-         - **Failed drives** (a drive that did not arrive, after which the robot went back to building) and **moved by \
-         final drive** (stones the final drive moved) read 0 until the simulated world counts them \
-         (`experiment::drive_counters`).\n\
+         - **Failed drives**: drives that did not arrive on the true surface (to a stand pose, after which the stone went \
+         back to the quarry, or to the target), after each of which the robot went back to building. **Moved by final \
+         drive**: stones the final drive moved, counted only when it runs in physics (`--physics-drive`, off for these \
+         runs: the rigid rover has no suspension; `SimConfig::physics_drive`), so 0 here.\n\
          - **MARS lower bound** is the server's `stone_lower_bound` for the initial structure in the stones this run \
          deposited: the gap volume over (the mean volume of the deposited stones x packing {}). The target can become \
          reachable before the gap is filled to u, so a ratio under 1 is no contradiction: the bound estimates the material \

@@ -223,7 +223,7 @@ async fn a_database_outage_is_unavailable_and_not_serving_then_heals() {
     assert!(ra.stop().await.success() && rb.stop().await.success());
 }
 
-/// `cairn loadtest --server A,B` spreads its plans over both replicas (each
+/// `cairn loadtest --server A,B` spreads its requests over both replicas (each
 /// replica's own metrics count about half), and a balanced client keeps
 /// working on the other replica when one stops.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -235,14 +235,24 @@ async fn clients_balance_over_replicas_that_are_serving() {
     let rb = TestServer::start_with_database(&dir.path().join("b"), &url, &["--metrics-listen", &format!("127.0.0.1:{pb_}")]);
     let both = format!("{},{}", ra.url, rb.url);
     let out = Command::new(binary("cairn"))
-        .args(["--server", &both, "--json", "loadtest", "--clients", "4", "--duration", "8s", "--probe", "0s", "--timeout", "30s"])
+        .args(["--server", &both, "--json", "loadtest", "--clients", "4", "--duration", "8s", "--probe", "0s", "--timeout", "30s", "--mix", "plan=1,site=40"])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let plans = |port| cairn_tests::sample(&cairn_tests::scrape(port), "grpc_server_handled_total", &["grpc_method=\"PlanDeposition\"", "grpc_code=\"OK\""]).unwrap_or(0.0);
-    let (na, nb) = (plans(pa), plans(pb_));
-    let share = na / (na + nb);
-    assert!(na + nb >= 8.0 && (0.25..=0.75).contains(&share), "plans on A {na}, on B {nb}");
+    // Each request goes to a replica drawn afresh (one request in flight
+    // per client, so the two choices tie): the GetSites, hundreds of them,
+    // split about evenly (a binomial share of 0.5 with a spread of about
+    // 0.04 at this count; the plans are too few to test the split on).
+    let handled = |port, method: &str| {
+        let method = format!("grpc_method=\"{method}\"");
+        cairn_tests::sample(&cairn_tests::scrape(port), "grpc_server_handled_total", &[method.as_str(), "grpc_code=\"OK\""]).unwrap_or(0.0)
+    };
+    let (sa, sb) = (handled(pa, "GetSite"), handled(pb_, "GetSite"));
+    let share = sa / (sa + sb);
+    assert!(sa + sb >= 100.0 && (0.3..=0.7).contains(&share), "GetSite on A {sa}, on B {sb}");
+    let (na, nb) = (handled(pa, "PlanDeposition"), handled(pb_, "PlanDeposition"));
+    eprintln!("GetSite on A {sa}, on B {sb}; PlanDeposition on A {na}, on B {nb}");
+    assert!(na + nb >= 2.0, "plans on A {na}, on B {nb}");
 
     // A balanced client, then B goes away: calls keep succeeding on A.
     let conn = cairn_client::Connection::new(both.clone());
