@@ -27,6 +27,8 @@ pub const REST_LINEAR: f64 = 0.002;
 pub const REST_ANGULAR: f64 = 0.05;
 /// Steps.
 pub const CALM_STEPS: u32 = 10;
+/// A release disturbed the stones that moved more than this, m.
+pub const DISTURBED: f64 = 0.005;
 
 /// A stone in the world.
 #[derive(Debug, Clone)]
@@ -66,7 +68,7 @@ pub struct Release {
     /// Where the stone's mesh frame came to rest; `None` when it fell off
     /// the map.
     pub rest: Option<Isometry3<f64>>,
-    /// Stones (other than this one) that moved more than 5 mm.
+    /// Stones (other than this one) that moved more than [`DISTURBED`].
     pub disturbed: Vec<String>,
     /// Simulated time, s.
     pub settle_s: f64,
@@ -206,17 +208,27 @@ impl World {
     }
 
     fn release_shape(&mut self, handle: &str, shape: Option<SharedShape>, mesh: &TriMesh, density: f64, pose: &Isometry3<f64>) -> Release {
-        let before: Vec<(String, Isometry3<f64>)> = self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].position())).collect();
+        let before = self.positions();
         if !shape.is_some_and(|s| self.insert_shape(handle, s, mesh, density, pose)) {
             return Release { rest: None, disturbed: Vec::new(), settle_s: 0.0 };
         }
         let settle_s = self.settle();
-        let disturbed = before
+        Release { rest: self.pose(handle), disturbed: self.moved_since(&before, DISTURBED), settle_s }
+    }
+
+    /// Where every stone on the map is now (its mesh frame's origin).
+    pub(crate) fn positions(&self) -> Vec<(String, Vector3<f64>)> {
+        self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].translation())).collect()
+    }
+
+    /// Handles of the stones of `before` ([`World::positions`]) that have
+    /// since moved more than `threshold`, m, or left the map.
+    pub(crate) fn moved_since(&self, before: &[(String, Vector3<f64>)], threshold: f64) -> Vec<String> {
+        before
             .iter()
-            .filter(|(h, p)| self.pose(h).is_none_or(|q| (q.translation.vector - p.translation.vector).norm() > 0.005))
+            .filter(|(h, p)| self.pose(h).is_none_or(|q| (q.translation.vector - p).norm() > threshold))
             .map(|(h, _)| h.clone())
-            .collect();
-        Release { rest: self.pose(handle), disturbed, settle_s }
+            .collect()
     }
 
     /// Steps until rest; returns the simulated time. Stones off the map are

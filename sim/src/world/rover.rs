@@ -73,7 +73,7 @@
 //! Cost (dev profile, dependencies at opt-level 3, this machine shared
 //! with other builds): see [`COST_NOTE`].
 
-use super::bodies::{DT, FRICTION, Release, World};
+use super::bodies::{DISTURBED, DT, FRICTION, Release, World};
 use cairn_core::model::{Pose2D, RobotModel};
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use parry3d_f64::query::{self, ShapeCastOptions};
@@ -365,7 +365,7 @@ impl World {
         (handle, mesh, density): (&str, &cairn_core::geom::TriMesh, f64),
         held: &Isometry3<f64>,
     ) -> (Release, Isometry3<f64>) {
-        let before: Vec<(String, Vector3<f64>)> = self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].translation())).collect();
+        let before = self.positions();
         let standing = self.stand_rover(rover, stood);
         let opened = match World::shape(mesh) {
             Some(shape) => {
@@ -376,19 +376,14 @@ impl World {
         };
         let first = self.release(handle, mesh, density, &opened);
         let settle_s = first.settle_s + self.take_rover(standing);
-        let disturbed = before
-            .iter()
-            .filter(|(h, p)| self.pose(h).is_none_or(|q| (q.translation.vector - p).norm() > 0.005))
-            .map(|(h, _)| h.clone())
-            .collect();
-        (Release { rest: self.pose(handle), disturbed, settle_s }, opened)
+        (Release { rest: self.pose(handle), disturbed: self.moved_since(&before, DISTURBED), settle_s }, opened)
     }
 
     /// Drives `rover` along `path` in the physics; see the module docs.
     /// The rover is taken out of the world afterwards; the stones it moved
     /// stay where it left them.
     pub fn drive(&mut self, rover: &RobotModel, path: &[Pose2D]) -> DriveOutcome {
-        let before: Vec<(String, Vector3<f64>)> = self.stones.iter().map(|s| (s.handle.clone(), *self.bodies[s.body].translation())).collect();
+        let before = self.positions();
         let Some(first) = path.first() else {
             return DriveOutcome {
                 arrived: false,
@@ -407,11 +402,7 @@ impl World {
         let final_pose = Pose2D { x: pose.translation.x, y: pose.translation.y, yaw: yaw_of(&pose.rotation) };
         self.bodies.remove(rb.body, &mut self.islands, &mut self.colliders, &mut self.joints, &mut self.multibody, true);
         let settle_s = self.settle();
-        let moved_stones = before
-            .iter()
-            .filter(|(h, p)| self.pose(h).is_none_or(|q| (q.translation.vector - p).norm() > MOVED))
-            .map(|(h, _)| h.clone())
-            .collect();
+        let moved_stones = self.moved_since(&before, MOVED);
         DriveOutcome { arrived, reason, final_pose, moved_stones, max_pitch: worst.0, max_roll: worst.1, sim_s: steps as f64 * DT + settle_s }
     }
 
