@@ -414,29 +414,23 @@ pub fn collision_kind(concavity: f64) -> CollisionKind {
 
 /// The convex parts to simulate a mesh with: its hull, or the parts of a
 /// VHACD decomposition (parry, voxel resolution 32, concavity 0.01),
-/// falling back to the hull if the decomposition yields nothing or fails.
-/// parry 0.25's exact part hulls unwrap its convex hull, which panics on
-/// some degenerate parts (seen once in 750 registrations); that panic is
-/// caught here and the stone gets its single hull.
+/// falling back to the hull if the decomposition yields nothing. Each
+/// part is the hull of the mesh clipped to the part's voxels, made with
+/// the fallible hull: parry 0.25's own exact part hulls unwrap its convex
+/// hull, which panics on degenerate parts (seen once in 750
+/// registrations). A part whose points span no volume is left out.
 pub fn collision_parts(mesh: &TriMesh, kind: CollisionKind) -> Vec<TriMesh> {
     if kind == CollisionKind::ConvexDecomposition {
         use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
-        let decompose = || {
-            let params = VHACDParameters { resolution: 32, concavity: 0.01, ..Default::default() };
-            let vhacd = VHACD::decompose(&params, &mesh.vertices, &mesh.triangles, true);
-            vhacd
-                .compute_exact_convex_hulls(&mesh.vertices, &mesh.triangles)
-                .into_iter()
-                .filter_map(|(vertices, triangles)| {
-                    let m = TriMesh { vertices, triangles };
-                    m.validate_closed().ok().map(|_| m)
-                })
-                .collect::<Vec<TriMesh>>()
-        };
-        match std::panic::catch_unwind(std::panic::AssertUnwindSafe(decompose)) {
-            Ok(parts) if !parts.is_empty() => return parts,
-            Ok(_) => {}
-            Err(_) => tracing::warn!("VHACD failed on a stone mesh; using its convex hull"),
+        let params = VHACDParameters { resolution: 32, concavity: 0.01, ..Default::default() };
+        let vhacd = VHACD::decompose(&params, &mesh.vertices, &mesh.triangles, true);
+        let parts: Vec<TriMesh> = vhacd
+            .compute_primitive_intersections(&mesh.vertices, &mesh.triangles)
+            .iter()
+            .filter_map(|points| convex_hull(points))
+            .collect();
+        if !parts.is_empty() {
+            return parts;
         }
     }
     convex_hull(&mesh.vertices).into_iter().collect()
