@@ -120,6 +120,17 @@ impl RobotModel {
     pub fn half_width(&self) -> f64 {
         self.width * 0.5
     }
+
+    /// The robot planned for on a map whose heights may be off by up to
+    /// `margin` metres: terrain that may be `margin` higher than mapped
+    /// must stay under the body, so the clearance it keeps is `margin`
+    /// less, and it climbs steps `margin` lower (neither below zero).
+    /// Pitch and roll are unchanged. A negative or NaN margin counts as
+    /// none.
+    pub fn with_height_margin(&self, margin: f64) -> Self {
+        let m = if margin > 0.0 { margin } else { 0.0 };
+        Self { ground_clearance: (self.ground_clearance - m).max(0.0), max_step_height: (self.max_step_height - m).max(0.0), ..self.clone() }
+    }
 }
 
 /// The paper's mean stone: 3.628 x 2.764 x 3.1 cm (length, width, height;

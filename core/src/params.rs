@@ -243,6 +243,13 @@ macro_rules! param_schema {
                 gap_tolerance: f64 = 0.002, Range(0.0, 10.0), "m";
                 /// A valid pose's highest point may rise this far above u.
                 rise_tolerance: f64 = 0.001, Range(0.0, 0.1), "m";
+                /// How far the scanned map's heights may be off: every
+                /// navigation check on it (the drive to the target, level
+                /// 1's stand poses and the drives to them) keeps the body
+                /// this much further above the mapped terrain and climbs
+                /// steps this much lower than the robot model allows; the
+                /// pose the robot stands at needs only the model's limits.
+                nav_height_margin: f64 = 0.0, Range(0.0, 0.05), "m";
             }
             /// The robot's errors, sampled at level 5 where they arise:
             /// the gripper's at the release, and the robot's at its stand
@@ -329,7 +336,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 33);
+        assert_eq!(s.len(), 34);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

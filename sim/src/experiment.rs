@@ -45,13 +45,19 @@ pub struct Spec {
 /// The planner settings the demo and the experiments store on their sites:
 /// a 2 cm terrain stride, 2 pose inits, 4 release-noise samples at level 5
 /// (the IV-A defaults of 1 cm, 3 and 8 cost about 6x more per plan), a
-/// corridor 1 cm wider than the rover on each side (default 2 cm), and
-/// [`RISE_TOLERANCE`].
+/// corridor 1 cm wider than the rover on each side (default 2 cm),
+/// [`RISE_TOLERANCE`], and navigation planned with
+/// [`crate::NAV_HEIGHT_MARGIN`] for the scanner's noise.
 pub fn fast_parameters() -> pb::Parameters {
     pb::Parameters {
         search: Some(pb::SearchParameters { point_stride: Some(0.02), pose_inits: Some(2), ..Default::default() }),
         filter: Some(pb::FilterParameters { dyn_samples: Some(4), ..Default::default() }),
-        mars: Some(pb::MarsParameters { rise_tolerance: Some(RISE_TOLERANCE), corridor_margin: Some(0.01), ..Default::default() }),
+        mars: Some(pb::MarsParameters {
+            rise_tolerance: Some(RISE_TOLERANCE),
+            corridor_margin: Some(0.01),
+            nav_height_margin: Some(crate::NAV_HEIGHT_MARGIN),
+            ..Default::default()
+        }),
         ..Default::default()
     }
 }
@@ -913,7 +919,8 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
+         {} pose inits, {} level-5 samples, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts or after {:.0} min.\n",
         sim.visible,
         sim.release_position_sigma * 1e3,
@@ -925,6 +932,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
         SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,
+        mars.nav_height_margin.unwrap_or(f64::NAN) * 1e3,
         rover.max_slope.atan().to_degrees(),
         meta.max_steps,
         RUN_TIME_BUDGET.as_secs_f64() / 60.0

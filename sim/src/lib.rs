@@ -66,6 +66,11 @@ pub struct SimConfig {
     pub pass_over: u32,
     /// Height-map scanner noise sigma, m.
     pub structure_noise: f64,
+    /// The height margin the robot plans its own drives with on its scans
+    /// (the way back when the way it came is blocked), m; the sim sites
+    /// store the same as the planner's `mars.nav_height_margin`
+    /// ([`NAV_HEIGHT_MARGIN`]).
+    pub nav_height_margin: f64,
     /// Stone scanner range noise sigma, m.
     pub stone_noise: f64,
     /// Gripper: release position noise sigma per horizontal axis, m.
@@ -107,6 +112,7 @@ impl Default for SimConfig {
             pass_over: 8,
             stone_scale: 1.0,
             structure_noise: 0.001,
+            nav_height_margin: NAV_HEIGHT_MARGIN,
             stone_noise: scanner::DEFAULT_NOISE_SIGMA_M,
             release_position_sigma: 0.002,
             release_height_sigma: 0.002,
@@ -118,6 +124,12 @@ impl Default for SimConfig {
         }
     }
 }
+
+/// The height margin for navigation on a scan from the 1 mm structure
+/// scanner, m: 3 sigma. Without it, paths planned on the scan met the true
+/// surface 0.2 to 1.3 mm too high under the body (experiments 3 and 4 at
+/// commit f2ec254 were stranded so).
+pub const NAV_HEIGHT_MARGIN: f64 = 0.003;
 
 /// The probability that the gripper fails to pick up `stone`: 1 %, plus
 /// 10 % per unit of length over the paper's mean (3.6 cm) and 5 % per unit
@@ -670,11 +682,17 @@ impl State {
         let back: Vec<Pose2D> = path.iter().rev().copied().collect();
         if let Some((i, why)) = self.blocked_after(&back, 1) {
             // The way it came is blocked (the stone rolled under it): it
-            // plans a way back on its own last view of the site, which
-            // must then work on the true surface.
+            // looks again with its camera from where it stands and plans a
+            // way back on that view (with its height margin), which must
+            // then work on the true surface.
+            let here = stood.unwrap_or(stand);
+            let camera = world::camera_for(&here, self.last_known.sample(here.x, here.y));
+            let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
+            self.last_known = scan.map;
             let start = self.terrain.start;
             let goal: Vec<usize> = self.last_known.cell_of(start.x, start.y).map(|(ix, iy)| self.last_known.index(ix, iy)).into_iter().collect();
-            let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &cairn_core::nav::NavOptions::default());
+            let opts = cairn_core::nav::NavOptions { height_margin: self.cfg.nav_height_margin, ..Default::default() };
+            let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &opts);
             if !replanned.reachable || self.blocked_after(&replanned.path, 1).is_some() {
                 self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len()));
             }

@@ -49,11 +49,33 @@ pub struct NavOptions {
     /// Stop after this many expansions; `None` for no limit (the lattice
     /// bounds the search anyway).
     pub max_expansions: Option<usize>,
+    /// Metres the map's heights may be off by (the scan's error): every
+    /// pose and move after the start is checked as if the terrain were
+    /// this much higher under the body and every step this much taller
+    /// ([`RobotModel::with_height_margin`]). The start pose is where the
+    /// robot stands already and needs only the robot's own limits. Default
+    /// 0.
+    pub height_margin: f64,
 }
 
 impl Default for NavOptions {
     fn default() -> Self {
-        Self { headings: 16, stride: 1, turn_cost: 0.02, max_expansions: None }
+        Self { headings: 16, stride: 1, turn_cost: 0.02, max_expansions: None, height_margin: 0.0 }
+    }
+}
+
+/// Whether the robot can start at lattice node `start`: with the margin
+/// (the lattice's own check), or else with its own limits (`robot`, no
+/// margin): it stands there already. `Err` names the failed check.
+pub(crate) fn can_start(lat: &mut Lattice<'_>, start: usize, robot: &RobotModel) -> Result<(), String> {
+    if lat.navigable(start) {
+        return Ok(());
+    }
+    let p = lat.pose(start);
+    let own = PoseChecker::new(robot, lat.h.cell).check(lat.h, &p);
+    match own.reason {
+        None => Ok(()),
+        Some(why) => Err(why.to_string()),
     }
 }
 
@@ -332,6 +354,9 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     // With wheels of a radius, everything below runs on the wheel surface.
     let surface = super::wheel::nav_surface(h, robot);
     let h: &HeightMap = &surface;
+    let own = robot;
+    let planned = robot.with_height_margin(opts.height_margin);
+    let robot = &planned;
     if h.is_empty() {
         return NavResult {
             reachable: false,
@@ -403,9 +428,8 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     };
     let mut heur = vec![f64::NAN; lat.lx * lat.ly];
 
-    if !lat.navigable(start_id) {
+    if let Err(why) = can_start(&mut lat, start_id, own) {
         let p = lat.pose(start_id);
-        let why = lat.check(start_id).reason.map(|r| r.to_string()).unwrap_or_default();
         res.reason = format!("the start pose ({:.3}, {:.3}, yaw {:.0} deg) is not navigable: {why}", p.x, p.y, p.yaw.to_degrees());
         res.blocked_at = (p.x, p.y);
         res.navigable_poses = lat.navigable;

@@ -16,7 +16,7 @@
 use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
-use super::path::{Lattice, NavOptions};
+use super::path::{Lattice, NavOptions, can_start};
 use crate::geom::HeightMap;
 use crate::model::{Pose2D, RobotModel};
 
@@ -59,13 +59,15 @@ impl<'a> ReachMap<'a> {
         if surface.is_empty() {
             return Err("the height map has no cells".into());
         }
+        let own = robot;
+        let planned = robot.with_height_margin(opts.height_margin);
+        let robot = &planned;
         let mut lat = Lattice::new(surface, robot, opts);
         let Some(start) = lat.snap(from) else {
             return Err(format!("({:.3}, {:.3}) is off the map", from.x, from.y));
         };
-        if !lat.navigable(start) {
+        if let Err(why) = can_start(&mut lat, start, own) {
             let p = lat.pose(start);
-            let why = lat.check(start).reason.map(|r| r.to_string()).unwrap_or_default();
             return Err(format!("the robot cannot stand at ({:.3}, {:.3}, yaw {:.0} deg): {why}", p.x, p.y, p.yaw.to_degrees()));
         }
         let n = lat.len();

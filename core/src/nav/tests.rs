@@ -354,3 +354,39 @@ fn wheel_surface_bridges_narrow_slots() {
     robot.wheel_radius = r;
     assert!(find_path(&h, &robot, start, &goal, &NavOptions::default()).reachable);
 }
+
+#[test]
+fn a_height_margin_lowers_the_step_limit_and_raises_the_clearance() {
+    // An 18 mm step: within the 20 mm limit, not within it less 3 mm.
+    let (h, targets) = site(100, 0.85, |x, _| if x > 0.505 { 0.018 } else { 0.0 });
+    let with = |m: f64| find_path(&h, &RobotModel::default(), start(), &targets, &NavOptions { height_margin: m, ..NavOptions::default() });
+    assert!(run(&h, &targets).reachable);
+    assert!(with(0.001).reachable);
+    let r = with(0.003);
+    assert!(!r.reachable && r.reason.contains("max step 0.017"), "{}", r.reason);
+
+    // A 23.5 mm bump under the rear edge of the start footprint: within the
+    // 25 mm clearance, not within 28 mm. The robot stands there already,
+    // so it may start; every pose after the start keeps the margin.
+    let robot = RobotModel::default();
+    let (flat, _) = site(100, 0.85, |_, _| 0.0);
+    let s0 = run(&flat, &targets).path[0];
+    let rear = s0.x - 0.5 * robot.length;
+    let (h, targets) = site(100, 0.85, |x, y| if (x - rear).abs() < 0.004 && (y - s0.y).abs() < 0.004 { 0.0235 } else { 0.0 });
+    let strict = robot.with_height_margin(0.003);
+    assert!(pose_check(&h, &robot, s0).navigable);
+    assert!(!pose_check(&h, &strict, s0).navigable, "{s0:?} {:?}", pose_check(&h, &strict, s0));
+    let r = find_path(&h, &robot, start(), &targets, &NavOptions { height_margin: 0.003, ..NavOptions::default() });
+    assert!(r.reachable, "{}", r.reason);
+    assert_eq!(r.path[0], s0);
+    for p in &r.path[1..] {
+        assert!(pose_check(&h, &strict, *p).navigable, "{p:?}");
+    }
+    let reach = ReachMap::new(&h, &robot, &start(), &NavOptions { height_margin: 0.003, ..NavOptions::default() }).unwrap();
+    assert!(reach.reach(r.path.last().unwrap()).is_some());
+    // Where the robot could not stand even without the margin, it cannot
+    // start.
+    let (h, targets) = site(100, 0.85, |x, y| if (x - rear).abs() < 0.004 && (y - s0.y).abs() < 0.004 { 0.03 } else { 0.0 });
+    let r = find_path(&h, &robot, start(), &targets, &NavOptions { height_margin: 0.003, ..NavOptions::default() });
+    assert!(!r.reachable && r.reason.contains("not navigable"), "{}", r.reason);
+}

@@ -94,6 +94,12 @@ impl SiteState {
         self.robot.half_width() + self.params.mars.corridor_margin
     }
 
+    /// The navigation lattice's options: the defaults with the site's
+    /// `mars.nav_height_margin`.
+    pub fn nav_options(&self) -> NavOptions {
+        NavOptions { height_margin: self.params.mars.nav_height_margin, ..NavOptions::default() }
+    }
+
     /// The mean stone volume for the lower bound, m^3: the parameter if
     /// set, else the mean of the site's stones, else the paper's mean
     /// stone.
@@ -294,7 +300,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     // it is, in one search.
     let t_reach = Instant::now();
     let surface = nav_surface(&st.map, &st.robot);
-    let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &NavOptions::default())
+    let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &st.nav_options())
         .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
     let reach_ms = ms(t_reach);
     let stand = |p: &Pose2D, stone: (f64, f64, f64)| reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length });

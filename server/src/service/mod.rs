@@ -270,7 +270,7 @@ impl Planner for PlannerService {
             };
             let permit = self.admit(&who).await?;
             let (st2, t0) = (st.clone(), Instant::now());
-            let r = compute::on_pool(&self.pool, move || nav::find_path(&st2.map, &st2.robot, start, &st2.targets, &nav::NavOptions::default())).await?;
+            let r = compute::on_pool(&self.pool, move || nav::find_path(&st2.map, &st2.robot, start, &st2.targets, &st2.nav_options())).await?;
             drop(permit);
             let elapsed_ms = t0.elapsed().as_secs_f64() * 1e3;
             tracing::info!(version = st.version, reachable = r.reachable, ms = elapsed_ms, "navigability");
