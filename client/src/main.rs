@@ -422,8 +422,18 @@ fn show_plan(p: &pb::DepositionPlan) {
         println!("plan {} for stone {} on structure v{} (seed {})", p.id, p.stone_id, p.structure_version, p.seed);
     }
     println!(
-        "  search   {} points, {} candidates, {} settled, {} valid  (above u {}, outside corridor {}, off map {}, unsettled {}, fell through {}, no contact {})",
-        sc.sample_points, sc.candidates, sc.settled, sc.valid, sc.rejected_above_mars, sc.rejected_outside_corridor, sc.rejected_off_map, sc.rejected_unsettled, sc.rejected_fell_through, sc.rejected_no_contact
+        "  search   {} points, {} candidates, {} settled, {} valid  (above u {}, outside corridor {}, off map {}, unsettled {}, fell through {}, left its patch {}, no contact {})",
+        sc.sample_points,
+        sc.candidates,
+        sc.settled,
+        sc.valid,
+        sc.rejected_above_mars,
+        sc.rejected_outside_corridor,
+        sc.rejected_off_map,
+        sc.rejected_unsettled,
+        sc.rejected_fell_through,
+        sc.rejected_left_patch,
+        sc.rejected_no_contact
     );
     println!(
         "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {}",

@@ -96,7 +96,7 @@ fn cpu_per_candidate() {
     let n = c.candidates as f64;
     println!(
         "cpu_per_candidate (1 thread, {} candidates): {:.2} ms CPU ({:.2} ms wall), {:.3} ms CPU per step, {:.1} steps; \
-         valid {} fell through {} off map {} unsettled {}",
+         valid {} fell through {} left its patch {} off map {} unsettled {}",
         c.candidates,
         cpu * 1e3 / n,
         wall * 1e3 / n,
@@ -104,6 +104,7 @@ fn cpu_per_candidate() {
         c.physics_steps as f64 / n,
         c.valid,
         c.rejected_fell_through,
+        c.rejected_left_patch,
         c.rejected_off_map,
         c.rejected_unsettled
     );

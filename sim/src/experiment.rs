@@ -89,6 +89,14 @@ pub fn sim_rover() -> RobotModel {
     }
 }
 
+/// Plans in a row that may find no pose before a run stops with NoPose:
+/// with 4 stones a plan, 32 stones, more than the 24 in view. Late in a
+/// build only the smaller stones fit, and largest first they come last;
+/// with the loop's default of 3 (12 stones) experiment 4 (seed 1, commit
+/// fce715c) stopped with 1.6 l of gap left and half the stones in view
+/// never tried on that structure.
+pub const FRUITLESS_PLANS: u32 = 8;
+
 /// The most time an experiment run may take ([`Spec::experiment`]).
 pub const RUN_TIME_BUDGET: Duration = Duration::from_secs(1800);
 
@@ -107,6 +115,7 @@ impl Spec {
                 max_time: RUN_TIME_BUDGET,
                 fallback: Some(fine_search()),
                 mesh_samples: Some(SCAN_MESH_SAMPLES),
+                max_fruitless_plans: FRUITLESS_PLANS,
                 ..Budget::default()
             },
             report_dir: None,
@@ -921,7 +930,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
          {} pose inits, {} level-5 samples, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
-         reaches the goal, after {} placement attempts or after {:.0} min.\n",
+         reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
         sim.release_position_sigma * 1e3,
         sim.release_rotation_sigma.to_degrees(),
@@ -935,7 +944,8 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         mars.nav_height_margin.unwrap_or(f64::NAN) * 1e3,
         rover.max_slope.atan().to_degrees(),
         meta.max_steps,
-        RUN_TIME_BUDGET.as_secs_f64() / 60.0
+        RUN_TIME_BUDGET.as_secs_f64() / 60.0,
+        FRUITLESS_PLANS
     );
 
     let _ = writeln!(s, "## Runs\n");

@@ -113,8 +113,11 @@ pub enum SimEnd {
     Settled,
     /// Still moving after the last step.
     Unsettled,
-    /// The centre of mass left the patch or dropped below its lowest point.
+    /// The centre of mass left the patch sideways (rolled or slid off it).
     LeftPatch,
+    /// The centre of mass dropped below the patch's lowest point (less two
+    /// stone radii): it fell through the terrain.
+    FellBelow,
     /// The stop callback fired.
     Stopped,
 }
@@ -266,7 +269,10 @@ pub fn simulate(
         steps += 1;
         let b = &bodies[handle];
         let p = b.translation();
-        if !patch.covers(p.x, p.y) || p.z < floor {
+        if p.z < floor {
+            break SimEnd::FellBelow;
+        }
+        if !patch.covers(p.x, p.y) {
             break SimEnd::LeftPatch;
         }
         if b.is_sleeping() {

@@ -115,7 +115,7 @@ pub struct RankedPose {
 
 /// Valid Pose Search counts (proto `SearchCounts`). Rejections are
 /// exclusive, checked in the order no contact, off map, fell through,
-/// unsettled, outside corridor, above u; `settled` = valid + outside
+/// left its patch, unsettled, outside corridor, above u; `settled` = valid + outside
 /// corridor + above u (at rest on the terrain).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[allow(missing_docs)]
@@ -130,6 +130,7 @@ pub struct SearchCounts {
     pub rejected_unsettled: u32,
     pub rejected_fell_through: u32,
     pub rejected_no_contact: u32,
+    pub rejected_left_patch: u32,
     /// Total physics steps.
     pub physics_steps: u64,
 }

@@ -114,8 +114,11 @@ impl<'a> SearchContext<'a> {
             return Outcome::Stopped;
         }
         let Some((ix, iy)) = self.h.cell_of(c.x, c.y) else { return Outcome::OffMap };
-        if end == SimEnd::LeftPatch || c.z < self.h.sample(c.x, c.y) {
+        if end == SimEnd::FellBelow || c.z < self.h.sample(c.x, c.y) {
             return Outcome::FellThrough;
+        }
+        if end == SimEnd::LeftPatch {
+            return Outcome::LeftPatch;
         }
         let mut lowest_gap = f64::INFINITY;
         let mut clearance = f64::INFINITY;
@@ -200,8 +203,14 @@ pub enum Outcome {
     OffMap,
     /// Still moving after c_iters steps.
     Unsettled,
-    /// Below the terrain, or rolled off its patch.
+    /// Below the terrain: the centre under the height map or the patch,
+    /// a hull vertex under the lowest cell corner beyond
+    /// [`FALL_TOLERANCE`], or sunk into the heightfield beyond
+    /// [`PENETRATION_TOLERANCE`].
     FellThrough,
+    /// Rolled or slid off the terrain patch around its sample point: it
+    /// did not come to rest near where it was put.
+    LeftPatch,
     /// The shape cast never touched the terrain.
     NoContact,
     /// The cancel token fired.
@@ -371,6 +380,7 @@ pub fn collect_valid(results: &[CandidateResult], points: &[SamplePoint]) -> (Ve
             Outcome::OffMap => counts.rejected_off_map += 1,
             Outcome::Unsettled => counts.rejected_unsettled += 1,
             Outcome::FellThrough => counts.rejected_fell_through += 1,
+            Outcome::LeftPatch => counts.rejected_left_patch += 1,
             Outcome::NoContact => counts.rejected_no_contact += 1,
             Outcome::Stopped => {}
         }
@@ -422,6 +432,21 @@ mod tests {
         assert!(pts.iter().all(|p| p.t.x > 0.0975 && p.normal.z > 0.999_999));
     }
 
+    /// A 55 deg plane is steeper than any friction cone of the default
+    /// friction: every stone slides off its patch, and that is counted as
+    /// leaving the patch, not as falling through the terrain.
+    #[test]
+    fn stones_sliding_off_a_steep_plane_leave_their_patch() {
+        let t = 55f64.to_radians().tan();
+        let h = HeightMap::from_fn(80, 48, 0.005, |x, _| t * x);
+        let mut s = open_ground(h, 0.05);
+        s.params.search.point_stride = 0.05;
+        let (valid, counts) = search(&s);
+        assert!(valid.is_empty(), "{counts:?}");
+        assert!(counts.rejected_left_patch + counts.rejected_off_map >= counts.candidates * 9 / 10, "{counts:?}");
+        assert!(counts.rejected_left_patch > 0 && counts.rejected_fell_through <= counts.candidates / 10, "{counts:?}");
+    }
+
     /// Flat ground: every valid pose rests on z = 0 (lowest vertex within
     /// 1 mm), and one more second of simulation at 60 Hz moves it < 1 mm.
     #[test]
@@ -469,6 +494,7 @@ mod tests {
             + counts.rejected_off_map
             + counts.rejected_unsettled
             + counts.rejected_fell_through
+            + counts.rejected_left_patch
             + counts.rejected_no_contact;
         assert_eq!(sum, counts.candidates);
         let ctx = ctx_of(&s);

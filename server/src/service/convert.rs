@@ -164,6 +164,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
         rejected_unsettled,
         rejected_fell_through,
         rejected_no_contact,
+        rejected_left_patch,
         physics_steps,
     } = *c;
     pb::SearchCounts {
@@ -177,6 +178,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
         rejected_unsettled,
         rejected_fell_through,
         rejected_no_contact,
+        rejected_left_patch,
         physics_steps,
     }
 }
