@@ -156,8 +156,29 @@ impl<'a> SearchContext<'a> {
         cancel: &CancelToken,
     ) -> Settle {
         let Some(patch) = self.patch(px, py, stone) else { return Settle { outcome: Outcome::OffMap, pose: None, steps: 0 } };
-        let Some(mut contact) = cast_to_contact(stone, start, dir, max_cast, &patch) else {
-            return Settle { outcome: Outcome::NoContact, pose: None, steps: 0 };
+        let no_contact = Settle { outcome: Outcome::NoContact, pose: None, steps: 0 };
+        let (mut contact, dir) = match cast_to_contact(stone, start, dir, max_cast, &patch) {
+            None => return no_contact,
+            Some(c) if c.translation.vector != start.translation.vector => (c, *dir),
+            // The start already overlaps the terrain: not at t (the offset
+            // along n_t clears it) but beside it, a neighbouring stone or
+            // a wall within the stone's reach. Simulated from there, the
+            // stone fell through the one-sided heightfield (a third of the
+            // candidates late in a build). The gripper comes from above:
+            // the start is raised until its bounding sphere clears every
+            // cell under it, and lowered vertically into contact.
+            Some(_) => {
+                let c = start.translation.vector;
+                let top = highest_within(self.h, c.x, c.y, stone.radius + self.h.cell);
+                let mut up = *start;
+                up.translation.vector.z = c.z.max(top + stone.radius + self.init_offset);
+                let down = -Vector3::z_axis();
+                let reach = up.translation.vector.z - c.z + max_cast;
+                match cast_to_contact(stone, &up, &down, reach, &patch) {
+                    Some(contact) if contact.translation.vector != up.translation.vector => (contact, down),
+                    _ => return no_contact,
+                }
+            }
         };
         contact.translation.vector -= dir.into_inner() * lift;
         self.settle_from(stone, &contact, &patch, cancel)
@@ -170,6 +191,21 @@ impl<'a> SearchContext<'a> {
         let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, patch) };
         Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
     }
+}
+
+/// The highest cell centre of `h` within `r` of `(x, y)` in x and y (a
+/// square), m; minus infinity when none is on the map.
+fn highest_within(h: &HeightMap, x: f64, y: f64, r: f64) -> f64 {
+    let (x0, y0, _, _) = h.bounds();
+    let lo = |v: f64, o: f64| ((v - r - o) / h.cell).floor().max(0.0) as usize;
+    let hi = |v: f64, o: f64, n: usize| (((v + r - o) / h.cell).ceil().max(0.0) as usize).min(n);
+    let mut top = f64::NEG_INFINITY;
+    for iy in lo(y, y0)..hi(y, y0, h.ny) {
+        for ix in lo(x, x0)..hi(x, x0, h.nx) {
+            top = top.max(h.at(ix, iy));
+        }
+    }
+    top
 }
 
 /// Result of [`SearchContext::settle`].
@@ -430,6 +466,30 @@ mod tests {
         // 0.2 m / 0.02 = 10 per row, half of them in the gap, 10 rows.
         assert_eq!(pts.len(), 50);
         assert!(pts.iter().all(|p| p.t.x > 0.0975 && p.normal.z > 0.999_999));
+    }
+
+    /// A start that overlaps a wall beside its sample point (the offset
+    /// along n_t clears t, not the wall) is raised clear and lowered from
+    /// above: the stone ends on the wall's top or at its foot, never
+    /// inside the terrain.
+    #[test]
+    fn a_start_inside_a_wall_beside_t_is_raised_clear_first() {
+        let h = HeightMap::from_fn(60, 60, 0.005, |x, _| if x > 0.15 { 0.1 } else { 0.0 });
+        let s = open_ground(h, 0.2);
+        let ctx = ctx_of(&s);
+        let stone = &ctx.stones[0];
+        let p = SamplePoint { t: Point3::new(0.15 - 0.3 * stone.radius, 0.15, 0.0), normal: Vector3::z_axis() };
+        let start = initial_pose(&p, UnitQuaternion::identity(), stone.radius, ctx.init_offset);
+        let patch = ctx.patch(p.t.x, p.t.y, stone).unwrap();
+        // The start overlaps the wall: a cast from it does not move.
+        let stuck = cast_to_contact(stone, &start, &-p.normal, 1.0, &patch).unwrap();
+        assert_eq!(stuck.translation.vector, start.translation.vector);
+        let r = ctx.settle(stone, &start, &-p.normal, 3.0 * stone.radius + ctx.init_offset, 0.0, (p.t.x, p.t.y), &CancelToken::new());
+        let pose = r.pose.expect("a start above the wall");
+        assert!(!matches!(r.outcome, Outcome::FellThrough | Outcome::NoContact), "{:?}", r.outcome);
+        assert!(penetration_depth(stone, &pose, &patch) < PENETRATION_TOLERANCE);
+        let low = stone.lowest_z(&pose);
+        assert!(low.abs() < 2e-3 || (low - 0.1).abs() < 2e-3, "rests with its lowest point at {low}");
     }
 
     /// A 55 deg plane is steeper than any friction cone of the default
