@@ -82,8 +82,9 @@ pub trait Robot {
     fn place(&mut self, stone: &pb::Stone, plan: &pb::RankedPose) -> impl Future<Output = Result<Placement>> + Send;
     /// Drives along the path; true when the robot arrived over the target.
     fn drive(&mut self, path: &pb::Path) -> impl Future<Output = Result<bool>> + Send;
-    /// Where the robot is now, sent with every plan (`robot_pose`); `None`
-    /// lets the server assume the site's start.
+    /// Where the robot is now, sent with every plan (`robot_pose`) and
+    /// every navigability check (`from`); `None` lets the server assume the
+    /// site's start.
     fn pose(&mut self) -> impl Future<Output = Result<Option<pb::Pose2D>>> + Send {
         async { Ok(None) }
     }
@@ -350,7 +351,9 @@ pub async fn build_observed<R: Robot>(
         };
         let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id: site.into(), structure_version: None, overrides: None }).await?.into_inner();
         initial_stone_lower_bound.get_or_insert(gap.stone_lower_bound);
-        let nav = c.check_navigability(pb::CheckNavigabilityRequest { site_id: site.into(), structure_version: None, from: None }).await?.into_inner();
+        // From where the robot is (unset: the site's start).
+        let from = robot.pose().await?;
+        let nav = c.check_navigability(pb::CheckNavigabilityRequest { site_id: site.into(), structure_version: None, from }).await?.into_inner();
         observe(Event::Gap { gap: &gap, nav: &nav });
         wall.gap_nav = lap();
         if nav.reachable && !must_build {

@@ -131,6 +131,13 @@ impl Default for SimConfig {
 /// commit f2ec254 were stranded so).
 pub const NAV_HEIGHT_MARGIN: f64 = 0.003;
 
+/// How far from the site's start the robot may wait by the quarry, m: when
+/// a stone comes to rest where the start footprint was, it stops within
+/// this distance of the start instead (the quarry beside the start is
+/// still within the arm's reach; a simplification: the quarry is not
+/// modelled as a place). Beyond it, the robot is stranded.
+pub const HOME_RADIUS: f64 = 0.06;
+
 /// The probability that the gripper fails to pick up `stone`: 1 %, plus
 /// 10 % per unit of length over the paper's mean (3.6 cm) and 5 % per unit
 /// of elongation over 1.5, at most 50 %. (The paper saw 1 to 3 failed
@@ -192,6 +199,9 @@ struct Saved {
     /// Why the robot cannot get back to its quarry, if it cannot.
     #[serde(default)]
     stranded: Option<String>,
+    /// Where the robot waits by the quarry (x, y, yaw); unset: the start.
+    #[serde(default)]
+    home: Option<(f64, f64, f64)>,
 }
 
 /// The simulated robot.
@@ -224,6 +234,10 @@ struct State {
     last_release: Option<Isometry3<f64>>,
     /// Why the robot cannot get back to the quarry, if it cannot.
     stranded: Option<String>,
+    /// Where the robot waits by the quarry between depositions: the
+    /// site's start, or where it stopped within [`HOME_RADIUS`] of it
+    /// when a stone came to rest where the start footprint was.
+    home: Pose2D,
     /// The structure as the robot last saw it: what its camera cannot see
     /// keeps this height.
     last_known: HeightMap,
@@ -373,6 +387,7 @@ impl State {
         .with_scale(cfg.stone_scale);
         let world = World::new(terrain.ground.clone());
         let last_known = world.ground().clone();
+        let home = terrain.start;
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x005E_ED0F_5100);
         Ok(Self {
             cfg,
@@ -386,6 +401,7 @@ impl State {
             drive_failure: None,
             last_release: None,
             stranded: None,
+            home,
             last_known,
             passed: HashMap::new(),
             scans: HashMap::new(),
@@ -425,6 +441,7 @@ impl State {
         self.passed = saved.in_quarry.iter().cloned().collect();
         self.stats = saved.stats.clone();
         self.stranded = saved.stranded.clone();
+        self.home = saved.home.map_or(self.terrain.start, |(x, y, yaw)| Pose2D { x, y, yaw });
         self.step = saved.step;
         match &saved.last_known {
             Some(h) if h.len() == self.last_known.heights.len() => self.last_known.heights.clone_from(h),
@@ -453,6 +470,7 @@ impl State {
             stats: self.stats.clone(),
             last_known: Some(self.last_known.heights.clone()),
             stranded: self.stranded.clone(),
+            home: Some((self.home.x, self.home.y, self.home.yaw)),
         };
         let tmp = path.with_extension("tmp");
         std::fs::write(&tmp, serde_json::to_vec_pretty(&saved)?)?;
@@ -576,7 +594,7 @@ impl State {
     /// behind stones or the terrain, out of the field of view or range)
     /// keep the height the robot last knew.
     fn scan_structure(&mut self) -> Result<pb::HeightMap> {
-        let at = self.terrain.start;
+        let at = self.home;
         let camera = world::camera_for(&at, self.terrain.ground.sample(at.x, at.y));
         let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
         self.last_known = scan.map;
@@ -689,12 +707,24 @@ impl State {
             let camera = world::camera_for(&here, self.last_known.sample(here.x, here.y));
             let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
             self.last_known = scan.map;
+            // Its goal: any pose within HOME_RADIUS of the start, from
+            // where the quarry beside it is still in reach.
             let start = self.terrain.start;
-            let goal: Vec<usize> = self.last_known.cell_of(start.x, start.y).map(|(ix, iy)| self.last_known.index(ix, iy)).into_iter().collect();
+            let m = &self.last_known;
+            let goal: Vec<usize> = (0..m.len())
+                .filter(|&k| {
+                    let (x, y) = m.cell_center(m.coords(k).0, m.coords(k).1);
+                    (x - start.x).hypot(y - start.y) <= HOME_RADIUS
+                })
+                .collect();
             let opts = cairn_core::nav::NavOptions { height_margin: self.cfg.nav_height_margin, ..Default::default() };
             let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &opts);
-            if !replanned.reachable || self.blocked_after(&replanned.path, 1).is_some() {
-                self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len()));
+            match replanned.path.last() {
+                Some(end) if replanned.reachable && self.blocked_after(&replanned.path, 1).is_none() => {
+                    tracing::info!(x = end.x, y = end.y, "the robot took another way back and waits there");
+                    self.home = *end;
+                }
+                _ => self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len())),
             }
         }
         Ok(Placement::Released(deposition))
@@ -783,8 +813,8 @@ impl Robot for SimRobot {
     /// At the quarry beside the start: it picks there, and comes back there
     /// after every placement.
     async fn pose(&mut self) -> Result<Option<pb::Pose2D>> {
-        let start = self.lock().terrain.start;
-        Ok(Some(pb::Pose2D::from(&start)))
+        let home = self.lock().home;
+        Ok(Some(pb::Pose2D::from(&home)))
     }
 
     async fn drive(&mut self, path: &pb::Path) -> Result<bool> {
