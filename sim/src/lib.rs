@@ -698,36 +698,42 @@ impl State {
             }
         };
         let back: Vec<Pose2D> = path.iter().rev().copied().collect();
-        if let Some((i, why)) = self.blocked_after(&back, 1) {
-            // The way it came is blocked (the stone rolled under it): it
-            // looks again with its camera from where it stands and plans a
-            // way back on that view (with its height margin), which must
-            // then work on the true surface.
-            let here = stood.unwrap_or(stand);
-            let camera = world::camera_for(&here, self.last_known.sample(here.x, here.y));
-            let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
-            self.last_known = scan.map;
-            // Its goal: any pose within HOME_RADIUS of the start, from
-            // where the quarry beside it is still in reach.
-            let start = self.terrain.start;
-            let m = &self.last_known;
-            let goal: Vec<usize> = (0..m.len())
-                .filter(|&k| {
-                    let (x, y) = m.cell_center(m.coords(k).0, m.coords(k).1);
-                    (x - start.x).hypot(y - start.y) <= HOME_RADIUS
-                })
-                .collect();
-            let opts = cairn_core::nav::NavOptions { height_margin: self.cfg.nav_height_margin, ..Default::default() };
-            let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &opts);
-            match replanned.path.last() {
-                Some(end) if replanned.reachable && self.blocked_after(&replanned.path, 1).is_none() => {
-                    tracing::info!(x = end.x, y = end.y, "the robot took another way back and waits there");
-                    self.home = *end;
-                }
-                _ => self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len())),
-            }
-        }
+        self.way_home(stand, stood.unwrap_or(stand), &back)?;
         Ok(Placement::Released(deposition))
+    }
+
+    /// Back to the quarry from the stand pose `stand` (where the robot
+    /// really is: `here`) along `back`, the reversed drive. When a move off
+    /// the stand pose is blocked on the true surface (the new stone rolled
+    /// into the way), the robot looks again with its camera from where it
+    /// stands and plans a way back on that view, with its height margin,
+    /// to any pose within [`HOME_RADIUS`] of the start, which must then
+    /// hold on the true surface: it waits there from now on (its home).
+    /// With no such way it is stranded.
+    fn way_home(&mut self, stand: Pose2D, here: Pose2D, back: &[Pose2D]) -> Result<()> {
+        let Some((i, why)) = self.blocked_after(back, 1) else { return Ok(()) };
+        let camera = world::camera_for(&here, self.last_known.sample(here.x, here.y));
+        let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
+        self.last_known = scan.map;
+        let start = self.terrain.start;
+        let m = &self.last_known;
+        let goal: Vec<usize> = (0..m.len())
+            .filter(|&k| {
+                let (ix, iy) = m.coords(k);
+                let (x, y) = m.cell_center(ix, iy);
+                (x - start.x).hypot(y - start.y) <= HOME_RADIUS
+            })
+            .collect();
+        let opts = cairn_core::nav::NavOptions { height_margin: self.cfg.nav_height_margin, ..Default::default() };
+        let replanned = cairn_core::nav::find_path(&self.last_known, &self.rover, stand, &goal, &opts);
+        match replanned.path.last() {
+            Some(end) if replanned.reachable && self.blocked_after(&replanned.path, 1).is_none() => {
+                tracing::info!(x = end.x, y = end.y, "the robot took another way back and waits there");
+                self.home = *end;
+            }
+            _ => self.stranded = Some(format!("driving back from the stand pose, after {i} of {} poses: {why}; no other way back", back.len())),
+        }
+        Ok(())
     }
 
     /// The final drive to the target, and the goal test: the path must
@@ -875,6 +881,7 @@ impl EmbeddedServer {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cairn_core::geom::mesh::TriMesh;
 
     fn stone_msg(handle: &str, c: Vector3<f64>) -> pb::Stone {
         pb::Stone { name: handle.into(), center_of_mass: Some(pb::Vec3 { x: c.x, y: c.y, z: c.z }), ..Default::default() }
@@ -983,6 +990,45 @@ mod tests {
         assert_eq!(robot.stats().failed_drives, 1);
         assert_eq!(robot.world().stone_count(), 0);
         assert!(robot.lock().in_quarry.contains(&handle) && robot.lock().held.is_none());
+    }
+
+    /// A stone that lies where the start footprint was blocks the way
+    /// back: the robot, 10 cm ahead, replans from a fresh look to a pose
+    /// within HOME_RADIUS of the start clear of it, and plans and scans
+    /// from there; with every pose near the start blocked it is stranded.
+    #[tokio::test]
+    async fn a_blocked_start_sends_the_robot_to_another_home_by_the_quarry() {
+        let terrain = terrain::small(0.04);
+        let start = terrain.start;
+        let mut robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
+        let stand = Pose2D { x: start.x + 0.1, ..start };
+        let back: Vec<Pose2D> = (0..=10).rev().map(|i| Pose2D { x: start.x + 0.01 * i as f64, ..start }).collect();
+        {
+            let mut s = robot.lock();
+            assert!(s.blocked_after(&back, 1).is_none());
+            // A 4 cm block under the rear of the start footprint, off its
+            // centre line.
+            let block = TriMesh::cuboid(0.01, 0.01, 0.02);
+            s.world.insert_at_rest("block", &block, DEFAULT_DENSITY, &Isometry3::translation(start.x - 0.1, start.y + 0.05, 0.02));
+            assert!(s.blocked_after(&back, 1).is_some());
+            s.way_home(stand, stand, &back).unwrap();
+            assert!(s.stranded.is_none(), "{:?}", s.stranded);
+            let home = s.home;
+            assert!(home != start && (home.x - start.x).hypot(home.y - start.y) <= HOME_RADIUS + 1e-9, "{home:?}");
+            let surface = cairn_core::nav::wheel_surface(&s.true_surface(), s.rover.wheel_radius);
+            assert!(PoseChecker::new(&s.rover, surface.cell).check(&surface, &home).navigable);
+        }
+        let home = robot.lock().home;
+        assert_eq!(robot.pose().await.unwrap(), Some(pb::Pose2D::from(&home)));
+        // A 6 cm block at the start: no pose near it is clear.
+        {
+            let mut s = robot.lock();
+            s.home = start;
+            let block = TriMesh::cuboid(0.03, 0.03, 0.02);
+            s.world.insert_at_rest("wide", &block, DEFAULT_DENSITY, &Isometry3::translation(start.x - 0.04, start.y, 0.02));
+            s.way_home(stand, stand, &back).unwrap();
+            assert!(s.stranded.as_deref().is_some_and(|w| w.contains("no other way back")), "{:?}", s.stranded);
+        }
     }
 
     /// The construction loop with the simulated robot can run on a
