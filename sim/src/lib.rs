@@ -706,15 +706,24 @@ impl State {
     /// really is: `here`) along `back`, the reversed drive. When a move off
     /// the stand pose is blocked on the true surface (the new stone rolled
     /// into the way), the robot looks again with its camera from where it
-    /// stands and plans a way back on that view, with its height margin,
+    /// stands, ahead and (turned in place, where it can turn) behind, and
+    /// plans a way back on that view, with its height margin,
     /// to any pose within [`HOME_RADIUS`] of the start, which must then
     /// hold on the true surface: it waits there from now on (its home).
     /// With no such way it is stranded.
     fn way_home(&mut self, stand: Pose2D, here: Pose2D, back: &[Pose2D]) -> Result<()> {
         let Some((i, why)) = self.blocked_after(back, 1) else { return Ok(()) };
-        let camera = world::camera_for(&here, self.last_known.sample(here.x, here.y));
-        let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
-        self.last_known = scan.map;
+        // It looks ahead, and behind too when it can turn in place where
+        // it stands (the pose check on the true surface): its camera
+        // faces forward, and the way back is behind it.
+        let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
+        let turned = Pose2D { yaw: here.yaw + std::f64::consts::PI, ..here };
+        let can_turn = PoseChecker::new(&self.rover, surface.cell).check(&surface, &turned).navigable;
+        for view in [Some(here), can_turn.then_some(turned)].into_iter().flatten() {
+            let camera = world::camera_for(&view, self.last_known.sample(view.x, view.y));
+            let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
+            self.last_known = scan.map;
+        }
         let start = self.terrain.start;
         let m = &self.last_known;
         let goal: Vec<usize> = (0..m.len())
