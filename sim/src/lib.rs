@@ -32,7 +32,7 @@ use cairn_client::construct::{Deposition, Pickup, Placement, QuarryStone, Robot}
 use cairn_core::geom::HeightMap;
 use cairn_core::model::{DEFAULT_DENSITY, Pose2D, RobotModel};
 use cairn_core::filter::noisy_stand_and_release;
-use cairn_core::nav::{PoseChecker, wheel_step};
+use cairn_core::nav::{PoseChecker, PoseFailure, wheel_step};
 use cairn_core::params::PlacementNoise;
 use cairn_core::stone::scanner;
 use cairn_proto::domain::{isometry_from_pb, isometry_to_pb};
@@ -546,14 +546,32 @@ impl State {
     /// [`State::blocked`] for a robot already standing at `path[0]` when
     /// `standing` is 1: that pose is not checked again (the robot was in
     /// the world as a body there, so nothing can have settled into it),
-    /// the moves off it are.
+    /// the moves off it are. A stone that settled against the robot's
+    /// body while it stood there (its clearance check fails at `path[0]`)
+    /// does not hold it: while the body's clearance is the only fault, gets
+    /// no worse from pose to pose, and the point it touches gets further
+    /// from the robot's centre, the robot is backing out of a contact it
+    /// is already in.
     fn blocked_after(&self, path: &[Pose2D], standing: usize) -> Option<(usize, String)> {
         let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
+        // (clearance, distance from the robot's centre to the deepest
+        // point) where the body touches, while it backs out of a contact.
+        let touching = |p: &Pose2D, reason: &Option<PoseFailure>| match reason {
+            Some(PoseFailure::Clearance { clearance, at }) => Some((*clearance, (at.0 - p.x).hypot(at.1 - p.y))),
+            _ => None,
+        };
+        let mut leaving = if standing == 1 { path.first().and_then(|p| touching(p, &checker.check(&surface, p).reason)) } else { None };
         for (i, p) in path.iter().enumerate() {
             let c = checker.check(&surface, p);
+            if i >= standing && c.navigable {
+                leaving = None;
+            }
             if i >= standing && !c.navigable {
-                return Some((i, format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason)));
+                match (leaving, touching(p, &c.reason)) {
+                    (Some(was), Some(now)) if now.0 >= was.0 - 1e-12 && now.1 > was.1 + 1e-9 => leaving = Some(now),
+                    _ => return Some((i, format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason))),
+                }
             }
             if i > 0 {
                 let (step, at) = wheel_step(&surface, &self.rover, &path[i - 1], p);
@@ -999,6 +1017,29 @@ mod tests {
         assert_eq!(robot.stats().failed_drives, 1);
         assert_eq!(robot.world().stone_count(), 0);
         assert!(robot.lock().in_quarry.contains(&handle) && robot.lock().held.is_none());
+    }
+
+    /// A stone that settled under the nose of the standing robot, into its
+    /// clearance: backing away from it is allowed while the overlap shrinks,
+    /// driving on into it is not.
+    #[test]
+    fn a_robot_backs_out_of_a_stone_under_its_nose() {
+        let terrain = terrain::small(0.04);
+        let start = terrain.start;
+        let robot = SimRobot::new(terrain, RobotModel::default(), quiet()).unwrap();
+        let mut s = robot.lock();
+        let stand = Pose2D { x: start.x + 0.1, ..start };
+        let block = TriMesh::cuboid(0.01, 0.01, 0.015);
+        s.world.insert_at_rest("nose", &block, DEFAULT_DENSITY, &Isometry3::translation(stand.x + 0.11, stand.y, 0.015));
+        let surface = cairn_core::nav::wheel_surface(&s.true_surface(), s.rover.wheel_radius);
+        let at_stand = PoseChecker::new(&s.rover, surface.cell).check(&surface, &stand);
+        assert!(matches!(at_stand.reason, Some(PoseFailure::Clearance { .. })), "{at_stand:?}");
+        let back: Vec<Pose2D> = (0..=10).rev().map(|i| Pose2D { x: start.x + 0.01 * i as f64, ..start }).collect();
+        assert!(s.blocked_after(&back, 1).is_none(), "{:?}", s.blocked_after(&back, 1));
+        // Not from a standing start, and not onwards into the stone.
+        assert!(s.blocked_after(&back, 0).is_some());
+        let on = vec![stand, Pose2D { x: stand.x + 0.01, ..stand }, Pose2D { x: stand.x + 0.02, ..stand }];
+        assert!(s.blocked_after(&on, 1).is_some());
     }
 
     /// A stone that lies where the start footprint was blocks the way
