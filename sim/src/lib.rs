@@ -613,10 +613,17 @@ impl State {
     /// keep the height the robot last knew.
     fn scan_structure(&mut self) -> Result<pb::HeightMap> {
         let at = self.home;
-        let camera = world::camera_for(&at, self.terrain.ground.sample(at.x, at.y));
+        self.look_from(&at, self.terrain.ground.sample(at.x, at.y))?;
+        Ok(pb::HeightMap::from(&self.last_known))
+    }
+
+    /// One view of the robot's camera, the robot standing at `at` on
+    /// ground at height `ground_z`: what it sees replaces what it knew.
+    fn look_from(&mut self, at: &Pose2D, ground_z: f64) -> Result<()> {
+        let camera = world::camera_for(at, ground_z);
         let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
         self.last_known = scan.map;
-        Ok(pb::HeightMap::from(&self.last_known))
+        Ok(())
     }
 
     fn pick(&mut self, handle: &str) -> Result<Pickup> {
@@ -738,9 +745,7 @@ impl State {
         let turned = Pose2D { yaw: here.yaw + std::f64::consts::PI, ..here };
         let can_turn = PoseChecker::new(&self.rover, surface.cell).check(&surface, &turned).navigable;
         for view in [Some(here), can_turn.then_some(turned)].into_iter().flatten() {
-            let camera = world::camera_for(&view, self.last_known.sample(view.x, view.y));
-            let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
-            self.last_known = scan.map;
+            self.look_from(&view, self.last_known.sample(view.x, view.y))?;
         }
         let start = self.terrain.start;
         let m = &self.last_known;
