@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The Python tests, against the real cairn-server binary (build it first:
-# cargo build --workspace --bins; the tests find it at
+# cargo build --workspace --bins --features cairn-client/rerun,cairn-sim/rerun,
+# as tests/run.sh does; the tests find it at
 # target/debug/cairn-server or $CAIRN_SERVER_BIN).
 #
 # The interpreter is $CAIRN_PYTHON if set. Otherwise the script uses the

@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
 # The whole test suite, the README's test command:
-#   1. build every binary (the end-to-end tests start them);
+#   0. check that the Rerun recordings stay optional: without the `rerun`
+#      features nothing of Rerun is in the dependency graph;
+#   1. build every binary (the end-to-end tests start them), with the
+#      `rerun` features of cairn-client and cairn-sim, so that everything
+#      below tests them too (docs/VISUALIZE.md);
 #   2. start a throwaway PostgreSQL cluster (tests/postgres.sh) on a free
 #      loopback port, stopped again on exit, and export its URL as
 #      CAIRN_TEST_POSTGRES;
@@ -13,7 +17,13 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-cargo build --workspace --bins
+if cargo tree --workspace -e normal,build --prefix none | grep -q '^re_sdk '; then
+    echo "tests/run.sh: re_sdk is in the default build; the rerun features must keep it optional" >&2
+    exit 1
+fi
+features=(--features cairn-client/rerun,cairn-sim/rerun)
+
+cargo build --workspace --bins "${features[@]}"
 
 pgroot="$(mktemp -d)"
 # The cluster may run as the postgres user (PostgreSQL refuses root).
@@ -23,7 +33,7 @@ CAIRN_TEST_POSTGRES="$(tests/postgres.sh start "$pgroot/pg")"
 export CAIRN_TEST_POSTGRES
 echo "tests/run.sh: PostgreSQL for the tests at $CAIRN_TEST_POSTGRES" >&2
 
-cargo test --workspace
+cargo test --workspace "${features[@]}"
 echo "tests/run.sh: the end-to-end suite again, on PostgreSQL" >&2
-CAIRN_TEST_BACKEND=postgres cargo test -p cairn-tests
+CAIRN_TEST_BACKEND=postgres cargo test -p cairn-tests --features cairn-client/rerun
 python/run_tests.sh

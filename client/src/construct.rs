@@ -172,6 +172,10 @@ pub struct Budget {
     /// side drawn this many ways; the search and level 5 draw from them).
     /// `None`: the site's `search.mesh_samples`.
     pub mesh_samples: Option<u32>,
+    /// Ask every plan for its candidates
+    /// (`PlanDepositionRequest.include_candidates`), for an observer that
+    /// records them (a Rerun recording of the build).
+    pub include_candidates: bool,
 }
 
 impl Default for Budget {
@@ -185,6 +189,7 @@ impl Default for Budget {
             max_failed_drives: 5,
             fallback: None,
             mesh_samples: None,
+            include_candidates: false,
         }
     }
 }
@@ -428,6 +433,7 @@ pub async fn build_observed<R: Robot>(
             max_results: 1,
             expected_structure_version: Some(gap.structure_version),
             robot_pose: robot.pose().await?,
+            include_candidates: budget.include_candidates,
         };
         let mut plan = c.plan_deposition(request.clone()).await?.into_inner();
         observe(Event::Planned { plan: &plan, second_try: false });

@@ -10,6 +10,8 @@
 pub mod construct;
 pub mod files;
 pub mod loadtest;
+#[cfg(feature = "rerun")]
+pub mod recording;
 pub mod render;
 
 use cairn_proto::v1 as pb;
@@ -17,6 +19,17 @@ use cairn_proto::v1::planner_client::PlannerClient;
 use std::path::PathBuf;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Certificate, Channel, ClientTlsConfig, Endpoint, Identity};
+
+/// Whether this build writes Rerun recordings (the `rerun` feature;
+/// the `recording` module).
+pub const RERUN: bool = cfg!(feature = "rerun");
+
+/// The error of `--rerun` in a build without the `rerun` feature: `binary`
+/// (`cairn`, `cairn-sim`) was built without it, and `package` is the
+/// crate to rebuild.
+pub fn without_rerun(binary: &str, package: &str) -> anyhow::Error {
+    anyhow::anyhow!("this {binary} was built without Rerun support: rebuild with `cargo build --release -p {package} --features rerun`")
+}
 
 /// The default server address.
 pub const DEFAULT_SERVER: &str = "http://127.0.0.1:50051";

@@ -302,6 +302,7 @@ async fn send(c: &mut PlannerClient<Conn>, h: &mut HealthClient<Conn>, op: Op, s
                     max_results: 1,
                     expected_structure_version: None,
                     robot_pose: None,
+                    include_candidates: false,
                 },
                 client,
                 timeout,

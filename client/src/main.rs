@@ -85,6 +85,12 @@ enum Command {
         /// site's start.
         #[arg(long, value_parser = parse_pose2d, allow_hyphen_values = true)]
         robot_pose: Option<pb::Pose2D>,
+        /// Write a Rerun recording of the plan to this file (.rrd): the
+        /// site, its MARS gap, the stone, the ranked poses and every
+        /// candidate of the search (docs/VISUALIZE.md). Needs a cairn built
+        /// with `--features rerun`.
+        #[arg(long, value_name = "FILE.rrd")]
+        rerun: Option<PathBuf>,
     },
 }
 
@@ -483,6 +489,11 @@ fn status_error(e: tonic::Status) -> anyhow::Error {
 #[tokio::main]
 async fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    if let Command::Plan { rerun: Some(_), .. } = &cli.command
+        && !cairn_client::RERUN
+    {
+        return Err(cairn_client::without_rerun("cairn", "cairn-client"));
+    }
     if let Command::Loadtest(a) = &cli.command {
         return loadtest(&cli.connection, a, cli.json).await;
     }
@@ -644,7 +655,7 @@ async fn main() -> anyhow::Result<()> {
                 }
             }
         }
-        Command::Plan { site, stones, seed, max_results, png, robot_pose } => {
+        Command::Plan { site, stones, seed, max_results, png, robot_pose, rerun } => {
             let req = pb::PlanDepositionRequest {
                 site_id: site.clone(),
                 stone_ids: stones,
@@ -653,6 +664,7 @@ async fn main() -> anyhow::Result<()> {
                 max_results,
                 expected_structure_version: None,
                 robot_pose,
+                include_candidates: rerun.is_some(),
             };
             let plan = c.plan_deposition(req).await.map_err(status_error)?.into_inner();
             if cli.json {
@@ -671,6 +683,12 @@ async fn main() -> anyhow::Result<()> {
                 render::site_picture(&png, &hm, &render::Overlays { gap: Some(&gap), poses: &plan.poses, ..Default::default() })?;
                 if !cli.json {
                     println!("wrote {}", png.display());
+                }
+            }
+            if let Some(path) = rerun {
+                record_plan(&mut c, &plan, &path).await?;
+                if !cli.json {
+                    println!("wrote {} ({} candidates)", path.display(), plan.candidates.len());
                 }
             }
         }
@@ -711,6 +729,28 @@ async fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// `cairn plan --rerun`: fetches the site, the structure and MARS gap the
+/// plan was made on and its stone, and writes the recording.
+#[cfg(feature = "rerun")]
+async fn record_plan(c: &mut cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>, plan: &pb::DepositionPlan, path: &std::path::Path) -> anyhow::Result<()> {
+    let (site_id, version) = (plan.site_id.clone(), Some(plan.structure_version));
+    let site = c.get_site(pb::GetSiteRequest { site_id: site_id.clone() }).await.map_err(status_error)?.into_inner();
+    let st = c.get_structure(pb::GetStructureRequest { site_id: site_id.clone(), version }).await.map_err(status_error)?.into_inner();
+    let gap = c.get_mars_gap(pb::GetMarsGapRequest { site_id, structure_version: version, overrides: None }).await.map_err(status_error)?.into_inner();
+    let stone = match plan.stone_id.as_str() {
+        "" => None,
+        id => Some(c.get_stone(pb::GetStoneRequest { stone_id: id.to_string(), summary_only: false }).await.map_err(status_error)?.into_inner()),
+    };
+    let hm = st.height_map.context("structure without height map")?;
+    cairn_client::recording::save_plan(path, &site, &hm, &gap, stone.as_ref(), plan)
+}
+
+/// Without the `rerun` feature `main` refuses `--rerun` before any RPC.
+#[cfg(not(feature = "rerun"))]
+async fn record_plan(_: &mut cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>, _: &pb::DepositionPlan, _: &std::path::Path) -> anyhow::Result<()> {
+    Err(cairn_client::without_rerun("cairn", "cairn-client"))
 }
 
 async fn loadtest(connection: &cairn_client::Connection, a: &LoadtestArgs, json: bool) -> anyhow::Result<()> {

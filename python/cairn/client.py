@@ -475,14 +475,19 @@ class Client:
         max_results: int = 0,
         expected_structure_version: int | None = None,
         robot_pose: pb.Pose2D | Sequence[float] | None = None,
+        include_candidates: bool = False,
         timeout: float | None = None,
     ) -> pb.DepositionPlan:
         """PlanDeposition for the first of ``stone_ids`` that has a valid
         pose; ``max_results`` 0 means the server's 10. ``robot_pose``
         ``(x, y[, yaw])`` is where the robot is (default the site's start):
-        every stand pose of the plan is one it can drive to from there."""
+        every stand pose of the plan is one it can drive to from there.
+        ``include_candidates`` returns every candidate of the search in
+        ``plan.candidates`` (for :func:`cairn.viz.log_plan`)."""
         ids = [stone_ids] if isinstance(stone_ids, str) else list(stone_ids)
-        req = pb.PlanDepositionRequest(site_id=site_id, stone_ids=ids, seed=seed, max_results=max_results)
+        req = pb.PlanDepositionRequest(
+            site_id=site_id, stone_ids=ids, seed=seed, max_results=max_results, include_candidates=include_candidates
+        )
         params = _params(overrides)
         if params is not None:
             req.overrides.CopyFrom(params)

@@ -28,14 +28,23 @@ def client(server: ServerProcess) -> Iterator[cairn.Client]:
         yield c
 
 
-@pytest.fixture
-def make_site(client: cairn.Client) -> Callable[..., pb.Site]:
-    """Creates a 64 x 48 site (the ledge terrain unless given heights)."""
-
+def _site_factory(client: cairn.Client) -> Callable[..., pb.Site]:
     def make(name: str = "py-test", heights: np.ndarray | None = None, **kw: Any) -> pb.Site:
         terrain = ledge_terrain() if heights is None else heights
         return client.create_site(name, terrain, cell=CELL, start=START, target=TARGET, **kw)
 
     return make
+
+
+@pytest.fixture
+def make_site(client: cairn.Client) -> Callable[..., pb.Site]:
+    """Creates a 64 x 48 site (the ledge terrain unless given heights)."""
+    return _site_factory(client)
+
+
+@pytest.fixture(scope="module")
+def make_site_module(client: cairn.Client) -> Callable[..., pb.Site]:
+    """``make_site`` for module-scoped fixtures."""
+    return _site_factory(client)
 
 

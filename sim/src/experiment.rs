@@ -321,6 +321,17 @@ pub struct Progress {
 /// Runs `spec` against the server behind `c`, calling `progress` after
 /// every event.
 pub async fn run(c: &mut PlannerClient<Conn>, spec: &Spec, progress: &mut (dyn FnMut(&Progress) + Send)) -> Result<Outcome> {
+    run_observed(c, spec, progress, &mut |_| {}).await
+}
+
+/// [`run`], also passing every event of the construction loop to
+/// `on_event` (a recorder of the build), before `progress` hears of it.
+pub async fn run_observed(
+    c: &mut PlannerClient<Conn>,
+    spec: &Spec,
+    progress: &mut (dyn FnMut(&Progress) + Send),
+    on_event: &mut (dyn FnMut(&Event) + Send),
+) -> Result<Outcome> {
     let t0 = Instant::now();
     // Opening the quarry reads and settles its meshes: off the runtime.
     let (terrain, rover, sim) = (spec.terrain.clone(), spec.true_rover.clone(), spec.sim.clone());
@@ -380,6 +391,7 @@ pub async fn run(c: &mut PlannerClient<Conn>, spec: &Spec, progress: &mut (dyn F
     let report = {
         let robot_ref = &mut robot;
         let mut observe = |e: Event| {
+            on_event(&e);
             match e {
                 Event::Gap { gap, nav } => {
                     state.gap_litres = gap.gap_volume * 1e3;

@@ -138,6 +138,12 @@ struct DemoArgs {
     /// pile (no suspension yet: harsher than the planner's robot).
     #[arg(long)]
     physics_drive: bool,
+    /// Write a Rerun recording of the build to this file (.rrd): the site
+    /// and its terrain at every structure version, every MARS gap, plan
+    /// (with its candidates), stone and placement (docs/VISUALIZE.md).
+    /// Needs a cairn-sim built with `--features rerun`.
+    #[arg(long, value_name = "FILE.rrd")]
+    rerun: Option<PathBuf>,
 }
 
 /// Options of `cairn-sim experiments`.
@@ -212,6 +218,9 @@ fn update(pb: &ProgressBar, p: &Progress) {
 
 /// `cairn-sim demo`.
 async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()> {
+    if a.rerun.is_some() && !cairn_client::RERUN {
+        return Err(cairn_client::without_rerun("cairn-sim", "cairn-sim"));
+    }
     let kind = Kind::from_number(a.experiment).ok_or_else(|| anyhow::anyhow!("--experiment must be 1 to 5"))?;
     let mut spec = Spec::experiment(kind, a.seed);
     if let Some(h) = a.small {
@@ -225,7 +234,7 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     spec.sim.quarry_dir = a.stones;
     anyhow::ensure!(a.stone_scale > 0.2 && a.stone_scale <= 2.0, "--stone-scale must be in (0.2, 2], got {}", a.stone_scale);
     spec.sim.stone_scale = a.stone_scale;
-    spec.budget = Budget { max_steps: a.max_steps, ..spec.budget };
+    spec.budget = Budget { max_steps: a.max_steps, include_candidates: a.rerun.is_some(), ..spec.budget };
     spec.report_dir = Some(a.out.clone());
     spec.placement_pictures = !a.no_step_pictures;
     spec.sim.physics_drive = a.physics_drive;
@@ -241,9 +250,11 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
         srv.addr,
         if srv.embedded.is_some() { format!(" (embedded, {})", a.database.display()) } else { String::new() }
     );
+    let recorder = Recorder::start(a.rerun.as_deref(), &c)?;
     let pb = bar(&format!("experiment {}", kind.number()));
-    let result = experiment::run(&mut c, &spec, &mut |p| update(&pb, p)).await;
+    let result = experiment::run_observed(&mut c, &spec, &mut |p| update(&pb, p), &mut |e| recorder.observe(e)).await;
     pb.finish_and_clear();
+    let recorded = recorder.finish().await;
     if let Some(e) = srv.embedded {
         e.stop().await?;
     }
@@ -253,7 +264,68 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
         println!("the drive failed on the true surface: {why}");
     }
     println!("report: {}", a.out.join("summary.md").display());
+    if let Some(line) = recorded? {
+        println!("{line}");
+    }
     Ok(())
+}
+
+/// `demo --rerun`: the recorder of the build, or nothing.
+struct Recorder {
+    #[cfg(feature = "rerun")]
+    inner: Option<(cairn_client::recording::BuildRecorder, PathBuf)>,
+}
+
+type Client = cairn_proto::v1::planner_client::PlannerClient<cairn_client::Conn>;
+
+#[cfg(feature = "rerun")]
+impl Recorder {
+    /// Starts recording to `path`, if given.
+    fn start(path: Option<&Path>, c: &Client) -> anyhow::Result<Self> {
+        let inner = match path {
+            Some(p) => Some((cairn_client::recording::BuildRecorder::start(c.clone(), p)?, p.to_path_buf())),
+            None => None,
+        };
+        Ok(Self { inner })
+    }
+
+    fn observe(&self, event: &cairn_client::construct::Event) {
+        if let Some((r, _)) = &self.inner {
+            r.observe(event);
+        }
+    }
+
+    /// Writes the recording out; a line on what it holds.
+    async fn finish(self) -> anyhow::Result<Option<String>> {
+        let Some((r, path)) = self.inner else { return Ok(None) };
+        let n = r.finish().await.with_context(|| format!("the Rerun recording {} stopped early (what came before is in it)", path.display()))?;
+        Ok(Some(format!(
+            "recording: {} ({} structure versions, {} plans, {} stones, {} placements)",
+            path.display(),
+            n.versions,
+            n.plans,
+            n.stones,
+            n.placements
+        )))
+    }
+}
+
+/// Without the `rerun` feature: nothing to record (`demo` has refused
+/// `--rerun`).
+#[cfg(not(feature = "rerun"))]
+impl Recorder {
+    fn start(path: Option<&Path>, _: &Client) -> anyhow::Result<Self> {
+        match path {
+            Some(_) => Err(cairn_client::without_rerun("cairn-sim", "cairn-sim")),
+            None => Ok(Self {}),
+        }
+    }
+
+    fn observe(&self, _: &cairn_client::construct::Event) {}
+
+    async fn finish(self) -> anyhow::Result<Option<String>> {
+        Ok(None)
+    }
 }
 
 fn one_line(o: &Outcome) -> String {

@@ -31,6 +31,7 @@ fn plan(site: &str, stone: &str, client: &str, timeout: Option<Duration>) -> ton
         max_results: 1,
         expected_structure_version: None,
         robot_pose: None,
+        include_candidates: false,
     });
     r.metadata_mut().insert("x-cairn-client", client.parse().unwrap());
     if let Some(t) = timeout {

@@ -29,6 +29,7 @@ fn request(site: &str, stone: &str, threads: u32) -> pb::PlanDepositionRequest {
         max_results: 5,
         expected_structure_version: Some(1),
         robot_pose: None,
+        include_candidates: false,
     }
 }
 

@@ -53,6 +53,7 @@ fn fast_plan(site: &str, stone: &str) -> pb::PlanDepositionRequest {
         max_results: 2,
         expected_structure_version: None,
         robot_pose: None,
+        include_candidates: false,
     }
 }
 

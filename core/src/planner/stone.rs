@@ -10,9 +10,9 @@ use crate::geom::polyline::distance_to_polyline;
 use crate::model::{Pose2D, RobotModel};
 use crate::params::Params;
 use crate::search::cancel::{CancelToken, Cancelled};
-use crate::search::candidate::{RankedPose, SearchCounts, StoneShapes};
+use crate::search::candidate::{CandidateRecord, CandidateStage, RankedPose, SearchCounts, StoneShapes, ValidPose};
 use crate::search::scenario::Scenario;
-use crate::search::vps::{SamplePoint, SearchContext, collect_valid, run_search, sample_points};
+use crate::search::vps::{SamplePoint, SearchContext, candidate_records, collect_valid, run_search, sample_points};
 
 /// One plan request, resolved.
 pub struct PlanInput<'a> {
@@ -115,6 +115,8 @@ pub struct PlanOutput {
     pub params: Params,
     /// Threads of the pool that ran it.
     pub threads: usize,
+    /// Every candidate, in candidate order, with how far it got.
+    pub candidates: Vec<CandidateRecord>,
 }
 
 /// Why a plan could not run.
@@ -170,6 +172,15 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let (inits, samples) = (p.search.pose_inits.max(1), p.search.mesh_samples.max(1));
     let results = pool.install(|| run_search(&ctx, points, inits, samples, input.seed, cancel))?;
     let (mut poses, search) = collect_valid(&results, points);
+    let mut candidates = candidate_records(&results, points);
+    // Move each valid candidate on past every level that keeps it.
+    let passed = |candidates: &mut Vec<CandidateRecord>, poses: &[ValidPose], level: u8| {
+        for v in poses {
+            if let Some(c) = candidates.get_mut(v.index as usize) {
+                c.stage = CandidateStage::Filtered(level + 1);
+            }
+        }
+    };
     for v in &mut poses {
         v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
         v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
@@ -182,22 +193,26 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let t = Instant::now();
     let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
     fc.after_kinematics = poses.len() as u32;
+    passed(&mut candidates, &poses, 1);
     timings.kinematics_ms = ms(t);
     cancel.check()?;
 
     let t = Instant::now();
     let poses = filter::level2_distance(poses, fp.keep_distance);
     fc.after_distance = poses.len() as u32;
+    passed(&mut candidates, &poses, 2);
     timings.distance_ms = ms(t);
 
     let t = Instant::now();
     let poses = filter::level3_functionality(poses, input.stone.mass, fp.size_threshold, fp.keep_functionality);
     fc.after_functionality = poses.len() as u32;
+    passed(&mut candidates, &poses, 3);
     timings.functionality_ms = ms(t);
 
     let t = Instant::now();
     let poses = filter::level4_mars(poses, fp.keep_mars);
     fc.after_mars = poses.len() as u32;
+    passed(&mut candidates, &poses, 4);
     timings.mars_filter_ms = ms(t);
     cancel.check()?;
 
@@ -209,6 +224,9 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     ranked.truncate(input.max_results);
     for (i, r) in ranked.iter_mut().enumerate() {
         r.rank = i as u32 + 1;
+        if let Some(c) = candidates.get_mut(r.pose.index as usize) {
+            c.stage = CandidateStage::Ranked(r.rank);
+        }
     }
     timings.dynamics_ms = ms(t);
     timings.total_ms = ms(total);
@@ -221,6 +239,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
         seed: input.seed,
         params: p.clone(),
         threads: pool.current_num_threads(),
+        candidates,
     })
 }
 
@@ -267,6 +286,35 @@ mod tests {
         s2.seed += 1;
         let c = plan(&s2.input(&stand_anywhere, 10), &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
         assert_ne!(fingerprint(&a), fingerprint(&c));
+    }
+
+    #[test]
+    fn every_candidate_is_recorded_with_the_stage_the_counts_give_it() {
+        let s = small();
+        let out = plan(&s.input(&stand_anywhere, 3), &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+        let (c, f) = (&out.candidates, out.filter);
+        assert_eq!(c.len() as u32, out.search.candidates);
+        let count = |st: CandidateStage| c.iter().filter(|r| r.stage == st).count() as u32;
+        assert_eq!(count(CandidateStage::AboveMars), out.search.rejected_above_mars);
+        assert_eq!(count(CandidateStage::OutsideCorridor), out.search.rejected_outside_corridor);
+        assert_eq!(count(CandidateStage::OffMap), out.search.rejected_off_map);
+        assert_eq!(count(CandidateStage::FellThrough), out.search.rejected_fell_through);
+        assert_eq!(count(CandidateStage::LeftPatch), out.search.rejected_left_patch);
+        assert_eq!(count(CandidateStage::Filtered(1)), f.input - f.after_kinematics);
+        assert_eq!(count(CandidateStage::Filtered(2)), f.after_kinematics - f.after_distance);
+        assert_eq!(count(CandidateStage::Filtered(3)), f.after_distance - f.after_functionality);
+        assert_eq!(count(CandidateStage::Filtered(4)), f.after_functionality - f.after_mars);
+        // Level 5 drops some, max_results cuts the rest down to the 3 ranked.
+        assert_eq!(count(CandidateStage::Filtered(5)), f.after_mars - out.poses.len() as u32);
+        for p in &out.poses {
+            let r = &c[p.pose.index as usize];
+            assert_eq!(r.stage, CandidateStage::Ranked(p.rank));
+            assert_eq!(r.rest_position, Some(p.pose.position));
+            assert_eq!((r.sample_point.x, r.sample_point.y), p.pose.sample_point);
+            assert_eq!((r.init_index, r.mesh_sample), (p.pose.init_index, p.pose.mesh_sample));
+        }
+        assert_eq!(c.iter().map(|r| r.steps as u64).sum::<u64>(), out.search.physics_steps);
+        assert!(c.iter().all(|r| r.rest_position.is_some() == matches!(r.stage, CandidateStage::Filtered(_) | CandidateStage::Ranked(_))));
     }
 
     #[test]

@@ -113,6 +113,45 @@ pub struct RankedPose {
     pub drive_path: Vec<Pose2D>,
 }
 
+/// How far one candidate of a plan got (proto `CandidateStage`): the
+/// search's rejection, or for a valid pose the filter level that dropped
+/// it, or ranked.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[allow(missing_docs)]
+pub enum CandidateStage {
+    NoContact,
+    OffMap,
+    FellThrough,
+    LeftPatch,
+    Unsettled,
+    OutsideCorridor,
+    AboveMars,
+    /// Valid, dropped by filter level 1..=5 (5: no level-5 sample stayed
+    /// valid, or cut by `max_results`).
+    Filtered(u8),
+    /// Valid and returned with this rank.
+    Ranked(u32),
+}
+
+/// One candidate of a plan, for looking at the search (proto `Candidate`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CandidateRecord {
+    /// The terrain sample point t it started from, m.
+    pub sample_point: Vector3<f64>,
+    /// Pose init index.
+    pub init_index: u32,
+    /// Mesh sample index.
+    pub mesh_sample: u32,
+    /// Where it got to.
+    pub stage: CandidateStage,
+    /// Physics steps it took.
+    pub steps: u32,
+    /// Its predicted rest position (centre of mass) when it settled on the
+    /// terrain (valid, outside the corridor or above u is not known here:
+    /// valid ones only), m.
+    pub rest_position: Option<Vector3<f64>>,
+}
+
 /// Valid Pose Search counts (proto `SearchCounts`). Rejections are
 /// exclusive, checked in the order no contact, off map, fell through,
 /// left its patch, unsettled, outside corridor, above u; `settled` = valid + outside

@@ -18,4 +18,4 @@ pub mod scenario;
 pub mod vps;
 
 pub use cancel::{CancelToken, Cancelled};
-pub use candidate::{RankedPose, SearchCounts, Stand, StoneShapes, ValidPose};
+pub use candidate::{CandidateRecord, CandidateStage, RankedPose, SearchCounts, Stand, StoneShapes, ValidPose};

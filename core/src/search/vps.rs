@@ -23,7 +23,7 @@ use rand::Rng;
 use rayon::prelude::*;
 
 use super::cancel::{CancelToken, Cancelled};
-use super::candidate::{SearchCounts, StoneShapes, ValidPose};
+use super::candidate::{CandidateRecord, CandidateStage, SearchCounts, StoneShapes, ValidPose};
 use crate::rng::{rng_for, stream};
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::{TerrainPatch, isometry};
@@ -424,6 +424,36 @@ pub fn collect_valid(results: &[CandidateResult], points: &[SamplePoint]) -> (Ve
     counts.valid = valid.len() as u32;
     counts.settled = counts.valid + counts.rejected_above_mars + counts.rejected_outside_corridor;
     (valid, counts)
+}
+
+/// One record per candidate, in candidate order: its sample point and the
+/// search's verdict. Valid candidates come out as `Filtered(1)` (not yet
+/// through level 1) with their rest position; the plan moves them on. A
+/// search that ran to the end has no `Stopped` candidate.
+pub fn candidate_records(results: &[CandidateResult], points: &[SamplePoint]) -> Vec<CandidateRecord> {
+    results
+        .iter()
+        .map(|r| {
+            let (stage, rest_position) = match r.outcome {
+                Outcome::Valid { pose, .. } => (CandidateStage::Filtered(1), Some(pose.translation.vector)),
+                Outcome::AboveMars => (CandidateStage::AboveMars, None),
+                Outcome::OutsideCorridor => (CandidateStage::OutsideCorridor, None),
+                Outcome::OffMap => (CandidateStage::OffMap, None),
+                Outcome::Unsettled => (CandidateStage::Unsettled, None),
+                Outcome::FellThrough => (CandidateStage::FellThrough, None),
+                Outcome::LeftPatch => (CandidateStage::LeftPatch, None),
+                Outcome::NoContact | Outcome::Stopped => (CandidateStage::NoContact, None),
+            };
+            CandidateRecord {
+                sample_point: points[r.point as usize].t.coords,
+                init_index: r.init,
+                mesh_sample: r.mesh_sample,
+                stage,
+                steps: r.steps,
+                rest_position,
+            }
+        })
+        .collect()
 }
 
 /// Inertia of a body about its centre of mass, from a mesh at unit density

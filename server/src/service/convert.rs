@@ -7,7 +7,7 @@ use super::params;
 use cairn_core::geom::HeightMap;
 use cairn_core::nav::NavResult;
 use cairn_core::planner::{AttemptOutcome, Deposition, FilterCounts, Gap, PhaseTimings, SiteState, StoneAttempt};
-use cairn_core::search::{RankedPose, SearchCounts, ValidPose};
+use cairn_core::search::{CandidateRecord, CandidateStage, RankedPose, SearchCounts, ValidPose};
 use cairn_core::stone::{CollisionKind, Morphology, StoneModel};
 use cairn_proto::domain::pose_to_pb;
 use cairn_proto::v1 as pb;
@@ -208,8 +208,41 @@ fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
     pb::StoneAttempt { stone_id: stone_id.clone(), search, filter, outcome }
 }
 
-/// A deposition plan as a message (id and time are the store's).
-pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPlan {
+fn vec3_to_pb(v: &nalgebra::Vector3<f64>) -> pb::Vec3 {
+    pb::Vec3 { x: v.x, y: v.y, z: v.z }
+}
+
+fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
+    use pb::CandidateStage as S;
+    let (stage, rank) = match c.stage {
+        CandidateStage::NoContact => (S::NoContact, 0),
+        CandidateStage::OffMap => (S::OffMap, 0),
+        CandidateStage::FellThrough => (S::FellThrough, 0),
+        CandidateStage::LeftPatch => (S::LeftPatch, 0),
+        CandidateStage::Unsettled => (S::Unsettled, 0),
+        CandidateStage::OutsideCorridor => (S::OutsideCorridor, 0),
+        CandidateStage::AboveMars => (S::AboveMars, 0),
+        CandidateStage::Filtered(1) => (S::Filter1, 0),
+        CandidateStage::Filtered(2) => (S::Filter2, 0),
+        CandidateStage::Filtered(3) => (S::Filter3, 0),
+        CandidateStage::Filtered(4) => (S::Filter4, 0),
+        CandidateStage::Filtered(_) => (S::Filter5, 0),
+        CandidateStage::Ranked(r) => (S::Ranked, r),
+    };
+    pb::Candidate {
+        sample_point: Some(vec3_to_pb(&c.sample_point)),
+        init_index: c.init_index,
+        mesh_sample: c.mesh_sample,
+        stage: stage as i32,
+        rank,
+        physics_steps: c.steps,
+        rest_position: c.rest_position.as_ref().map(vec3_to_pb),
+    }
+}
+
+/// A deposition plan as a message (id and time are the store's), with its
+/// candidates when `include_candidates`.
+pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64, include_candidates: bool) -> pb::DepositionPlan {
     let Deposition { stone_id, plan, attempts, gap, timings, threads, robot_pose } = d;
     let sel = &gap.selection;
     pb::DepositionPlan {
@@ -230,5 +263,9 @@ pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64) -> pb::DepositionPl
         created_by: String::new(),
         threads: *threads as u32,
         robot_pose: Some(pb::Pose2D::from(robot_pose)),
+        candidates: match plan {
+            Some(o) if include_candidates => o.candidates.iter().map(candidate_to_pb).collect(),
+            _ => Vec::new(),
+        },
     }
 }

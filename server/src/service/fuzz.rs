@@ -99,6 +99,7 @@ fn plan() -> pb::PlanDepositionRequest {
         max_results: 3,
         expected_structure_version: Some(2),
         robot_pose: Some(pb::Pose2D { x: 0.03, y: 0.03, yaw: 0.5 }),
+        include_candidates: true,
     }
 }
 
@@ -169,7 +170,7 @@ proptest! {
 
     #[test]
     fn plan_deposition_validation(e in edits()) {
-        check::<pb::PlanDepositionRequest, PlanDeposition>(&mutate(&plan().encode_to_vec(), &e), &["site_id", "stone_ids", "overrides", "seed", "max_results", "expected_structure_version", "robot_pose"])?;
+        check::<pb::PlanDepositionRequest, PlanDeposition>(&mutate(&plan().encode_to_vec(), &e), &["site_id", "stone_ids", "overrides", "seed", "max_results", "expected_structure_version", "robot_pose", "include_candidates"])?;
     }
 
     #[test]

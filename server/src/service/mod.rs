@@ -301,7 +301,7 @@ impl Planner for PlannerService {
             crate::metrics::plan_work(&plan);
             // A plan whose client has gone is not stored.
             token.check()?;
-            Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed), &message, &who.by).await?)
+            Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed, req.include_candidates), &message, &who.by).await?)
         }
         .await;
         match &r {

@@ -345,13 +345,15 @@ pub struct PlanDeposition {
     pub expected_structure_version: Option<u64>,
     /// Where the robot is (checked against the map once it is loaded).
     pub robot_pose: Option<pb::Pose2D>,
+    /// Return the search's candidates with the plan.
+    pub include_candidates: bool,
 }
 
 impl TryFrom<pb::PlanDepositionRequest> for PlanDeposition {
     type Error = ServiceError;
 
     fn try_from(r: pb::PlanDepositionRequest) -> Result<Self> {
-        let pb::PlanDepositionRequest { site_id, stone_ids, overrides, seed, max_results, expected_structure_version, robot_pose } = r;
+        let pb::PlanDepositionRequest { site_id, stone_ids, overrides, seed, max_results, expected_structure_version, robot_pose, include_candidates } = r;
         if stone_ids.is_empty() {
             return Err(ServiceError::invalid("stone_ids", "name at least one stone"));
         }
@@ -369,7 +371,7 @@ impl TryFrom<pb::PlanDepositionRequest> for PlanDeposition {
             n => validate::count("max_results", n, 1, MAX_RESULTS)?,
         };
         let view = SiteView::new(site_id, None, overrides)?;
-        Ok(Self { view, stone_ids, seed, max_results, expected_structure_version, robot_pose })
+        Ok(Self { view, stone_ids, seed, max_results, expected_structure_version, robot_pose, include_candidates })
     }
 }
 
