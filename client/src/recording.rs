@@ -304,7 +304,7 @@ pub fn transform(pose: &pb::Pose, what: &str) -> Result<Transform3D> {
     Ok(Transform3D::from_translation_rotation([p.x as f32, p.y as f32, p.z as f32], Quaternion::from_xyzw(xyzw)))
 }
 
-/// The robot's footprint, a solid box (`length` x `width` x
+/// The robot's footprint, a wireframe box (it hides nothing) (`length` x `width` x
 /// [`FOOTPRINT_HEIGHT`]) at a planar pose, standing on `ground` (the
 /// terrain there when known, else 0); `None` for a robot without a
 /// footprint.
@@ -320,7 +320,8 @@ fn footprint(robot: Option<&pb::RobotModel>, pose: &pb::Pose2D, ground: Option<&
         Boxes3D::from_centers_and_half_sizes([[pose.x as f32, pose.y as f32, z as f32]], [half])
             .with_rotation_axis_angles([yaw])
             .with_colors([Rgba32::from(colours::ROBOT)])
-            .with_fill_mode(FillMode::Solid),
+            .with_radii([0.0015])
+            .with_fill_mode(FillMode::MajorWireframe),
     )
 }
 
