@@ -222,3 +222,29 @@ def test_the_cli_writes_a_plan_recording_with_the_same_entities(server, client, 
     (classes,) = rows(out, "site/plan/candidates", "Points3D:class_ids")
     assert classes == [c.stage for c in plan.candidates]
     assert viz.timeline_values(str(out), "site/terrain") == [plan.structure_version]
+
+
+def test_a_demo_recording_holds_the_build_over_its_structure_versions(tmp_path) -> None:
+    # `cairn-sim demo --rerun` (Rust, the `rerun` feature) records a short
+    # build: checked against the demo's own outcome.json.
+    binary = REPO / "target" / "debug" / "cairn-sim"
+    assert binary.is_file(), f"{binary} is missing: cargo build --workspace --bins --features cairn-client/rerun,cairn-sim/rerun"
+    out, rrd = tmp_path / "demo", tmp_path / "demo.rrd"
+    run = subprocess.run(
+        [str(binary), "demo", "--max-steps", "2", "--out", str(out), "--database", str(tmp_path / "demo.db"), "--rerun", str(rrd)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    outcome = json.loads((out / "outcome.json").read_text())
+    steps = outcome["steps"]
+    assert steps, outcome["stop"]
+    paths = viz.entity_paths(str(rrd))
+    assert {"site/terrain", "site/target", "site/start", "site/gap/mars", "site/plan/candidates", "site/plan/pose_1/release", "site/plan/pose_1/rest", "site/plan/pose_1/stand"} <= paths
+    for k, step in enumerate(steps, start=1):
+        assert f"site/placements/{k}/intended" in paths
+        assert f"stones/{step['stone_id']}/seed" in paths
+    # One terrain per structure version: the initial scan and one rescan
+    # per deposition (a failed pickup makes none).
+    assert viz.timeline_values(str(rrd), "site/terrain") == list(range(1, outcome["depositions"] + 2))
