@@ -23,7 +23,9 @@ if cargo tree --workspace -e normal,build --prefix none | grep -q '^re_sdk '; th
 fi
 features=(--features cairn-client/rerun,cairn-sim/rerun)
 
-cargo build --workspace --bins "${features[@]}"
+# --tests too: the binaries then share one build of the dependencies with
+# `cargo test` below (dev-dependencies change the features they resolve).
+cargo build --workspace --bins --tests "${features[@]}"
 
 pgroot="$(mktemp -d)"
 # The cluster may run as the postgres user (PostgreSQL refuses root).
@@ -35,5 +37,5 @@ echo "tests/run.sh: PostgreSQL for the tests at $CAIRN_TEST_POSTGRES" >&2
 
 cargo test --workspace "${features[@]}"
 echo "tests/run.sh: the end-to-end suite again, on PostgreSQL" >&2
-CAIRN_TEST_BACKEND=postgres cargo test -p cairn-tests --features cairn-client/rerun
+CAIRN_TEST_BACKEND=postgres cargo test -p cairn-tests
 python/run_tests.sh

@@ -67,7 +67,8 @@ pub mod colours {
     /// Radius of `site/target`'s polygon line, metres (its cells' points
     /// are a third of a cell).
     pub const TARGET_RADIUS: f32 = 0.001;
-    /// `site/start` and `site/plan/pose_<rank>/stand`: solid boxes.
+    /// `site/start` and `site/plan/pose_<rank>/stand`: wireframe boxes
+    /// (lines of 1.5 mm radius).
     pub const ROBOT: [u8; 4] = [200, 200, 220, 255];
     /// `site/gap/mars`: translucent blue.
     pub const GAP_MARS: [u8; 4] = [60, 120, 255, 90];
@@ -304,9 +305,9 @@ pub fn transform(pose: &pb::Pose, what: &str) -> Result<Transform3D> {
     Ok(Transform3D::from_translation_rotation([p.x as f32, p.y as f32, p.z as f32], Quaternion::from_xyzw(xyzw)))
 }
 
-/// The robot's footprint, a wireframe box (it hides nothing) (`length` x `width` x
-/// [`FOOTPRINT_HEIGHT`]) at a planar pose, standing on `ground` (the
-/// terrain there when known, else 0); `None` for a robot without a
+/// The robot's footprint, a wireframe box (it hides nothing) of `length`
+/// x `width` x [`FOOTPRINT_HEIGHT`] at a planar pose, standing on `ground`
+/// (the terrain there when known, else 0); `None` for a robot without a
 /// footprint.
 fn footprint(robot: Option<&pb::RobotModel>, pose: &pb::Pose2D, ground: Option<&pb::HeightMap>) -> Option<Boxes3D> {
     let r = robot?;

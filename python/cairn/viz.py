@@ -182,11 +182,11 @@ def log_gap(rec: rr.RecordingStream, gap: pb.MarsGap) -> None:
     centre line and t*, at the gap's structure version."""
     _time(rec, gap.structure_version)
     g = convert.height_map_to_array(gap.gap)
-    keep = g > GAP_DRAW_TOLERANCE
-    if keep.any():
-        vertices, triangles = grid_mesh(gap.mars, keep)
-        if len(triangles):
-            rec.log("site/gap/mars", rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, albedo_factor=[60, 120, 255, 90]))
+    vertices, triangles = grid_mesh(gap.mars, g > GAP_DRAW_TOLERANCE)
+    if len(triangles):
+        rec.log("site/gap/mars", rr.Mesh3D(vertex_positions=vertices, triangle_indices=triangles, albedo_factor=[60, 120, 255, 90]))
+    else:
+        rec.log("site/gap/mars", rr.Clear(recursive=False))
     line = [(p.x, p.y, _height_at(gap.mars, p.x, p.y) + 0.002) for p in gap.corridor.centerline]
     if len(line) >= 2:
         rec.log("site/gap/corridor", rr.LineStrips3D([line], colors=[[255, 255, 255]], radii=[0.0015]))
