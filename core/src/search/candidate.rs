@@ -146,9 +146,9 @@ pub struct CandidateRecord {
     pub stage: CandidateStage,
     /// Physics steps it took.
     pub steps: u32,
-    /// Its predicted rest position (centre of mass) when it settled on the
-    /// terrain (valid, outside the corridor or above u is not known here:
-    /// valid ones only), m.
+    /// Its predicted rest position (centre of mass), m: for valid
+    /// candidates only (the search keeps no pose for the rejected ones,
+    /// even those that settled outside the corridor or above u).
     pub rest_position: Option<Vector3<f64>>,
 }
 
