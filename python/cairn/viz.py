@@ -299,19 +299,26 @@ def log_history(rec: rr.RecordingStream, client: Client, site_id: str, *, plans:
     stone, and (``plans``) the plan each report came from, logged at the
     version it was made for. Returns the number of placements logged."""
     site = client.get_site(site_id)
-    for v in range(1, site.structure_version + 1):
-        log_site(rec, site, client.get_structure(site_id, v))
+    reports = list(client.iter_placements(site_id))
     stones: dict[str, pb.Stone] = {}
-    n = 0
-    for report in client.iter_placements(site_id):
-        stone = stones.get(report.stone_id) or client.get_stone(report.stone_id)
-        stones[report.stone_id] = stone
-        if plans and report.plan_id:
-            plan = client.get_plan(report.plan_id)
-            log_plan(rec, plan, stone, site, client.get_structure(site_id, plan.structure_version))
-        log_placement(rec, report, stone)
-        n += 1
-    return n
+    for report in reports:
+        if report.stone_id not in stones:
+            stones[report.stone_id] = client.get_stone(report.stone_id)
+    made_at: dict[int, list[tuple[pb.DepositionPlan, pb.Stone]]] = {}
+    if plans:
+        for report in reports:
+            if report.plan_id:
+                plan = client.get_plan(report.plan_id)
+                made_at.setdefault(plan.structure_version, []).append((plan, stones[report.stone_id]))
+    # One structure at a time, each fetched once, with the plans made on it.
+    for v in range(1, site.structure_version + 1):
+        structure = client.get_structure(site_id, v)
+        log_site(rec, site, structure)
+        for plan, stone in made_at.get(v, []):
+            log_plan(rec, plan, stone, site, structure)
+    for report in reports:
+        log_placement(rec, report, stones[report.stone_id])
+    return len(reports)
 
 
 def record_plan(client: Client, plan: pb.DepositionPlan, path: str | None = None, *, name: str = "cairn-plan") -> rr.RecordingStream:
