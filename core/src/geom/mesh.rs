@@ -1,7 +1,7 @@
 //! Closed triangle meshes and their mass properties.
 
 use nalgebra::{Matrix3, Point3, Vector3};
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 /// Why a mesh cannot be used as a solid.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -88,7 +88,7 @@ impl TriMesh {
         let n = self.vertices.len();
         // Directed edge counts: a closed oriented manifold uses every edge
         // once in each direction.
-        let mut edges: HashMap<(u32, u32), usize> = HashMap::with_capacity(self.triangles.len() * 3);
+        let mut edges: HashMap<(u32, u32), usize> = HashMap::with_capacity_and_hasher(self.triangles.len() * 3, Default::default());
         for (t, tri) in self.triangles.iter().enumerate() {
             for &v in tri {
                 if v as usize >= n {

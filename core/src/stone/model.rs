@@ -39,9 +39,6 @@ pub struct StoneModel {
     /// Mesh samples M_o ~ psi_obj_shape, body frame, each closed and of at
     /// most `max_faces` faces. From a full mesh: the simplified mesh.
     pub samples: Vec<TriMesh>,
-    /// Convex parts of each sample for the physics engine, body frame:
-    /// one hull, or the VHACD parts when `collision` says so.
-    pub collision_parts: Vec<Vec<TriMesh>>,
     /// Mass properties of the seed mesh: `center_of_mass` in the input
     /// coordinates, inertia about it in the input axes.
     pub props: MassProperties,
@@ -58,4 +55,15 @@ pub struct StoneModel {
     pub notes: Vec<String>,
     /// Shape descriptors of the seed mesh, seen along the ground normal.
     pub morphology: Morphology,
+}
+
+impl StoneModel {
+    /// Convex parts of each sample for the physics engine, body frame:
+    /// one hull, or the VHACD parts when `collision` says so. Computed on
+    /// demand, not at registration: the decomposition was half of a
+    /// registration's time (docs/BENCHMARKS.md), and the planner simulates
+    /// each sample's hull.
+    pub fn collision_parts(&self) -> Vec<Vec<TriMesh>> {
+        self.samples.iter().map(|s| super::reconstruct::collision_parts(s, self.collision)).collect()
+    }
 }

@@ -101,16 +101,18 @@ pub fn from_scan(scan: &Scan, density: f64, mesh_samples: usize, max_faces: usiz
     }
 
     let analysis = extrude::analyse(&points, sensor);
-    let mut notes = Vec::new();
-    let mut fell_back = false;
-    let ones = vec![1.0; analysis.contour.len()];
-    let seed_points = extrude::extrude(&analysis, &analysis.points, &ones);
-    let (seed_full, hull) = surface(&seed_points, "seed mesh", &mut notes)?;
-    fell_back |= hull;
-    let seed_mesh = reconstruct::simplify(&seed_full, SEED_MAX_FACES).unwrap_or(seed_full);
-
-    let mut samples = Vec::with_capacity(mesh_samples);
-    for s in 0..mesh_samples {
+    // The seed mesh and the samples are independent (each sample has its
+    // own random stream), so they run in parallel; results, notes and the
+    // first error are taken in the sequential order (seed, then samples).
+    let seed_of = || -> Result<(TriMesh, bool, Vec<String>), StoneError> {
+        let mut notes = Vec::new();
+        let ones = vec![1.0; analysis.contour.len()];
+        let seed_points = extrude::extrude(&analysis, &analysis.points, &ones);
+        let (seed_full, hull) = surface(&seed_points, "seed mesh", &mut notes)?;
+        Ok((reconstruct::simplify(&seed_full, SEED_MAX_FACES).unwrap_or(seed_full), hull, notes))
+    };
+    let sample_of = |s: usize| -> Result<(TriMesh, bool, Vec<String>), StoneError> {
+        let mut notes = Vec::new();
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(sample_seed(seed, s as u64));
         let noise = Normal::new(0.0, sigma).expect("sigma checked finite and >= 0");
         let jitter = Normal::new(0.0, 1.0).expect("unit normal");
@@ -135,7 +137,17 @@ pub fn from_scan(scan: &Scan, density: f64, mesh_samples: usize, max_faces: usiz
         let what = format!("sample {s}");
         let (full, hull) = surface(&oriented, &what, &mut notes)?;
         let (sample, simplified_to_hull) = simplified_or_hull(&full, max_faces, "scan.points", &what, &mut notes)?;
-        fell_back |= hull || simplified_to_hull;
+        Ok((sample, hull || simplified_to_hull, notes))
+    };
+    use rayon::prelude::*;
+    let (seed_result, sample_results) =
+        rayon::join(seed_of, || (0..mesh_samples).into_par_iter().map(sample_of).collect::<Vec<_>>());
+    let (seed_mesh, mut fell_back, mut notes) = seed_result?;
+    let mut samples = Vec::with_capacity(mesh_samples);
+    for r in sample_results {
+        let (sample, hull, sample_notes) = r?;
+        fell_back |= hull;
+        notes.extend(sample_notes);
         samples.push(sample);
     }
     Ok(assemble(&seed_mesh, samples, density, &frame, fell_back, notes))
@@ -229,14 +241,12 @@ fn assemble(seed: &TriMesh, samples: Vec<TriMesh>, density: f64, frame: &Frame, 
     let concavity = reconstruct::concavity(seed);
     let collision = reconstruct::collision_kind(concavity);
     let samples: Vec<TriMesh> = samples.iter().map(to_body).collect();
-    let collision_parts = samples.iter().map(|s| reconstruct::collision_parts(s, collision)).collect();
     let seed_mesh = to_body(seed);
     StoneModel {
         extents: seed_mesh.extents(),
         morphology: morphology(seed),
         seed_mesh,
         samples,
-        collision_parts,
         props,
         collision,
         concavity,

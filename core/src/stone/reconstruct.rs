@@ -19,7 +19,7 @@
 use super::model::CollisionKind;
 use crate::geom::TriMesh;
 use nalgebra::{Point3, Vector3};
-use std::collections::HashMap;
+use rustc_hash::FxHashMap as HashMap;
 
 /// Parameters of [`implicit_surface`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -57,60 +57,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     let pad = 2.0 * cell;
     let origin = lo - Vector3::repeat(pad);
     let dims: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / cell).ceil() as usize + 1);
-    let h2 = (params.radius_cells * cell).powi(2);
-    // Bucket the points on a coarse grid for the neighbour search.
-    let bucket = (params.radius_cells * cell).max(cell);
-    let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|k| ((p[k] - origin[k]) / bucket).floor() as i64) };
-    // A dense grid of buckets over the padded box (a hash map here cost
-    // most of the reconstruction's time in its lookups).
-    let bdims: [i64; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / bucket).ceil() as i64 + 1);
-    let slot = |c: [i64; 3]| -> Option<usize> {
-        (0..3).all(|k| (0..bdims[k]).contains(&c[k])).then(|| ((c[2] * bdims[1] + c[1]) * bdims[0] + c[0]) as usize)
-    };
-    let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (bdims[0] * bdims[1] * bdims[2]) as usize];
-    for (i, p) in points.iter().enumerate() {
-        if let Some(b) = slot(key(p)) {
-            buckets[b].push(i);
-        }
-    }
-    let k_near = params.neighbours.max(1);
-    let value = |x: &Point3<f64>| -> f64 {
-        let c = key(x);
-        let mut near: Vec<(f64, usize)> = Vec::new();
-        let mut ring = 1i64;
-        loop {
-            near.clear();
-            for dx in -ring..=ring {
-                for dy in -ring..=ring {
-                    for dz in -ring..=ring {
-                        if let Some(v) = slot([c[0] + dx, c[1] + dy, c[2] + dz]).map(|b| &buckets[b]) {
-                            near.extend(v.iter().map(|&i| ((points[i] - x).norm_squared(), i)));
-                        }
-                    }
-                }
-            }
-            // Enough points, all nearer than the ring's inner radius.
-            if near.len() >= k_near.min(points.len()) || ring > 64 {
-                break;
-            }
-            ring *= 2;
-        }
-        if near.is_empty() {
-            near = points.iter().enumerate().map(|(i, p)| ((p - x).norm_squared(), i)).collect();
-        }
-        let k = k_near.min(near.len());
-        near.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-        let d0 = near[..k].iter().map(|e| e.0).fold(f64::INFINITY, f64::min);
-        let (mut num, mut den) = (0.0, 0.0);
-        for &(d2, i) in &near[..k] {
-            // Relative to the nearest, so that far from the cloud the
-            // weights do not all underflow.
-            let w = (-(d2 - d0) / h2).exp();
-            num += w * normals[i].dot(&(x - points[i]));
-            den += w;
-        }
-        num / den
-    };
+    let field_of = PointField::new(points, normals, origin, (params.radius_cells * cell).max(cell), params.radius_cells * cell, params.neighbours);
     // Grid values are kept at least 1 % of a cell from zero (the surface
     // moves by at most that): every crossing then lies strictly inside its
     // edge, the surface is a manifold, and no two of its vertices coincide
@@ -122,22 +69,151 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     let field: Vec<f64> = (0..dims[2])
         .into_par_iter()
         .flat_map_iter(|k| {
-            let value = &value;
-            (0..dims[1]).flat_map(move |j| {
-                (0..dims[0]).map(move |i| {
+            let field_of = &field_of;
+            let mut near = Vec::new();
+            let mut slice = Vec::with_capacity(dims[0] * dims[1]);
+            for j in 0..dims[1] {
+                for i in 0..dims[0] {
                     let x = origin + Vector3::new(i as f64, j as f64, k as f64) * cell;
                     let boundary = i == 0 || j == 0 || k == 0 || i + 1 == dims[0] || j + 1 == dims[1] || k + 1 == dims[2];
                     // Intersected with the half-space above the ground
                     // (z >= 0): a stone does not reach below its support.
-                    let v = if boundary { cell } else { value(&x).max(-x.z) };
-                    if v.abs() < tiny { if v < 0.0 { -tiny } else { tiny } } else { v }
-                })
-            })
+                    let v = if boundary { cell } else { field_of.value(&x, &mut near).max(-x.z) };
+                    slice.push(if v.abs() < tiny { if v < 0.0 { -tiny } else { tiny } } else { v });
+                }
+            }
+            slice
         })
         .collect();
     let mesh = marching_tetrahedra(&field, dims, origin, cell);
     let mesh = clean(&mesh)?;
     mesh.validate_closed().ok().map(|_| mesh)
+}
+
+/// The field of [`implicit_surface`]: f(x) = sum_i w_i n_i . (x - p_i) /
+/// sum_i w_i over the `k` nearest points found in a ring of buckets around
+/// x, w_i = exp(-(|x - p_i|^2 - d_0^2) / h^2), d_0 the nearest distance.
+///
+/// The ring is a cube of buckets (`bucket` m on a side) around x's bucket,
+/// 1, 2, 4, ... 128 buckets each way, grown until it holds k points (or
+/// all of them). Within it, the k nearest by (squared distance, index), so
+/// that the value does not depend on the order the points are visited in.
+struct PointField<'a> {
+    points: &'a [Point3<f64>],
+    normals: &'a [Vector3<f64>],
+    origin: Point3<f64>,
+    bucket: f64,
+    h2: f64,
+    k: usize,
+    /// A dense grid of buckets over the points (a hash map here cost most
+    /// of the reconstruction's time in its lookups).
+    dims: [i64; 3],
+    buckets: Vec<Vec<usize>>,
+    /// Each point's bucket.
+    point_bucket: Vec<[i64; 3]>,
+}
+
+impl<'a> PointField<'a> {
+    /// Buckets of `bucket` m from `origin` (at or below every point) on;
+    /// Gaussian weight radius `radius` m; `k` nearest points.
+    fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
+        let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64) };
+        let point_bucket: Vec<[i64; 3]> = points.iter().map(key).collect();
+        let dims: [i64; 3] = std::array::from_fn(|j| point_bucket.iter().map(|b| b[j]).max().unwrap_or(0).max(0) + 1);
+        let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize];
+        for (i, b) in point_bucket.iter().enumerate() {
+            // Clamped, should a point lie below `origin`.
+            let [x, y, z] = b.map(|v| v.max(0));
+            buckets[((z * dims[1] + y) * dims[0] + x) as usize].push(i);
+        }
+        Self { points, normals, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
+    }
+
+    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
+        std::array::from_fn(|j| ((p[j] - self.origin[j]) / self.bucket).floor() as i64)
+    }
+
+    /// Keep `e` in `near` if it is among the k nearest so far.
+    fn offer(&self, near: &mut Vec<(f64, usize)>, e: (f64, usize)) {
+        let nearer = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+        if near.len() == self.k {
+            if nearer(&e, &near[self.k - 1]).is_ge() {
+                return;
+            }
+            near.pop();
+        }
+        let at = near.partition_point(|x| nearer(x, &e).is_lt());
+        near.insert(at, e);
+    }
+
+    /// f(x). `near` is the caller's buffer, reused from one call to the next.
+    fn value(&self, x: &Point3<f64>, near: &mut Vec<(f64, usize)>) -> f64 {
+        let c = self.key(x);
+        let need = self.k.min(self.points.len());
+        // The first ring from its 27 buckets (clamped to the grid: buckets
+        // off it hold nothing).
+        near.clear();
+        let mut seen = 0usize;
+        let span = |j: usize| (c[j] - 1).max(0)..=(c[j] + 1).min(self.dims[j] - 1);
+        for bx in span(0) {
+            for by in span(1) {
+                for bz in span(2) {
+                    let b = &self.buckets[((bz * self.dims[1] + by) * self.dims[0] + bx) as usize];
+                    for &i in b {
+                        self.offer(near, ((self.points[i] - x).norm_squared(), i));
+                    }
+                    seen += b.len();
+                }
+            }
+        }
+        if seen < need {
+            // Far from the cloud: the wider rings from the points' own
+            // buckets in one pass, the same sets without visiting up to
+            // 257^3 mostly empty buckets. A point's level is its Chebyshev
+            // distance in buckets rounded up to a power of two: level l is
+            // in ring 2^l; the search stops at ring 128 (level 7).
+            let level = |b: &[i64; 3]| -> usize {
+                let d = (0..3).map(|j| (b[j] - c[j]).abs()).max().unwrap_or(0).max(1) as u64;
+                d.next_power_of_two().trailing_zeros() as usize
+            };
+            let mut count = [0usize; 8];
+            for b in &self.point_bucket {
+                if let Some(n) = count.get_mut(level(b)) {
+                    *n += 1;
+                }
+            }
+            let mut total = 0;
+            let mut last = count.len() - 1;
+            for (l, n) in count.iter().enumerate() {
+                total += n;
+                if total >= need {
+                    last = l;
+                    break;
+                }
+            }
+            near.clear();
+            for (i, b) in self.point_bucket.iter().enumerate() {
+                if level(b) <= last {
+                    self.offer(near, ((self.points[i] - x).norm_squared(), i));
+                }
+            }
+        }
+        if near.is_empty() {
+            for (i, p) in self.points.iter().enumerate() {
+                self.offer(near, ((p - x).norm_squared(), i));
+            }
+        }
+        let d0 = near.first().map_or(f64::INFINITY, |e| e.0);
+        let (mut num, mut den) = (0.0, 0.0);
+        for &(d2, i) in near.iter() {
+            // Relative to the nearest, so that far from the cloud the
+            // weights do not all underflow.
+            let w = (-(d2 - d0) / self.h2).exp();
+            num += w * self.normals[i].dot(&(x - self.points[i]));
+            den += w;
+        }
+        num / den
+    }
 }
 
 /// The zero set of a grid field (negative inside) by marching tetrahedra
@@ -155,7 +231,7 @@ fn marching_tetrahedra(field: &[f64], dims: [usize; 3], origin: Point3<f64>, cel
         origin + Vector3::new(i as f64, j as f64, k as f64) * cell
     };
     let mut mesh = TriMesh::default();
-    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::new();
+    let mut edge_vertex: HashMap<(usize, usize), u32> = HashMap::default();
     let mut vertex = |a: usize, b: usize, mesh: &mut TriMesh| -> u32 {
         let key = (a.min(b), a.max(b));
         *edge_vertex.entry(key).or_insert_with(|| {
@@ -220,7 +296,7 @@ pub fn clean(mesh: &TriMesh) -> Option<TriMesh> {
     // Triangles on the same three vertices: copies of one orientation are
     // one triangle; a pair of opposite orientations is a fold of zero
     // volume, and both go.
-    let mut by_set: HashMap<[u32; 3], Vec<[u32; 3]>> = HashMap::new();
+    let mut by_set: HashMap<[u32; 3], Vec<[u32; 3]>> = HashMap::default();
     let mut order = Vec::new();
     for &t in &mesh.triangles {
         if t[0] == t[1] || t[1] == t[2] || t[0] == t[2] {
@@ -268,7 +344,7 @@ pub fn clean(mesh: &TriMesh) -> Option<TriMesh> {
             }
         }
     }
-    let mut volume: HashMap<u32, f64> = HashMap::new();
+    let mut volume: HashMap<u32, f64> = HashMap::default();
     for t in &triangles {
         let root = find(&mut parent, t[0]);
         let [a, b, c] = [vertices[t[0] as usize], vertices[t[1] as usize], vertices[t[2] as usize]];
@@ -287,7 +363,7 @@ pub fn clean(mesh: &TriMesh) -> Option<TriMesh> {
 
 /// The vertices that `triangles` use, renumbered in order of first use.
 fn compact(vertices: &[Point3<f64>], triangles: &[[u32; 3]]) -> TriMesh {
-    let mut map: HashMap<u32, u32> = HashMap::new();
+    let mut map: HashMap<u32, u32> = HashMap::default();
     let mut out = TriMesh::default();
     for t in triangles {
         let nt = t.map(|v| {
@@ -439,6 +515,68 @@ pub fn collision_parts(mesh: &TriMesh, kind: CollisionKind) -> Vec<TriMesh> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The field against the search it replaced: the ring of buckets
+    /// grown 1, 2, 4, ... 128 by visiting every bucket in it, then the k
+    /// nearest of the ring. Points in clusters with empty space between
+    /// them, so that grid points far from the cloud need the wide rings.
+    #[test]
+    fn field_equals_the_bucket_ring_scan() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        for trial in 0..6 {
+            let n = [3usize, 7, 40, 200, 600, 50][trial];
+            let centres: Vec<Point3<f64>> =
+                (0..3).map(|_| Point3::new(rng.random_range(0.0..0.1), rng.random_range(0.0..0.1), rng.random_range(0.0..0.05))).collect();
+            let points: Vec<Point3<f64>> = (0..n)
+                .map(|i| centres[i % 3] + Vector3::new(rng.random_range(-0.004..0.004), rng.random_range(-0.004..0.004), rng.random_range(-0.004..0.004)))
+                .collect();
+            let normals: Vec<Vector3<f64>> =
+                (0..n).map(|_| Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize()).collect();
+            let origin = Point3::new(-0.01, -0.01, -0.01);
+            let (bucket, k) = (0.0025 * (1 + trial % 3) as f64, 6);
+            let field = PointField::new(&points, &normals, origin, bucket, 0.0025, k);
+            let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64) };
+            let oracle = |x: &Point3<f64>| -> f64 {
+                let c = key(x);
+                let mut ring = 1i64;
+                let mut near: Vec<(f64, usize)>;
+                loop {
+                    near = Vec::new();
+                    for dx in -ring..=ring {
+                        for dy in -ring..=ring {
+                            for dz in -ring..=ring {
+                                let b = [c[0] + dx, c[1] + dy, c[2] + dz];
+                                near.extend((0..n).filter(|&i| key(&points[i]) == b).map(|i| ((points[i] - x).norm_squared(), i)));
+                            }
+                        }
+                    }
+                    if near.len() >= k.min(n) || ring > 64 {
+                        break;
+                    }
+                    ring *= 2;
+                }
+                near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+                near.truncate(k);
+                let d0 = near[0].0;
+                let (mut num, mut den) = (0.0, 0.0);
+                for &(d2, i) in &near {
+                    let w = (-(d2 - d0) / (0.0025f64 * 0.0025)).exp();
+                    num += w * normals[i].dot(&(x - points[i]));
+                    den += w;
+                }
+                num / den
+            };
+            let mut buf = Vec::new();
+            for _ in 0..40 {
+                // Near a cluster and up to 3 cm above it: rings of 1 to 64
+                // buckets (the other clusters are up to 14 cm away).
+                let near_cloud = centres[rng.random_range(0..3)] + Vector3::new(rng.random_range(-0.01..0.01), rng.random_range(-0.01..0.01), 0.0);
+                let x = near_cloud + Vector3::new(0.0, 0.0, rng.random_range(0.0..0.03));
+                assert_eq!(field.value(&x, &mut buf), oracle(&x), "trial {trial} at {x:?}");
+            }
+        }
+    }
 
     #[test]
     fn implicit_surface_closes_a_sampled_sphere() {

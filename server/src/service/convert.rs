@@ -21,7 +21,7 @@ pub fn grid_to_pb(like: &HeightMap, values: Vec<f64>) -> pb::HeightMap {
 /// frame, origin at the centre of mass); id, time and `placed` are the
 /// store's.
 pub fn stone_to_pb(site_id: &str, name: &str, density: f64, source: pb::StoneSource, m: &StoneModel) -> pb::Stone {
-    let StoneModel { seed_mesh, samples, collision_parts: _, props, extents, collision, concavity: _, hull_fallback, notes, morphology } = m;
+    let StoneModel { seed_mesh, samples, props, extents, collision, concavity: _, hull_fallback, notes, morphology } = m;
     let Morphology {
         elongation,
         riley_sphericity,
