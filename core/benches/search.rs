@@ -9,11 +9,11 @@
 //!   shared machine distorts less than wall time) per candidate of the
 //!   search on one thread over `CPU_POINTS` (default 150) x 3 candidates,
 //!   with engine variants from the environment: `PRED` (contact prediction,
-//!   m), `ITERS` (solver iterations), `DT` (s), `SETTLE` (calm steps),
-//!   `MAXSTEPS`, `CCD` (0/1);
+//!   m), `ITERS` (solver iterations), `PGS` (PGS iterations within each),
+//!   `DT` (s), `SETTLE` (calm steps), `MAXSTEPS`, `CCD` (0/1);
 //! - then `PLAN_RUNS` (default 5) whole plans (about 1320 candidates and
 //!   level 5) on 2 threads, printing the p50 and p90 latency and the
-//!   counts. `SKIP_LATENCY` skips them.
+//!   counts (`SETTLE` applies here too). `SKIP_LATENCY` skips them.
 
 use std::time::{Duration, Instant};
 
@@ -83,6 +83,9 @@ fn cpu_per_candidate() {
     if let Some(k) = env("SETTLE") {
         st.search.settle_steps = k;
     }
+    if let Some(k) = env("PGS") {
+        st.pgs_iterations = k;
+    }
     if let Some(c) = env::<u8>("CCD") {
         st.ccd = c == 1;
     }
@@ -112,7 +115,12 @@ fn cpu_per_candidate() {
 
 fn latency() {
     let runs: usize = std::env::var("PLAN_RUNS").ok().and_then(|v| v.parse().ok()).unwrap_or(5);
-    let s = scenario::benchmark();
+    let mut s = scenario::benchmark();
+    // The whole plan takes the calm-step count from the environment too,
+    // so that the old default (3) can be timed beside the new one (2).
+    if let Some(k) = env("SETTLE") {
+        s.params.search.settle_steps = k;
+    }
     let input = s.input(&stand_anywhere, 10);
     let pool = planner_pool(2).expect("pool");
     let mut times = Vec::with_capacity(runs);

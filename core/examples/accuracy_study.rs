@@ -24,6 +24,16 @@ struct Setting {
     iters: u32,
     vertices: usize,
     prediction: Option<f64>,
+    /// Calm time before "settled", s (2 steps of 0.09 s by default).
+    calm: f64,
+    /// Solver iterations (substeps) x PGS iterations per substep.
+    solver: (u32, usize),
+}
+
+impl Setting {
+    const fn fast(name: &'static str) -> Self {
+        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1) }
+    }
 }
 
 fn main() {
@@ -37,35 +47,47 @@ fn main() {
     let points: Vec<_> = all.iter().step_by(step).take(n_points).copied().collect();
     let inits = s.params.search.pose_inits;
     // 1500 faces: a convex hull of V points has 2V - 4 faces.
+    let f = Setting::fast;
     let settings = [
-        Setting { name: "reference (0.004 s, 2000, 1500 faces)", dt: 0.004, iters: 2000, vertices: 752, prediction: None },
-        Setting { name: "fast default (0.09 s, 300, 80 vertices, 4 mm prediction)", dt: 0.09, iters: 300, vertices: 80, prediction: None },
-        Setting { name: "dt 0.03 s, 300 steps", dt: 0.03, iters: 300, vertices: 80, prediction: None },
-        Setting { name: "fast, 2 mm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.002) },
-        Setting { name: "fast, 1 cm prediction", dt: 0.09, iters: 300, vertices: 80, prediction: Some(0.01) },
+        Setting { dt: 0.004, iters: 2000, vertices: 752, calm: 0.27, ..f("reference (0.004 s, 2000, 1500 faces)") },
+        f("fast default (0.09 s, 300, 80 vertices, 4 mm prediction, 16 x 1 solver, 2 calm steps)"),
+        Setting { calm: 0.27, ..f("fast, 3 calm steps (the default before issue 14)") },
+        Setting { dt: 0.03, calm: 0.27, ..f("dt 0.03 s, 300 steps, 0.27 s calm") },
+        Setting { prediction: Some(0.002), ..f("fast, 2 mm prediction") },
+        Setting { prediction: Some(0.01), ..f("fast, 1 cm prediction") },
+        Setting { solver: (8, 2), ..f("fast, 8 x 2 solver") },
+        Setting { solver: (4, 4), ..f("fast, 4 x 4 solver") },
+        Setting { solver: (8, 1), ..f("fast, 8 x 1 solver") },
     ];
-    // Per setting: the settled poses, the wall time (s) and the steps.
-    type Run = (Vec<Option<Isometry3<f64>>>, f64, u64);
+    // `ROWS=1,5` keeps the reference and those rows.
+    let rows: Option<Vec<usize>> = std::env::var("ROWS").ok().map(|v| v.split(',').filter_map(|r| r.trim().parse().ok()).collect());
+    let settings: Vec<Setting> =
+        settings.into_iter().enumerate().filter(|(i, _)| *i == 0 || rows.as_ref().is_none_or(|r| r.contains(i))).map(|(_, s)| s).collect();
+    // Per setting: the settled poses, the valid flags, the wall time (s)
+    // and the steps.
+    type Run = (Vec<Option<Isometry3<f64>>>, Vec<bool>, f64, u64);
     let mut runs: Vec<Run> = Vec::new();
     for st in &settings {
         let mut params = s.params.clone();
         params.search.sim_time_step = st.dt;
         params.search.sim_iters = st.iters;
-        // Keep the same calm time (3 steps of 0.09 s) before "settled".
-        params.search.settle_steps = ((0.27 / st.dt).round() as u32).max(1);
+        // The setting's calm time before "settled", in its own steps.
+        params.search.settle_steps = ((st.calm / st.dt).round() as u32).max(1);
+        params.search.solver_iterations = st.solver.0;
         let stone = scenario::stone(BENCHMARK_SEED, st.vertices);
         let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &stone, &params).expect("context");
         let mut sim = SimSettings::from(&params.search);
         if let Some(p) = st.prediction {
             sim.prediction_distance = p;
         }
+        sim.pgs_iterations = st.solver.1;
         ctx.settings = sim;
         // The same starting pose for every setting: offset by the larger
         // radius of the two meshes.
         let radius = 0.025;
         let cancel = CancelToken::new();
         let t = Instant::now();
-        let out: Vec<(Option<Isometry3<f64>>, u32)> = pool.install(|| {
+        let out: Vec<(Option<Isometry3<f64>>, bool, u32)> = pool.install(|| {
             (0..points.len() * inits as usize)
                 .into_par_iter()
                 .with_max_len(1)
@@ -80,20 +102,22 @@ fn main() {
                         Outcome::AboveMars | Outcome::OutsideCorridor => r.pose,
                         _ => None,
                     };
-                    (settled, r.steps)
+                    (settled, matches!(r.outcome, Outcome::Valid { .. }), r.steps)
                 })
                 .collect()
         });
         let secs = t.elapsed().as_secs_f64();
-        let steps = out.iter().map(|o| o.1 as u64).sum();
-        runs.push((out.into_iter().map(|o| o.0).collect(), secs, steps));
+        let steps = out.iter().map(|o| o.2 as u64).sum();
+        runs.push((out.iter().map(|o| o.0).collect(), out.iter().map(|o| o.1).collect(), secs, steps));
     }
     let n = points.len() * inits as usize;
     println!("accuracy study: {} initial poses ({} points x {inits} inits), {threads} threads", n, points.len());
-    println!("| setting | settled | both settled | position error mean (mm) | var (mm^2) | orientation error mean (rad) | var (rad^2) | wall time (s) | steps |");
-    println!("|---|---|---|---|---|---|---|---|---|");
-    let reference = &runs[0].0;
-    for (st, (poses, secs, steps)) in settings.iter().zip(&runs) {
+    println!(
+        "| setting | settled | both settled | position error mean (mm) | var (mm^2) | orientation error mean (rad) | var (rad^2) | valid flag as the reference's | wall time (s) | steps |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|");
+    let (reference, reference_valid) = (&runs[0].0, &runs[0].1);
+    for (st, (poses, valid, secs, steps)) in settings.iter().zip(&runs) {
         let pairs: Vec<(f64, f64)> = poses
             .iter()
             .zip(reference)
@@ -110,6 +134,11 @@ fn main() {
         let (pm, pv) = stats(pairs.iter().map(|p| p.0).collect());
         let (om, ov) = stats(pairs.iter().map(|p| p.1).collect());
         let settled = poses.iter().filter(|p| p.is_some()).count();
-        println!("| {} | {settled}/{n} | {} | {pm:.2} | {pv:.2} | {om:.3} | {ov:.3} | {secs:.2} | {steps} |", st.name, pairs.len());
+        let agree = valid.iter().zip(reference_valid).filter(|(a, b)| a == b).count();
+        println!(
+            "| {} | {settled}/{n} | {} | {pm:.2} | {pv:.2} | {om:.3} | {ov:.3} | {agree}/{n} | {secs:.2} | {steps} |",
+            st.name,
+            pairs.len()
+        );
     }
 }

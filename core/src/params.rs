@@ -191,8 +191,10 @@ macro_rules! param_schema {
                 settle_linear_speed: f64 = 0.005, Positive(10.0), "m/s";
                 /// ... and this angular speed ...
                 settle_angular_speed: f64 = 0.05, Positive(100.0), "rad/s";
-                /// ... for this many consecutive steps.
-                settle_steps: u32 = 3, Count(1, 10_000), "steps";
+                /// ... for this many consecutive steps (2: 0.18 s at the
+                /// default step; 3 cost 11 % more steps at the same error
+                /// against the reference, docs/BENCHMARKS.md).
+                settle_steps: u32 = 2, Count(1, 10_000), "steps";
                 /// Coulomb friction coefficient.
                 friction: f64 = 0.8, Range(0.0, 10.0), "1";
                 /// Restitution.

@@ -74,11 +74,16 @@ pub struct SimSettings {
     pub prediction_distance: f64,
     /// Continuous collision detection on the stone ([`USE_CCD`]).
     pub ccd: bool,
+    /// PGS iterations within each solver iteration (rapier's
+    /// `num_internal_pgs_iterations`; 1, rapier's default). The study in
+    /// docs/BENCHMARKS.md found no split of the work cheaper at the same
+    /// accuracy.
+    pub pgs_iterations: usize,
 }
 
 impl From<&SearchParams> for SimSettings {
     fn from(p: &SearchParams) -> Self {
-        Self { search: p.clone(), prediction_distance: PREDICTION_DISTANCE, ccd: USE_CCD }
+        Self { search: p.clone(), prediction_distance: PREDICTION_DISTANCE, ccd: USE_CCD, pgs_iterations: 1 }
     }
 }
 
@@ -231,6 +236,7 @@ pub fn simulate(
         num_solver_iterations: sp.solver_iterations.max(1) as usize,
         normalized_prediction_distance: settings.prediction_distance,
         normalized_allowed_linear_error: ALLOWED_PENETRATION,
+        num_internal_pgs_iterations: settings.pgs_iterations.max(1),
         ..IntegrationParameters::default()
     };
     let gravity = Vector3::new(0.0, 0.0, GRAVITY);
