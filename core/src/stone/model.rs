@@ -56,14 +56,3 @@ pub struct StoneModel {
     /// Shape descriptors of the seed mesh, seen along the ground normal.
     pub morphology: Morphology,
 }
-
-impl StoneModel {
-    /// Convex parts of each sample for the physics engine, body frame:
-    /// one hull, or the VHACD parts when `collision` says so. Computed on
-    /// demand, not at registration: the decomposition was half of a
-    /// registration's time (docs/BENCHMARKS.md), and the planner simulates
-    /// each sample's hull.
-    pub fn collision_parts(&self) -> Vec<Vec<TriMesh>> {
-        self.samples.iter().map(|s| super::reconstruct::collision_parts(s, self.collision)).collect()
-    }
-}
