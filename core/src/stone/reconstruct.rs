@@ -57,7 +57,8 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     let pad = 2.0 * cell;
     let origin = lo - Vector3::repeat(pad);
     let dims: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / cell).ceil() as usize + 1);
-    let field_of = PointField::new(points, normals, origin, (params.radius_cells * cell).max(cell), params.radius_cells * cell, params.neighbours);
+    let radius = params.radius_cells * cell;
+    let field_of = PointField::new(points, normals, origin, radius.max(cell), radius, params.neighbours);
     // Grid values are kept at least 1 % of a cell from zero (the surface
     // moves by at most that): every crossing then lies strictly inside its
     // edge, the surface is a manifold, and no two of its vertices coincide
@@ -117,8 +118,7 @@ impl<'a> PointField<'a> {
     /// Buckets of `bucket` m from `origin` (at or below every point) on;
     /// Gaussian weight radius `radius` m; `k` nearest points.
     fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
-        let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64) };
-        let point_bucket: Vec<[i64; 3]> = points.iter().map(key).collect();
+        let point_bucket: Vec<[i64; 3]> = points.iter().map(|p| bucket_key(&origin, bucket, p)).collect();
         let dims: [i64; 3] = std::array::from_fn(|j| point_bucket.iter().map(|b| b[j]).max().unwrap_or(0).max(0) + 1);
         let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize];
         for (i, b) in point_bucket.iter().enumerate() {
@@ -127,10 +127,6 @@ impl<'a> PointField<'a> {
             buckets[((z * dims[1] + y) * dims[0] + x) as usize].push(i);
         }
         Self { points, normals, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
-    }
-
-    fn key(&self, p: &Point3<f64>) -> [i64; 3] {
-        std::array::from_fn(|j| ((p[j] - self.origin[j]) / self.bucket).floor() as i64)
     }
 
     /// Keep `e` in `near` if it is among the k nearest so far.
@@ -148,7 +144,7 @@ impl<'a> PointField<'a> {
 
     /// f(x). `near` is the caller's buffer, reused from one call to the next.
     fn value(&self, x: &Point3<f64>, near: &mut Vec<(f64, usize)>) -> f64 {
-        let c = self.key(x);
+        let c = bucket_key(&self.origin, self.bucket, x);
         let need = self.k.min(self.points.len());
         // The first ring from its 27 buckets (clamped to the grid: buckets
         // off it hold nothing).
@@ -214,6 +210,11 @@ impl<'a> PointField<'a> {
         }
         num / den
     }
+}
+
+/// The bucket of `p` on a grid of `bucket` m cells from `origin`.
+fn bucket_key(origin: &Point3<f64>, bucket: f64, p: &Point3<f64>) -> [i64; 3] {
+    std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64)
 }
 
 /// The zero set of a grid field (negative inside) by marching tetrahedra
