@@ -251,6 +251,12 @@ enum PlacementCmd {
         /// Site id.
         site: String,
     },
+    /// The release error the site's placement reports show, and the noise
+    /// level 5 learns from it (EstimatePlacementNoise).
+    Noise {
+        /// Site id.
+        site: String,
+    },
 }
 
 /// A placement's outcome, as typed on the command line.
@@ -282,6 +288,30 @@ fn show_placement(p: &pb::PlacementReport) {
         "placement {} #{}: stone {} {outcome} at ({:.3}, {:.3}, {:.3}){deviation}; structure v{}",
         p.id, p.sequence, p.stone_id, at.x, at.y, at.z, p.structure_version
     );
+}
+
+fn show_noise(e: &pb::PlacementNoiseEstimate) {
+    println!("site {}: {} placement report(s), {} with an observed pose", e.site_id, e.reports, e.observed);
+    let (Some(h), Some(yaw), Some(b)) = (e.horizontal_sigma, e.yaw_sigma, e.bias) else {
+        println!("  no estimate: it needs at least 3 observed poses");
+        return;
+    };
+    println!("  horizontal  sigma {:.2} mm per axis, bias ({:.2}, {:.2}) mm, {} outlier(s)", h * 1e3, b.x * 1e3, b.y * 1e3, e.outliers.unwrap_or(0));
+    println!(
+        "  yaw         sigma {:.2} deg, bias {:.2} deg, {} outlier(s)",
+        yaw.to_degrees(),
+        e.yaw_bias.unwrap_or(0.0).to_degrees(),
+        e.yaw_outliers.unwrap_or(0)
+    );
+    if let Some(n) = &e.learned {
+        println!(
+            "  learned     gripper position sigma {:.2} mm, orientation sigma {:.2} deg",
+            n.position_sigma.unwrap_or(0.0) * 1e3,
+            n.orientation_sigma.unwrap_or(0.0).to_degrees()
+        );
+    }
+    let used = if e.used_by_plans { "used by plans" } else { "not used by plans" };
+    println!("  noise.learn_min_reports {}: {used}", e.learn_min_reports);
 }
 
 #[derive(Subcommand)]
@@ -722,6 +752,14 @@ async fn main() -> anyhow::Result<()> {
         Command::Placement(PlacementCmd::List { site }) => {
             let all = cairn_client::construct::placements(&mut c, &site).await.map_err(status_or_other)?;
             print_all(cli.json, &all, show_placement, "placement")?;
+        }
+        Command::Placement(PlacementCmd::Noise { site }) => {
+            let e = c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: site }).await.map_err(status_error)?.into_inner();
+            if cli.json {
+                print_json(&e)?;
+            } else {
+                show_noise(&e);
+            }
         }
         Command::Stone(StoneCmd::List { site, unplaced }) => {
             let all = cairn_client::list_stones(&mut c, &site, unplaced).await.map_err(status_or_other)?;

@@ -188,6 +188,44 @@ pub fn load_picture(path: &Path, points: &[(f64, f64, bool)], per_second: &[u32]
     Ok(())
 }
 
+/// A reliability diagram: for each bin of predicted probability (`(lo,
+/// hi, mean predicted, observed share, count)`), a bar of the observed
+/// share over the bin, a dot at the mean predicted probability, and the
+/// diagonal a calibrated predictor lies on; `caption` above.
+pub fn reliability_picture(path: &Path, bins: &[(f64, f64, f64, f64, usize)], caption: &str) -> Result<()> {
+    register_font();
+    let root = BitMapBackend::new(path, (640, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(caption, ("sans-serif", 16))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(50)
+        .build_cartesian_2d(0.0..1.0, 0.0..1.0)
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .configure_mesh()
+        .x_desc("predicted success probability")
+        .y_desc("observed success share")
+        .label_style(("sans-serif", 12))
+        .draw()
+        .map_err(|e| anyhow!("{e}"))?;
+    chart.draw_series(LineSeries::new([(0.0, 0.0), (1.0, 1.0)], BLACK.mix(0.5))).map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(bins.iter().map(|&(lo, hi, _, observed, _)| Rectangle::new([(lo + 0.005, 0.0), (hi - 0.005, observed)], BLUE.mix(0.35).filled())))
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(bins.iter().map(|&(_, _, predicted, observed, _)| Circle::new((predicted, observed), 5, RED.filled())))
+        .map_err(|e| anyhow!("{e}"))?;
+    chart
+        .draw_series(bins.iter().map(|&(lo, _, _, observed, n)| {
+            Text::new(format!("n={n}"), (lo + 0.01, (observed + 0.03).min(0.97)), ("sans-serif", 12).into_font())
+        }))
+        .map_err(|e| anyhow!("{e}"))?;
+    root.present().map_err(|e| anyhow!("writing {}: {e}", path.display()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -202,5 +240,8 @@ mod tests {
         let h = dir.path().join("hist.png");
         histograms(&h, &[("elongation", vec![0.5, 0.6, 0.7, 0.7]), ("sphericity", vec![0.8, 0.9])], 10).unwrap();
         assert!(std::fs::metadata(&h).unwrap().len() > 1000);
+        let r = dir.path().join("reliability.png");
+        reliability_picture(&r, &[(0.2, 0.3, 0.25, 0.3, 13), (0.9, 1.0, 1.0, 0.8, 10)], "calibration").unwrap();
+        assert!(std::fs::metadata(&r).unwrap().len() > 1000);
     }
 }

@@ -228,6 +228,13 @@ macro_rules! param_schema {
                 /// distance of the intended pose (and under u, in the
                 /// corridor).
                 dyn_tolerance: f64 = 0.01, Positive(10.0), "m";
+                /// A stone whose best pose has a level-5 success
+                /// probability below this does not end the plan: the next
+                /// candidate stone is searched too, and the plan takes the
+                /// best pose of all the stones searched (success first,
+                /// then score). 0: the first stone with any pose, as the
+                /// paper.
+                accept_success: f64 = 0.0, Range(0.0, 1.0), "share";
             }
             /// MARS and target selection parameters. Packing density 0.6:
             /// random packings of irregular convex grains fill about
@@ -269,6 +276,13 @@ macro_rules! param_schema {
                 stand_position_sigma: f64 = 0.003, Range(0.0, 1.0), "m";
                 /// Robot: stand pose heading sigma.
                 stand_yaw_sigma: f64 = 0.01, Range(0.0, ::std::f64::consts::PI), "rad";
+                /// Learn the gripper's sigmas from the record: once the
+                /// site has at least this many placement reports with an
+                /// observed pose, level 5 uses the noise estimated from
+                /// them ([`crate::filter::learn`]) instead of the fixed
+                /// `position_sigma` and `orientation_sigma`; 0: always the
+                /// fixed sigmas.
+                learn_min_reports: u32 = 0, Count(0, 100000), "reports";
             }
         }
     };
@@ -338,7 +352,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 34);
+        assert_eq!(s.len(), 36);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

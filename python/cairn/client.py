@@ -545,6 +545,15 @@ class Client:
         req = pb.ListPlacementsRequest(site_id=site_id, page_size=page_size, page_token=page_token)
         return self._call("ListPlacements", req, timeout)
 
+    def estimate_placement_noise(self, site_id: str, *, timeout: float | None = None) -> pb.PlacementNoiseEstimate:
+        """EstimatePlacementNoise: the release error the site's placement reports show.
+
+        The estimate's optional fields are unset until at least 3 reports
+        have an observed pose; ``learned`` is the noise level 5 uses when the
+        site's ``noise.learn_min_reports`` is set and reached.
+        """
+        return self._call("EstimatePlacementNoise", pb.EstimatePlacementNoiseRequest(site_id=site_id), timeout)
+
     def iter_placements(self, site_id: str, *, page_size: int = 0, timeout: float | None = None) -> Iterator[pb.PlacementReport]:
         """Every placement report of a site, page after page."""
         return self._pages(

@@ -24,8 +24,10 @@ from cairn.v1.placement_pb2 import (
     PLACEMENT_OUTCOME_FAILED_PICKUP,
     PLACEMENT_OUTCOME_PLACED,
     PLACEMENT_OUTCOME_UNSPECIFIED,
+    EstimatePlacementNoiseRequest,
     ListPlacementsRequest,
     ListPlacementsResponse,
+    PlacementNoiseEstimate,
     PlacementOutcome,
     PlacementReport,
     ReportPlacementRequest,
@@ -115,7 +117,8 @@ __all__ = [
     # placement
     "PLACEMENT_OUTCOME_UNSPECIFIED", "PLACEMENT_OUTCOME_PLACED", "PLACEMENT_OUTCOME_FAILED_PICKUP",
     "PLACEMENT_OUTCOME_FAILED_DEPOSITION",
-    "ListPlacementsRequest", "ListPlacementsResponse", "PlacementOutcome", "PlacementReport", "ReportPlacementRequest",
+    "EstimatePlacementNoiseRequest", "ListPlacementsRequest", "ListPlacementsResponse", "PlacementNoiseEstimate", "PlacementOutcome",
+    "PlacementReport", "ReportPlacementRequest",
     # plan
     "CANDIDATE_STAGE_UNSPECIFIED", "CANDIDATE_STAGE_NO_CONTACT", "CANDIDATE_STAGE_OFF_MAP", "CANDIDATE_STAGE_FELL_THROUGH", "CANDIDATE_STAGE_LEFT_PATCH", "CANDIDATE_STAGE_UNSETTLED", "CANDIDATE_STAGE_OUTSIDE_CORRIDOR", "CANDIDATE_STAGE_ABOVE_MARS", "CANDIDATE_STAGE_FILTER_1", "CANDIDATE_STAGE_FILTER_2", "CANDIDATE_STAGE_FILTER_3", "CANDIDATE_STAGE_FILTER_4", "CANDIDATE_STAGE_FILTER_5", "CANDIDATE_STAGE_RANKED",
     "Candidate", "CandidateStage", "DepositionPlan", "FilterCounts", "GetPlanRequest", "PhaseTimings", "PlanDepositionRequest", "RankedPose",

@@ -264,6 +264,36 @@ def test_report_and_list_placements(client, make_site) -> None:
     assert client.list_stones(site.id, unplaced_only=True).stones == []
 
 
+def test_estimate_placement_noise(client, make_site) -> None:
+    site = make_site("noise")
+    empty = client.estimate_placement_noise(site.id)
+    assert (empty.reports, empty.observed) == (0, 0)
+    assert not empty.HasField("horizontal_sigma") and not empty.HasField("learned")
+
+    # 60 placements with 5 mm per axis about the intended poses, and 6 that
+    # rolled away.
+    rng = np.random.default_rng(3)
+    for k in range(66):
+        stone = client.register_stone(site.id, mesh=cube(0.01), name=f"s{k}")
+        intended = convert.pose2d_to_matrix((0.1 + 0.01 * (k % 20), 0.1 + 0.02 * (k // 20), 0.0))
+        observed = intended.copy()
+        observed[:2, 3] += rng.normal(0.0, 0.005, 2) if k < 60 else [0.1, 0.0]
+        outcome = pb.PLACEMENT_OUTCOME_PLACED if k < 60 else pb.PLACEMENT_OUTCOME_FAILED_DEPOSITION
+        client.report_placement(site.id, stone.id, outcome=outcome, intended=intended, observed=observed)
+    e = client.estimate_placement_noise(site.id)
+    assert (e.reports, e.observed) == (66, 66)
+    assert e.outliers >= 6
+    assert e.horizontal_sigma == pytest.approx(0.005, rel=0.3)
+    assert e.yaw_sigma == 0.0
+    assert not e.used_by_plans and e.learn_min_reports == 0
+    assert e.learned.position_sigma == pytest.approx(
+        math.sqrt(e.horizontal_sigma**2 + 0.5 * (e.bias.x**2 + e.bias.y**2) - 0.003**2), rel=1e-9
+    )
+
+    with pytest.raises(errors.NotFound, match="site-none"):
+        client.estimate_placement_noise("site-none")
+
+
 # --- what to build ---------------------------------------------------------------
 
 

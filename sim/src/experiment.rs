@@ -51,7 +51,7 @@ pub struct Spec {
 pub fn fast_parameters() -> pb::Parameters {
     pb::Parameters {
         search: Some(pb::SearchParameters { point_stride: Some(0.02), pose_inits: Some(2), ..Default::default() }),
-        filter: Some(pb::FilterParameters { dyn_samples: Some(4), ..Default::default() }),
+        filter: Some(pb::FilterParameters { dyn_samples: Some(4), accept_success: Some(ACCEPT_SUCCESS), ..Default::default() }),
         mars: Some(pb::MarsParameters {
             rise_tolerance: Some(RISE_TOLERANCE),
             corridor_margin: Some(0.01),
@@ -61,6 +61,13 @@ pub fn fast_parameters() -> pb::Parameters {
         ..Default::default()
     }
 }
+
+/// The level-5 success probability the sim sites accept a stone's best
+/// pose at (`filter.accept_success`): below it the plan searches the
+/// request's next stones too and takes the best. In the demo at c377f22
+/// (46 depositions), the chosen poses succeeded 10 of 10 times at 1.0, 8
+/// of 10 at 0.75, 7 of 12 at 0.5 and 5 of 14 at 0.25.
+pub const ACCEPT_SUCCESS: f64 = 0.75;
 
 /// Mesh samples the sim robot registers each scanned stone with: four
 /// ways its unseen side may look, which the search draws from for each
@@ -232,6 +239,25 @@ pub struct Outcome {
     pub stats: SimStats,
     /// Every step.
     pub steps: Vec<StepRow>,
+    /// The release error the site's placement reports show
+    /// (EstimatePlacementNoise), when there is an estimate.
+    #[serde(default)]
+    pub record_noise: Option<RecordNoise>,
+}
+
+/// What EstimatePlacementNoise reads from a run's placement reports.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RecordNoise {
+    /// Reports with an observed pose.
+    pub observed: u32,
+    /// Of those, horizontal outliers.
+    pub outliers: u32,
+    /// Median horizontal offset (x, y), m.
+    pub bias: (f64, f64),
+    /// Per horizontal axis, m.
+    pub horizontal_sigma: f64,
+    /// About the vertical, rad.
+    pub yaw_sigma: f64,
 }
 
 impl Outcome {
@@ -474,6 +500,13 @@ pub async fn run_observed(
     } else {
         (f64::NAN, first_gap.packing_density)
     };
+    let e = c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: site.id.clone() }).await?.into_inner();
+    let record_noise = match (e.horizontal_sigma, e.yaw_sigma, e.bias) {
+        (Some(horizontal_sigma), Some(yaw_sigma), Some(b)) => {
+            Some(RecordNoise { observed: e.observed, outliers: e.outliers.unwrap_or(0), bias: (b.x, b.y), horizontal_sigma, yaw_sigma })
+        }
+        _ => None,
+    };
     let stats = robot.stats();
     let (failed_drives, moved_by_final_drive) = drive_counters(&stats);
     let goal_reached = report.stop == Stop::GoalReached;
@@ -503,6 +536,7 @@ pub async fn run_observed(
         wall_s: t0.elapsed().as_secs_f64(),
         stats,
         steps: rows,
+        record_noise,
     };
 
     if let Some(d) = &spec.report_dir {
@@ -519,10 +553,92 @@ pub async fn run_observed(
                 site_picture(&d.join(format!("step-{seq:03}.png")), map.height_map.as_ref().context("structure without a map")?, &ov)?;
             }
         }
+        reliability_picture(&d.join("reliability.png"), &calibration(&outcome.steps))?;
         std::fs::write(d.join("summary.md"), summary(spec, &outcome, spec.placement_pictures))?;
         std::fs::write(d.join("outcome.json"), serde_json::to_vec_pretty(&outcome)?)?;
     }
     Ok(outcome)
+}
+
+/// Bins of the reliability diagram of level 5's success probability.
+pub const CALIBRATION_BINS: usize = 10;
+
+/// One bin of the reliability diagram: the depositions whose chosen pose
+/// had a level-5 success probability in `[lo, hi)` (the last bin closed).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CalibrationBin {
+    /// The bin's bounds.
+    pub lo: f64,
+    /// The bin's upper bound.
+    pub hi: f64,
+    /// Depositions in it.
+    pub n: usize,
+    /// Of those, placed (within the deposition tolerance).
+    pub placed: usize,
+    /// Their mean predicted success probability.
+    pub predicted: f64,
+}
+
+impl CalibrationBin {
+    /// The observed success share.
+    pub fn observed(&self) -> f64 {
+        self.placed as f64 / self.n as f64
+    }
+}
+
+/// How well level 5's success probability predicts the depositions that
+/// succeed: its reliability diagram and the expected calibration error,
+/// `sum over bins of n_b / N * |observed_b - predicted_b|`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Calibration {
+    /// The non-empty bins, in order.
+    pub bins: Vec<CalibrationBin>,
+    /// Depositions with a success probability.
+    pub n: usize,
+    /// The expected calibration error; NaN without depositions.
+    pub ece: f64,
+}
+
+/// The calibration over every deposition (placed or failed; pickups are
+/// not depositions) of `steps` whose plan had a success probability.
+pub fn calibration<'a>(steps: impl IntoIterator<Item = &'a StepRow>) -> Calibration {
+    let mut bins: Vec<(usize, usize, f64)> = vec![(0, 0, 0.0); CALIBRATION_BINS];
+    for r in steps {
+        let placed = match r.outcome.as_str() {
+            "placed" => true,
+            "failed deposition" => false,
+            _ => continue,
+        };
+        if !(0.0..=1.0).contains(&r.success) {
+            continue;
+        }
+        let b = ((r.success * CALIBRATION_BINS as f64) as usize).min(CALIBRATION_BINS - 1);
+        bins[b].0 += 1;
+        bins[b].1 += placed as usize;
+        bins[b].2 += r.success;
+    }
+    let n: usize = bins.iter().map(|b| b.0).sum();
+    let bins: Vec<CalibrationBin> = bins
+        .into_iter()
+        .enumerate()
+        .filter(|(_, b)| b.0 > 0)
+        .map(|(i, (count, placed, sum))| CalibrationBin {
+            lo: i as f64 / CALIBRATION_BINS as f64,
+            hi: (i + 1) as f64 / CALIBRATION_BINS as f64,
+            n: count,
+            placed,
+            predicted: sum / count as f64,
+        })
+        .collect();
+    let ece = if n == 0 { f64::NAN } else { bins.iter().map(|b| b.n as f64 / n as f64 * (b.observed() - b.predicted).abs()).sum() };
+    Calibration { bins, n, ece }
+}
+
+/// [`Calibration`] as a reliability diagram (PNG), its error in the caption.
+pub fn reliability_picture(path: &std::path::Path, cal: &Calibration) -> Result<()> {
+    let bins: Vec<(f64, f64, f64, f64, usize)> = cal.bins.iter().map(|b| (b.lo, b.hi, b.predicted, b.observed(), b.n)).collect();
+    let caption = format!("level 5 success probability, {} depositions: expected calibration error {}", cal.n, num(cal.ece, 3));
+    cairn_client::render::reliability_picture(path, &bins, &caption)
 }
 
 /// The report's markdown.
@@ -562,6 +678,34 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
         dev * 1e3,
         o.stats.disturbing_placements
     );
+    let cal = calibration(&o.steps);
+    if cal.n > 0 {
+        let _ = writeln!(
+            s,
+            "- Level 5's success probability against what happened ({} depositions): expected calibration error {:.3}; {} ([reliability.png](reliability.png)).\n",
+            cal.n,
+            cal.ece,
+            cal.bins.iter().map(|b| format!("{}/{} placed at {:.2}", b.placed, b.n, b.predicted)).collect::<Vec<_>>().join(", ")
+        );
+    }
+    if let Some(n) = &o.record_noise {
+        let sim = &spec.sim;
+        let own = sim.release_position_sigma.hypot(sim.stand_position_sigma);
+        let own_yaw = sim.release_rotation_sigma.hypot(sim.stand_yaw_sigma);
+        let _ = writeln!(
+            s,
+            "- The release error the placement reports show (EstimatePlacementNoise, {} observed, {} outliers): {:.1} mm per axis about a bias of ({:.1}, {:.1}) mm, and {:.1} deg of yaw. \
+             The robot's own errors (gripper and stand) make at least {:.1} mm and {:.1} deg: the rest is the planner's prediction error.\n",
+            n.observed,
+            n.outliers,
+            n.horizontal_sigma * 1e3,
+            n.bias.0 * 1e3,
+            n.bias.1 * 1e3,
+            n.yaw_sigma.to_degrees(),
+            own * 1e3,
+            own_yaw.to_degrees()
+        );
+    }
     let _ = writeln!(s, "## Pictures\n");
     let _ = writeln!(s, "Before (as scanned, with the MARS gap, t* and the best partial path):\n\n![before](before.png)\n");
     let _ = writeln!(s, "After (as scanned, with the final gap and the path):\n\n![after](after.png)\n");
@@ -940,7 +1084,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         {} pose inits, {} level-5 samples, `filter.accept_success` {}, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
@@ -951,6 +1095,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         search.point_stride.unwrap_or(f64::NAN) * 1e2,
         search.pose_inits.map_or("-".to_string(), |n| n.to_string()),
         filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
+        filter.accept_success.map_or("-".to_string(), |a| a.to_string()),
         SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,
         mars.nav_height_margin.unwrap_or(f64::NAN) * 1e3,
@@ -1056,6 +1201,21 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         );
     }
 
+    let cal = calibration(outcomes.iter().flat_map(|o| &o.steps));
+    let _ = writeln!(s, "\n## Calibration of level 5\n");
+    let _ = writeln!(
+        s,
+        "Every deposition of the runs, binned by the level-5 success probability of its chosen pose, against the share that \
+         came to rest within {:.0} cm (level 5 counts a sample valid within `filter.dyn_tolerance`, {:.0} cm by default). \
+         The reliability diagram is [images/reliability.png](images/reliability.png).\n",
+        sim.deposition_tolerance * 1e2,
+        filter.dyn_tolerance.unwrap_or(0.01) * 1e2
+    );
+    let _ = writeln!(s, "| success probability | depositions | mean predicted | placed | observed share |\n|---|---|---|---|---|");
+    for b in &cal.bins {
+        let _ = writeln!(s, "| {:.1}-{:.1} | {} | {:.3} | {} | {:.3} |", b.lo, b.hi, b.n, b.predicted, b.placed, b.observed());
+    }
+    let _ = writeln!(s, "\nExpected calibration error: {}", num(cal.ece, 3));
     let _ = writeln!(s, "\n## Against the goals\n");
     let _ = writeln!(s, "| goal | measured | verdict |\n|---|---|---|");
     for g in goals(outcomes) {
@@ -1142,6 +1302,7 @@ mod tests {
             wall_s: 60.0,
             stats: SimStats { deviations: (1..=10).map(|i| i as f64 * 1e-3).collect(), ..SimStats::default() },
             steps: Vec::new(),
+            record_noise: None,
         }
     }
 
@@ -1373,5 +1534,42 @@ mod tests {
         assert_eq!(drive_counters(&SimStats::default()), (0, 0));
         let stats = SimStats { failed_drives: 3, moved_by_final_drive: 2, ..SimStats::default() };
         assert_eq!(drive_counters(&stats), (3, 2));
+    }
+
+    fn row(outcome: &str, success: f64) -> StepRow {
+        StepRow {
+            step: 0,
+            stone_id: String::new(),
+            stone: String::new(),
+            intended: [0.0; 3],
+            outcome: outcome.into(),
+            mass: 0.0,
+            plan_ms: 0.0,
+            gap_litres: 0.0,
+            success,
+            wall_ms: [0.0; 5],
+        }
+    }
+
+    #[test]
+    fn calibration_bins_the_depositions_and_weighs_each_bins_gap() {
+        // At 0.25: 4 depositions, 1 placed (observed 0.25, no gap); at 1.0:
+        // 4, 2 placed (gap 0.5); the pickup and the NaN are not counted.
+        let mut steps: Vec<StepRow> = ["placed", "failed deposition", "failed deposition", "failed deposition"].iter().map(|o| row(o, 0.25)).collect();
+        steps.extend(["placed", "placed", "failed deposition", "failed deposition"].iter().map(|o| row(o, 1.0)));
+        steps.push(row("failed pickup", 0.5));
+        steps.push(row("placed", f64::NAN));
+        let c = calibration(&steps);
+        assert_eq!(c.n, 8);
+        assert_eq!(c.bins.len(), 2);
+        assert_eq!((c.bins[0].lo, c.bins[0].n, c.bins[0].placed), (0.2, 4, 1));
+        assert_eq!((c.bins[1].hi, c.bins[1].n, c.bins[1].placed, c.bins[1].predicted), (1.0, 4, 2, 1.0));
+        assert!((c.ece - 0.25).abs() < 1e-12, "{c:?}");
+        // A calibrated record has none; an empty one has no figure.
+        let fair: Vec<StepRow> = (0..10).map(|i| row(if i < 7 { "placed" } else { "failed deposition" }, 0.7)).collect();
+        assert!(calibration(&fair).ece.abs() < 1e-12);
+        assert!(calibration(&[]).ece.is_nan());
+        let dir = tempfile::tempdir().unwrap();
+        reliability_picture(&dir.path().join("r.png"), &c).unwrap();
     }
 }

@@ -688,6 +688,7 @@ impl State {
             orientation_sigma: self.cfg.release_rotation_sigma,
             stand_position_sigma: self.cfg.stand_position_sigma,
             stand_yaw_sigma: self.cfg.stand_yaw_sigma,
+            learn_min_reports: 0,
         };
         let (stood, target) = noisy_stand_and_release(&mut self.rng, &release, Some(&stand), &noise);
         World::shape(&truth.mesh).context("a stone without a collision shape")?;
@@ -1107,5 +1108,50 @@ mod tests {
         // Straight up the 4 cm step onto the target: the wheels face it.
         let up: Vec<Pose2D> = (0..=38).map(|i| Pose2D { x: 0.12 + 0.01 * i as f64, y: 0.15, yaw: 0.0 }).collect();
         assert!(!robot.drivable(&up));
+    }
+
+    /// The noise learned from the record ([`cairn_core::filter::learn`])
+    /// recovers the robot's own noise where the prediction is exact: a box
+    /// let go flat on flat ground rests where it was let go, so the
+    /// deviations of its rest from the planned release are the stand's and
+    /// the gripper's errors alone (the small tilt only rocks it back flat).
+    #[test]
+    fn the_record_recovers_the_robots_noise_where_the_prediction_is_exact() {
+        let noise = PlacementNoise {
+            position_sigma: 0.002,
+            height_sigma: 0.002,
+            orientation_sigma: 3f64.to_radians(),
+            stand_position_sigma: 0.003,
+            stand_yaw_sigma: 0.01,
+            learn_min_reports: 0,
+        };
+        let (hx, hy, hz) = (0.02, 0.015, 0.01);
+        let mesh = TriMesh::cuboid(hx, hy, hz);
+        let shape = World::shape(&mesh).unwrap();
+        let reach = 0.2;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut deviations = Vec::new();
+        for k in 0..80 {
+            let mut world = World::new(HeightMap::flat(40, 40, 0.01, 0.0));
+            let yaw = rng.random_range(-3.0..3.0);
+            let planned = Isometry3::from_parts(Translation3::new(0.2, 0.2, hz), UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw));
+            let stand = Pose2D { x: 0.2 - reach, y: 0.2, yaw: 0.0 };
+            let (_, target) = noisy_stand_and_release(&mut rng, &planned, Some(&stand), &noise);
+            let contact = world.lower_to_contact(&shape, &target);
+            let opened = if contact.translation.z > target.translation.z { contact } else { target };
+            let rest = world.release(&format!("box{k}"), &mesh, DEFAULT_DENSITY, &opened).rest.expect("the box rests on the ground");
+            deviations.push(cairn_core::filter::learn::Deviation::between(&planned, &rest));
+        }
+        let e = cairn_core::filter::learn::estimate(&deviations).unwrap();
+        // Per horizontal axis: the gripper's and the stand's errors, and
+        // the stand's heading error times the 0.2 m reach (tangential
+        // only: half of it per axis in the mean square).
+        let horizontal = (0.002f64.powi(2) + 0.003f64.powi(2) + 0.5 * (reach * 0.01f64).powi(2)).sqrt();
+        let yaw = (3f64.to_radians().powi(2) + 0.01f64.powi(2)).sqrt();
+        // 80 draws: standard errors of about 6 % (horizontal) and 8 % (yaw).
+        assert!((e.horizontal_sigma / horizontal - 1.0).abs() < 0.25, "{e:?} against {horizontal}");
+        assert!((e.yaw_sigma / yaw - 1.0).abs() < 0.25, "{e:?} against {yaw}");
+        assert!(e.bias.0.abs() < 0.002 && e.bias.1.abs() < 0.002 && e.yaw_bias.abs() < 0.02, "{e:?}");
+        eprintln!("{e:?}: truth {horizontal} m, {yaw} rad");
     }
 }

@@ -408,6 +408,10 @@ async fn experiments(addr: cairn_client::Connection, a: ExperimentsArgs, command
         server: server_words,
     };
     std::fs::write(&a.out, experiment::experiments_doc(&outcomes, &meta)).with_context(|| format!("writing {}", a.out.display()))?;
+    // The reliability diagram the doc links, beside it in images/.
+    let images = a.out.parent().unwrap_or(std::path::Path::new(".")).join("images");
+    std::fs::create_dir_all(&images)?;
+    experiment::reliability_picture(&images.join("reliability.png"), &experiment::calibration(outcomes.iter().flat_map(|o| &o.steps)))?;
     println!("{}", experiment::Overall::of(&outcomes).line());
     println!("wrote {}", a.out.display());
     Ok(())

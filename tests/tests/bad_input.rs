@@ -272,6 +272,18 @@ async fn bad_inputs_get_their_codes_and_write_nothing() {
             "page_token",
         ),
         (
+            "noise estimate without a site",
+            Box::new(|mut c, _| Box::pin(async move { c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: String::new() }).await.unwrap_err() })),
+            Code::InvalidArgument,
+            "site_id",
+        ),
+        (
+            "noise estimate of an unknown site",
+            Box::new(|mut c, _| Box::pin(async move { c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: "site-gone".into() }).await.unwrap_err() })),
+            Code::NotFound,
+            "site-gone",
+        ),
+        (
             "garbage placement page token",
             Box::new(|mut c, s| Box::pin(async move { c.list_placements(pb::ListPlacementsRequest { site_id: s, page_size: 0, page_token: "-1".into() }).await.unwrap_err() })),
             Code::InvalidArgument,

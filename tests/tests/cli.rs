@@ -73,6 +73,11 @@ async fn client_binary_round_trip() {
     let err = cairn_fails(&server, &["stone", "add", &id, "--mesh", obj.to_str().unwrap(), "--scale", "100"]);
     assert!(err.contains("InvalidArgument") && err.contains("limit"), "{err}");
 
+    // No placements yet: counts, and no estimate.
+    let noise = cairn(&server, &["placement", "noise", &id]);
+    assert_eq!((noise["reports"].as_u64(), noise["observed"].as_u64()), (Some(0), Some(0)), "{noise}");
+    assert!(noise.get("horizontal_sigma").is_none_or(|v| v.is_null()), "{noise}");
+
     cairn(&server, &["site", "delete", &id]);
     let err = cairn_fails(&server, &["site", "show", &id]);
     assert!(err.contains("NotFound"), "{err}");

@@ -146,3 +146,94 @@ async fn bad_plan_requests_are_refused() {
     let e = c.get_plan(pb::GetPlanRequest { plan_id: "plan-x".into() }).await.unwrap_err();
     assert_eq!(e.code(), tonic::Code::NotFound);
 }
+
+/// Normal draws for the test's made-up record: a fixed LCG and Box-Muller.
+fn normals(seed: u64, n: usize) -> Vec<f64> {
+    let mut state = seed;
+    let mut uniform = move || {
+        state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((state >> 11) as f64 + 0.5) / (1u64 << 53) as f64
+    };
+    (0..n).map(|_| (-2.0 * uniform().ln()).sqrt() * (std::f64::consts::TAU * uniform()).cos()).collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_noise_is_learned_from_the_record_and_level_5_uses_it() {
+    let server = TestServer::start();
+    let mut c = server.client().await;
+    let (site, stone) = setup(&mut c).await;
+    let empty = c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: site.clone() }).await.unwrap().into_inner();
+    assert_eq!((empty.reports, empty.observed, empty.horizontal_sigma, empty.learned), (0, 0, None, None));
+
+    // A made-up record: 40 stones set down with 4 mm per axis and 0.06
+    // rad of yaw about a 1 mm bias in x, 4 that rolled 8 cm away, and one
+    // failed pickup (no observed pose). No rescans: the structure stays
+    // at version 1.
+    let (sigma, yaw_sigma) = (0.004, 0.06);
+    let g = normals(5, 3 * 44);
+    let pose = |x: f64, y: f64, yaw: f64| pb::Pose {
+        position: Some(pb::Vec3 { x, y, z: 0.01 }),
+        orientation: Some(pb::Quaternion { x: 0.0, y: 0.0, z: (0.5 * yaw).sin(), w: (0.5 * yaw).cos() }),
+    };
+    for k in 0..45 {
+        let placed = c.register_stone(box_stone(&site, &format!("placed-{k}"), 0.01, 0.01, 0.01)).await.unwrap().into_inner();
+        let (x, y) = (0.05 + 0.01 * (k % 10) as f64, 0.05 + 0.01 * (k / 10) as f64);
+        let (observed, outcome) = match k {
+            0..40 => (Some(pose(x + 0.001 + sigma * g[3 * k], y + sigma * g[3 * k + 1], 0.3 + yaw_sigma * g[3 * k + 2])), pb::PlacementOutcome::Placed),
+            40..44 => (Some(pose(x + 0.08, y, 2.0)), pb::PlacementOutcome::FailedDeposition),
+            _ => (None, pb::PlacementOutcome::FailedPickup),
+        };
+        c.report_placement(pb::ReportPlacementRequest {
+            site_id: site.clone(),
+            stone_id: placed.id,
+            plan_id: String::new(),
+            outcome: outcome as i32,
+            intended: Some(pose(x, y, 0.3)),
+            observed,
+            structure: None,
+            expected_structure_version: None,
+            request_id: format!("report-{k}"),
+        })
+        .await
+        .unwrap();
+    }
+    let e = c.estimate_placement_noise(pb::EstimatePlacementNoiseRequest { site_id: site.clone() }).await.unwrap().into_inner();
+    assert_eq!((e.reports, e.observed, e.learn_min_reports, e.used_by_plans), (45, 44, 0, false), "{e:?}");
+    assert!(e.outliers.unwrap() >= 4 && e.yaw_outliers.unwrap() >= 4, "the rolled stones are left out: {e:?}");
+    // 40 draws: standard errors of about 8 % (horizontal) and 11 % (yaw).
+    let (h, yaw) = (e.horizontal_sigma.unwrap(), e.yaw_sigma.unwrap());
+    assert!((h / sigma - 1.0).abs() < 0.3 && (yaw / yaw_sigma - 1.0).abs() < 0.35, "{e:?}");
+    let bias = e.bias.unwrap();
+    eprintln!("{e:?}");
+    assert!((bias.x - 0.001).abs() < 0.002 && bias.y.abs() < 0.002 && e.yaw_bias.unwrap().abs() < 0.03, "{e:?}");
+    // Level 5's gripper gets the spread the default stand sigmas (3 mm,
+    // 0.01 rad) leave, the bias counted as spread.
+    let learned = e.learned.unwrap();
+    let position = (h * h + 0.5 * (bias.x * bias.x + bias.y * bias.y) - 0.003f64.powi(2)).sqrt();
+    assert!((learned.position_sigma.unwrap() - position).abs() < 1e-12, "{learned:?}");
+    let turn = (yaw * yaw + e.yaw_bias.unwrap().powi(2) - 0.01f64.powi(2)).sqrt();
+    assert!((learned.orientation_sigma.unwrap() - turn).abs() < 1e-12, "{learned:?}");
+    assert_eq!((learned.height_sigma, learned.stand_position_sigma), (Some(0.002), Some(0.003)));
+
+    // A plan learns once the site has as many observed reports as asked
+    // for, and not before; its parameters show the noise level 5 used.
+    let plan_with = |min: u32| {
+        let mut r = request(&site, &stone, 2);
+        r.overrides.as_mut().unwrap().noise = Some(pb::PlacementNoise { learn_min_reports: Some(min), ..Default::default() });
+        r
+    };
+    let p = c.plan_deposition(plan_with(44)).await.unwrap().into_inner();
+    assert_eq!(p.noise_learned_from, 44);
+    let used = p.parameters.as_ref().unwrap().noise.as_ref().unwrap();
+    assert_eq!((used.position_sigma, used.orientation_sigma, used.learn_min_reports), (learned.position_sigma, learned.orientation_sigma, Some(44)));
+    assert!(!p.poses.is_empty());
+    let stored = c.get_plan(pb::GetPlanRequest { plan_id: p.id.clone() }).await.unwrap().into_inner();
+    assert_eq!(stored.noise_learned_from, 44);
+    let fixed = c.plan_deposition(plan_with(45)).await.unwrap().into_inner();
+    assert_eq!(fixed.noise_learned_from, 0);
+    assert_eq!(fixed.parameters.unwrap().noise.unwrap().position_sigma, Some(0.003));
+    // Out of its bounds.
+    let bad = c.plan_deposition(plan_with(100_001)).await.unwrap_err();
+    assert_eq!(bad.code(), tonic::Code::InvalidArgument);
+    assert!(bad.message().contains("noise.learn_min_reports"), "{bad:?}");
+}

@@ -15,6 +15,8 @@
 //!    ranked by the share of samples that stayed valid, then by score
 //!    ([`level5_order`]).
 
+pub mod learn;
+
 use std::cmp::Ordering;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};

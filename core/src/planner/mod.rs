@@ -306,7 +306,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     let stand = |p: &Pose2D, stone: (f64, f64, f64)| reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length });
 
     let mut attempts = Vec::with_capacity(req.stones.len());
-    let mut chosen = None;
+    let mut chosen: Option<(String, stone::PlanOutput)> = None;
     let mut last = None;
     for stone in &req.stones {
         cancel.check()?;
@@ -335,11 +335,23 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
         })?;
         let found = !out.poses.is_empty();
         attempts.push(StoneAttempt { stone_id: stone.id.clone(), outcome: AttemptOutcome::Searched { search: out.search, filter: out.filter, found } });
-        if found {
+        if !found {
+            last = Some(out);
+            continue;
+        }
+        // The best pose of the stones so far: a stone whose best pose is
+        // likely enough to succeed ends the search.
+        let good = out.poses[0].success_probability >= st.params.filter.accept_success;
+        let better = match &chosen {
+            None => true,
+            Some((_, best)) => crate::filter::level5_order(&out.poses[0], &best.poses[0]) == std::cmp::Ordering::Less,
+        };
+        if better {
             chosen = Some((stone.id.clone(), out));
+        }
+        if good {
             break;
         }
-        last = Some(out);
     }
     let (stone_id, mut plan) = match chosen {
         Some((id, out)) => (Some(id), Some(out)),

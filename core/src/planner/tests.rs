@@ -4,6 +4,7 @@
 use super::*;
 use crate::nav::{PoseChecker, find_path, wheel_step};
 use crate::search::scenario;
+use crate::search::RankedPose;
 
 /// A 0.6 x 0.3 m site of 1 cm cells with a 4 cm platform from x = 0.45 m,
 /// the default rover at (0.15, 0.15) facing +x, and the target on the
@@ -105,6 +106,39 @@ fn plans_the_first_stone_that_has_a_pose_and_skips_heavy_ones() {
     let two = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
     assert_eq!(format!("{:?}", plan.poses), format!("{:?}", two.plan.unwrap().poses));
     assert_eq!(one.attempts, two.attempts);
+}
+
+/// `filter.accept_success`: the plan searches on past a stone whose best
+/// pose is less likely to succeed and takes the best of the stones it
+/// searched. The oracle: each stone planned alone (the same seed gives a
+/// stone the same search in a longer request).
+#[test]
+fn a_stone_below_the_accepted_success_lets_the_next_stones_compete() {
+    let mut st = ledge();
+    st.params.filter.dyn_samples = 4;
+    let pool = planner_pool(2).unwrap();
+    let stones: Vec<StoneCandidate> = (80..84)
+        .map(|k| StoneCandidate { id: format!("stone-{k}"), shapes: scenario::stone(scenario::BENCHMARK_SEED, k) })
+        .collect();
+    let alone: Vec<RankedPose> = stones
+        .iter()
+        .map(|s| plan_deposition(&st, &request(vec![s.clone()]), &pool, &CancelToken::new()).unwrap().plan.unwrap().poses[0].clone())
+        .collect();
+    let best_of = |upto: usize| (0..upto).min_by(|&a, &b| crate::filter::level5_order(&alone[a], &alone[b]).then(a.cmp(&b))).unwrap();
+    // The first three stones alone reach no 1.0 here, so with 1.0 the best
+    // of them wins on its score among equal success probabilities.
+    for (accept, n) in [(0.0, 4), (0.5, 4), (0.75, 4), (1.0, 4), (1.0, 3)] {
+        st.params.filter.accept_success = accept;
+        let d = plan_deposition(&st, &request(stones[..n].to_vec()), &pool, &CancelToken::new()).unwrap();
+        // Searched up to the first stone good enough (all when none is),
+        // and the best of those taken.
+        let searched = alone[..n].iter().position(|p| p.success_probability >= accept).map_or(n, |i| i + 1);
+        let want = best_of(searched);
+        assert_eq!(d.attempts.len(), searched, "accept {accept}: {:?}", alone.iter().map(|p| p.success_probability).collect::<Vec<_>>());
+        assert_eq!(d.stone_id.as_deref(), Some(stones[want].id.as_str()), "accept {accept}");
+        assert_eq!(format!("{:?}", d.plan.unwrap().poses[0]), format!("{:?}", alone[want]));
+    }
+    eprintln!("alone: {:?}", alone.iter().map(|p| (p.success_probability, p.score)).collect::<Vec<_>>());
 }
 
 #[test]

@@ -4,8 +4,10 @@
 //! are `super::params`'.)
 
 use super::params;
+use cairn_core::filter::learn::{self, Deviation};
 use cairn_core::geom::HeightMap;
 use cairn_core::nav::NavResult;
+use cairn_core::params::{Params, PlacementNoise};
 use cairn_core::planner::{AttemptOutcome, Deposition, FilterCounts, Gap, PhaseTimings, SiteState, StoneAttempt};
 use cairn_core::search::{CandidateRecord, CandidateStage, RankedPose, SearchCounts, ValidPose};
 use cairn_core::stone::{CollisionKind, Morphology, StoneModel};
@@ -240,6 +242,28 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
     }
 }
 
+/// EstimatePlacementNoise's answer from a site's `reports` and their
+/// `deviations`, the site's fixed noise `noise`.
+pub fn noise_estimate_to_pb(site_id: &str, reports: u32, deviations: &[Deviation], noise: &PlacementNoise) -> pb::PlacementNoiseEstimate {
+    let observed = deviations.len() as u32;
+    let used_by_plans = noise.learn_min_reports > 0 && observed >= noise.learn_min_reports;
+    let base = pb::PlacementNoiseEstimate { site_id: site_id.into(), reports, observed, learn_min_reports: noise.learn_min_reports, ..Default::default() };
+    match learn::estimate(deviations) {
+        None => base,
+        Some(e) => pb::PlacementNoiseEstimate {
+            outliers: Some(e.outliers as u32),
+            yaw_outliers: Some(e.yaw_outliers as u32),
+            bias: Some(pb::Vec2 { x: e.bias.0, y: e.bias.1 }),
+            horizontal_sigma: Some(e.horizontal_sigma),
+            yaw_bias: Some(e.yaw_bias),
+            yaw_sigma: Some(e.yaw_sigma),
+            learned: params::to_pb(&Params { noise: learn::learned_noise(noise, &e), ..Params::default() }).noise,
+            used_by_plans,
+            ..base
+        },
+    }
+}
+
 /// A deposition plan as a message (id and time are the store's), with its
 /// candidates when `include_candidates`.
 pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64, include_candidates: bool) -> pb::DepositionPlan {
@@ -267,5 +291,7 @@ pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64, include_candidates:
             Some(o) if include_candidates => o.candidates.iter().map(candidate_to_pb).collect(),
             _ => Vec::new(),
         },
+        // Set by the service, which learned the noise (or did not).
+        noise_learned_from: 0,
     }
 }

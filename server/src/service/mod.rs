@@ -287,8 +287,9 @@ impl Planner for PlannerService {
         let message = request.into_inner();
         let r = async {
             let req = PlanDeposition::try_from(message.clone())?;
-            let st = state::load(&self.store, &req.view).await?;
+            let mut st = state::load(&self.store, &req.view).await?;
             state::expect_version(&st, req.expected_structure_version)?;
+            let learned_from = state::learn_noise(&self.store, &mut st).await?;
             let robot_pose = req.robot_pose.as_ref().map(|p| validate::pose2d_on_map("robot_pose", p, &st.map)).transpose()?;
             let stones = state::stone_candidates(&self.store, &st, &req.stone_ids).await?;
             let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose, max_steps: self.max_plan_steps };
@@ -301,7 +302,8 @@ impl Planner for PlannerService {
             crate::metrics::plan_work(&plan);
             // A plan whose client has gone is not stored.
             token.check()?;
-            Ok(self.store.insert_plan(convert::plan_to_pb(&st, &plan, req.seed, req.include_candidates), &message, &who.by).await?)
+            let plan = pb::DepositionPlan { noise_learned_from: learned_from, ..convert::plan_to_pb(&st, &plan, req.seed, req.include_candidates) };
+            Ok(self.store.insert_plan(plan, &message, &who.by).await?)
         }
         .await;
         match &r {
@@ -343,6 +345,17 @@ impl Planner for PlannerService {
             let (size, after) = Page::of_sequences(page_size, &page_token)?;
             let (placements, next_page_token) = page(self.store.list_placements(&site_id, after, size + 1).await?, size, |p| p.sequence.to_string());
             Ok(pb::ListPlacementsResponse { placements, next_page_token })
+        }
+        .await)
+    }
+
+    async fn estimate_placement_noise(&self, request: Request<pb::EstimatePlacementNoiseRequest>) -> Reply<pb::PlacementNoiseEstimate> {
+        let pb::EstimatePlacementNoiseRequest { site_id } = request.into_inner();
+        ok(async {
+            let site = self.load_site(&site_id).await?;
+            let (reports, deviations) = state::placement_deviations(&self.store, &site_id, None).await?;
+            let noise = params::site_params(&site).noise;
+            Ok(convert::noise_estimate_to_pb(&site_id, reports, &deviations, &noise))
         }
         .await)
     }

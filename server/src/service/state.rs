@@ -7,12 +7,13 @@ use super::request::SiteView;
 use super::{params, validate};
 use crate::error::ServiceError;
 use crate::store::Store;
+use cairn_core::filter::learn::{self, Deviation};
 use cairn_core::geom::TriMesh;
 use cairn_core::model::Pose2D;
 use cairn_core::planner::{SiteState, StoneCandidate};
 use cairn_core::search::StoneShapes;
 use cairn_proto::v1 as pb;
-use nalgebra::Matrix3;
+use nalgebra::{Isometry3, Matrix3, Translation3};
 
 /// The site of `view` at its structure version (default the latest), with
 /// the view's overrides over the site's parameters.
@@ -66,5 +67,54 @@ pub fn expect_version(st: &SiteState, expected: Option<u64>) -> Result<(), Servi
             Err(ServiceError::FailedPrecondition(format!("structure version {e} is stale: the latest version is {}", st.version)))
         }
         _ => Ok(()),
+    }
+}
+
+/// Placement reports read per store call when learning the noise.
+const REPORT_PAGE: u32 = 1000;
+
+/// A site's placement reports up to structure version `version` (all when
+/// `None`): how many there are, and the deviation of each observed rest
+/// pose from its intended one, in order.
+pub async fn placement_deviations(store: &Store, site_id: &str, version: Option<u64>) -> Result<(u32, Vec<Deviation>), ServiceError> {
+    let (mut reports, mut out, mut after) = (0u32, Vec::new(), 0u64);
+    loop {
+        let page = store.list_placements(site_id, after, REPORT_PAGE).await?;
+        for r in page.iter().filter(|r| version.is_none_or(|v| r.structure_version <= v)) {
+            reports += 1;
+            if let (Some(i), Some(o)) = (&r.intended, &r.observed) {
+                out.push(Deviation::between(&stored_pose("placement.intended", i)?, &stored_pose("placement.observed", o)?));
+            }
+        }
+        match page.last() {
+            Some(last) if page.len() == REPORT_PAGE as usize => after = last.sequence,
+            _ => return Ok((reports, out)),
+        }
+    }
+}
+
+fn stored_pose(what: &str, p: &pb::Pose) -> Result<Isometry3<f64>, ServiceError> {
+    let (v, q) = validate::pose(what, p).map_err(|e| ServiceError::stored(what, e))?;
+    Ok(Isometry3::from_parts(Translation3::from(v), q))
+}
+
+/// Level 5's noise for a plan on `st`: with `noise.learn_min_reports` set
+/// and at least that many reports with an observed pose (and at least
+/// [`learn::MIN_DEVIATIONS`]) up to the plan's structure version, the
+/// learned noise ([`learn::learned_noise`]) replaces the fixed one in
+/// `st.params`. How many reports it was learned from; 0: the fixed noise.
+pub async fn learn_noise(store: &Store, st: &mut SiteState) -> Result<u32, ServiceError> {
+    let min = st.params.noise.learn_min_reports;
+    if min == 0 {
+        return Ok(0);
+    }
+    let (_, deviations) = placement_deviations(store, &st.site_id, Some(st.version)).await?;
+    let n = deviations.len() as u32;
+    match learn::estimate(&deviations) {
+        Some(e) if n >= min => {
+            st.params.noise = learn::learned_noise(&st.params.noise, &e);
+            Ok(n)
+        }
+        _ => Ok(0),
     }
 }
