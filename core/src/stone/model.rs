@@ -20,7 +20,10 @@ pub struct Scan {
     pub noise_sigma: f64,
 }
 
-/// The collision shape the planner simulates.
+/// The collision shape a stone's concavity calls for. The planner does
+/// not follow it yet: Valid Pose Search and level 5 simulate each mesh
+/// sample's convex hull; the simulated world (`cairn-sim`) decomposes the
+/// concave true stones.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CollisionKind {
     /// One convex hull.
