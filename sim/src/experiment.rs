@@ -432,9 +432,9 @@ pub async fn run_observed(
                     state.steps += 1;
                     state.last_plan_ms = log.plan_ms;
                     let outcome = match log.outcome {
-                        pb::PlacementOutcome::Placed => "placed",
+                        pb::PlacementOutcome::Placed => PLACED,
                         pb::PlacementOutcome::FailedPickup => "failed pickup",
-                        pb::PlacementOutcome::FailedDeposition => "failed deposition",
+                        pb::PlacementOutcome::FailedDeposition => FAILED_DEPOSITION,
                         _ => "unknown",
                     };
                     state.message = format!("step {}: {outcome}", report.sequence);
@@ -560,6 +560,11 @@ pub async fn run_observed(
     Ok(outcome)
 }
 
+/// [`StepRow::outcome`] of a placed stone.
+const PLACED: &str = "placed";
+/// [`StepRow::outcome`] of a failed deposition.
+const FAILED_DEPOSITION: &str = "failed deposition";
+
 /// Bins of the reliability diagram of level 5's success probability.
 pub const CALIBRATION_BINS: usize = 10;
 
@@ -605,8 +610,8 @@ pub fn calibration<'a>(steps: impl IntoIterator<Item = &'a StepRow>) -> Calibrat
     let mut bins: Vec<(usize, usize, f64)> = vec![(0, 0, 0.0); CALIBRATION_BINS];
     for r in steps {
         let placed = match r.outcome.as_str() {
-            "placed" => true,
-            "failed deposition" => false,
+            PLACED => true,
+            FAILED_DEPOSITION => false,
             _ => continue,
         };
         if !(0.0..=1.0).contains(&r.success) {

@@ -32,6 +32,7 @@
 
 use nalgebra::Isometry3;
 
+use crate::nav::path::angle_diff;
 use crate::params::PlacementNoise;
 
 /// Deviations fewer than this give no estimate.
@@ -75,7 +76,7 @@ impl Deviation {
         let q = observed.rotation * intended.rotation.inverse();
         // Swing-twist: the twist about z of a unit quaternion (w, x, y, z)
         // is the rotation by 2 atan2(z, w).
-        let dyaw = wrap(2.0 * q.k.atan2(q.w));
+        let dyaw = angle_diff(2.0 * q.k.atan2(q.w), 0.0);
         Self { dx: d.x, dy: d.y, dyaw }
     }
 }
@@ -112,7 +113,7 @@ pub fn estimate(deviations: &[Deviation]) -> Option<NoiseEstimate> {
     let (horizontal_sigma, outliers) = truncated_sigma(&radii, sigma0, TRUNCATED_2D);
 
     let yaw_bias = median(d.iter().map(|d| d.dyaw));
-    let yaw: Vec<f64> = d.iter().map(|d| wrap(d.dyaw - yaw_bias).abs()).collect();
+    let yaw: Vec<f64> = d.iter().map(|d| angle_diff(d.dyaw, yaw_bias).abs()).collect();
     let yaw0 = median(yaw.iter().copied()) * MAD_TO_SIGMA;
     let (yaw_sigma, yaw_outliers) = truncated_sigma(&yaw, yaw0, TRUNCATED_1D);
     Some(NoiseEstimate { deviations: d.len(), outliers, yaw_outliers, bias, horizontal_sigma, yaw_bias, yaw_sigma })
@@ -139,6 +140,13 @@ fn truncated_sigma(values: &[f64], sigma0: f64, truncated: f64) -> (f64, usize) 
         sigma = (sum / n as f64 / truncated).sqrt();
     }
     (sigma, values.len() - inliers)
+}
+
+/// Whether plans on a site whose noise is `fixed` use the learned noise,
+/// with `observed` deviations on record: `learn_min_reports` is set and
+/// reached, and there are enough for an estimate ([`MIN_DEVIATIONS`]).
+pub fn plans_learn(fixed: &PlacementNoise, observed: usize) -> bool {
+    fixed.learn_min_reports > 0 && observed >= fixed.learn_min_reports as usize && observed >= MIN_DEVIATIONS
 }
 
 /// Level 5's noise from an estimate, for a site whose fixed noise is
@@ -170,13 +178,6 @@ pub fn learned_noise(fixed: &PlacementNoise, e: &NoiseEstimate) -> PlacementNois
     }
 }
 
-/// An angle in `(-pi, pi]`.
-fn wrap(a: f64) -> f64 {
-    let t = std::f64::consts::TAU;
-    let w = a - t * (a / t).round();
-    if w <= -std::f64::consts::PI { w + t } else { w }
-}
-
 /// The median (mean of the middle two for an even count); 0 when empty.
 fn median(values: impl Iterator<Item = f64>) -> f64 {
     let mut v: Vec<f64> = values.collect();
@@ -202,7 +203,7 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let g = Normal::new(0.0, 1.0).unwrap();
         let mut out: Vec<Deviation> = (0..n)
-            .map(|_| Deviation { dx: bx + sigma * g.sample(&mut rng), dy: by + sigma * g.sample(&mut rng), dyaw: wrap(yb + ys * g.sample(&mut rng)) })
+            .map(|_| Deviation { dx: bx + sigma * g.sample(&mut rng), dy: by + sigma * g.sample(&mut rng), dyaw: angle_diff(yb + ys * g.sample(&mut rng), 0.0) })
             .collect();
         for _ in 0..bad {
             let (r, a) = (rng.random_range(0.05..0.3), rng.random_range(0.0..std::f64::consts::TAU));
@@ -273,7 +274,7 @@ mod tests {
         // Across the cut at pi.
         let back = Isometry3::from_parts(observed.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 3.1) * intended.rotation);
         let far = Isometry3::from_parts(observed.translation, UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -3.1) * intended.rotation);
-        assert!((wrap(Deviation::between(&intended, &far).dyaw - Deviation::between(&intended, &back).dyaw) - 0.0831853).abs() < 1e-6);
+        assert!((angle_diff(Deviation::between(&intended, &far).dyaw, Deviation::between(&intended, &back).dyaw) - 0.0831853).abs() < 1e-6);
     }
 
     #[test]

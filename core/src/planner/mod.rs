@@ -342,10 +342,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
         // The best pose of the stones so far: a stone whose best pose is
         // likely enough to succeed ends the search.
         let good = out.poses[0].success_probability >= st.params.filter.accept_success;
-        let better = match &chosen {
-            None => true,
-            Some((_, best)) => crate::filter::level5_order(&out.poses[0], &best.poses[0]) == std::cmp::Ordering::Less,
-        };
+        let better = chosen.as_ref().is_none_or(|(_, best)| crate::filter::level5_order(&out.poses[0], &best.poses[0]).is_lt());
         if better {
             chosen = Some((stone.id.clone(), out));
         }

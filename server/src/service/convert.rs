@@ -245,9 +245,14 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
 /// EstimatePlacementNoise's answer from a site's `reports` and their
 /// `deviations`, the site's fixed noise `noise`.
 pub fn noise_estimate_to_pb(site_id: &str, reports: u32, deviations: &[Deviation], noise: &PlacementNoise) -> pb::PlacementNoiseEstimate {
-    let observed = deviations.len() as u32;
-    let used_by_plans = noise.learn_min_reports > 0 && observed >= noise.learn_min_reports;
-    let base = pb::PlacementNoiseEstimate { site_id: site_id.into(), reports, observed, learn_min_reports: noise.learn_min_reports, ..Default::default() };
+    let base = pb::PlacementNoiseEstimate {
+        site_id: site_id.into(),
+        reports,
+        observed: deviations.len() as u32,
+        learn_min_reports: noise.learn_min_reports,
+        used_by_plans: learn::plans_learn(noise, deviations.len()),
+        ..Default::default()
+    };
     match learn::estimate(deviations) {
         None => base,
         Some(e) => pb::PlacementNoiseEstimate {
@@ -258,7 +263,6 @@ pub fn noise_estimate_to_pb(site_id: &str, reports: u32, deviations: &[Deviation
             yaw_bias: Some(e.yaw_bias),
             yaw_sigma: Some(e.yaw_sigma),
             learned: params::to_pb(&Params { noise: learn::learned_noise(noise, &e), ..Params::default() }).noise,
-            used_by_plans,
             ..base
         },
     }

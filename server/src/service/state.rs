@@ -98,23 +98,23 @@ fn stored_pose(what: &str, p: &pb::Pose) -> Result<Isometry3<f64>, ServiceError>
     Ok(Isometry3::from_parts(Translation3::from(v), q))
 }
 
-/// Level 5's noise for a plan on `st`: with `noise.learn_min_reports` set
-/// and at least that many reports with an observed pose (and at least
-/// [`learn::MIN_DEVIATIONS`]) up to the plan's structure version, the
-/// learned noise ([`learn::learned_noise`]) replaces the fixed one in
+/// Level 5's noise for a plan on `st`: when [`learn::plans_learn`] holds
+/// for the reports with an observed pose up to the plan's structure
+/// version, the learned noise ([`learn::learned_noise`]) replaces the fixed one in
 /// `st.params`. How many reports it was learned from; 0: the fixed noise.
 pub async fn learn_noise(store: &Store, st: &mut SiteState) -> Result<u32, ServiceError> {
-    let min = st.params.noise.learn_min_reports;
-    if min == 0 {
+    if st.params.noise.learn_min_reports == 0 {
         return Ok(0);
     }
     let (_, deviations) = placement_deviations(store, &st.site_id, Some(st.version)).await?;
-    let n = deviations.len() as u32;
+    if !learn::plans_learn(&st.params.noise, deviations.len()) {
+        return Ok(0);
+    }
     match learn::estimate(&deviations) {
-        Some(e) if n >= min => {
+        Some(e) => {
             st.params.noise = learn::learned_noise(&st.params.noise, &e);
-            Ok(n)
+            Ok(deviations.len() as u32)
         }
-        _ => Ok(0),
+        None => Ok(0),
     }
 }
