@@ -472,8 +472,8 @@ fn show_plan(p: &pb::DepositionPlan) {
         sc.rejected_no_contact
     );
     println!(
-        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {}",
-        fc.input, fc.after_kinematics, fc.after_distance, fc.after_functionality, fc.after_mars, fc.after_dynamics
+        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {} ({} level-5 samples, {} in the robot's way)",
+        fc.input, fc.after_kinematics, fc.after_distance, fc.after_functionality, fc.after_mars, fc.after_dynamics, fc.dyn_simulations, fc.dyn_in_the_way
     );
     println!("  time     {:.0} ms total (search {:.0} ms, dynamics {:.0} ms) on {} thread(s)", t.total_ms, t.search_ms, t.dynamics_ms, p.threads);
     for r in &p.poses {

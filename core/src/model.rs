@@ -131,6 +131,16 @@ impl RobotModel {
         let m = if margin > 0.0 { margin } else { 0.0 };
         Self { ground_clearance: (self.ground_clearance - m).max(0.0), max_step_height: (self.max_step_height - m).max(0.0), ..self.clone() }
     }
+
+    /// The robot planned for with its footprint `margin` metres wider on
+    /// every side: the body must clear the terrain that far beyond its
+    /// edges, so it keeps that distance from anything it could not pass
+    /// over. The wheels stay where they are. A negative or NaN margin
+    /// counts as none.
+    pub fn with_footprint_margin(&self, margin: f64) -> Self {
+        let m = if margin > 0.0 { margin } else { 0.0 };
+        Self { length: self.length + 2.0 * m, width: self.width + 2.0 * m, ..self.clone() }
+    }
 }
 
 /// The paper's mean stone: 3.628 x 2.764 x 3.1 cm (length, width, height;

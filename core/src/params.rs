@@ -259,6 +259,12 @@ macro_rules! param_schema {
                 /// steps this much lower than the robot model allows; the
                 /// pose the robot stands at needs only the model's limits.
                 nav_height_margin: f64 = 0.0, Range(0.0, 0.05), "m";
+                /// How far the robot's body keeps from anything it could
+                /// not pass over, on every side, on filter level 1's stand
+                /// poses and the drives to them (not on the drive to the
+                /// target): stones beside the way in may shift a little
+                /// before the robot backs out.
+                stand_footprint_margin: f64 = 0.0, Range(0.0, 0.05), "m";
             }
             /// The robot's errors, sampled at level 5 where they arise:
             /// the gripper's at the release, and the robot's at its stand

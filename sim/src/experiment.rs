@@ -56,11 +56,18 @@ pub fn fast_parameters() -> pb::Parameters {
             rise_tolerance: Some(RISE_TOLERANCE),
             corridor_margin: Some(0.01),
             nav_height_margin: Some(crate::NAV_HEIGHT_MARGIN),
+            stand_footprint_margin: Some(STAND_FOOTPRINT_MARGIN),
             ..Default::default()
         }),
         ..Default::default()
     }
 }
+
+/// How far the sim sites keep the rover's body from the pile on its way
+/// to a stand pose and back (`mars.stand_footprint_margin`), m. In the demo
+/// at b4b0723 the robot was stranded backing out: a stone placed four
+/// steps earlier beside its way in had moved 2 cm towards it.
+pub const STAND_FOOTPRINT_MARGIN: f64 = 0.02;
 
 /// The level-5 success probability the sim sites accept a stone's best
 /// pose at (`filter.accept_success`): below it the plan searches the

@@ -11,9 +11,9 @@
 //! 4. MARS proximity: most clearance under u first.
 //! 5. System dynamics: Monte Carlo samples of the robot's stand pose error
 //!    and the gripper's release error, propagated to the release and
-//!    simulated, scored by the L2 norm of the mean placement error and
-//!    ranked by the share of samples that stayed valid, then by score
-//!    ([`level5_order`]).
+//!    simulated (a sample resting in the robot's way fails), scored by the
+//!    L2 norm of the mean placement error and ranked by the share of
+//!    samples that stayed valid, then by score ([`level5_order`]).
 
 pub mod learn;
 
@@ -29,7 +29,7 @@ use crate::nav::PoseChecker;
 use crate::params::{FilterParams, PlacementNoise};
 use crate::physics::frame::isometry;
 use crate::search::cancel::{CancelToken, Cancelled};
-use crate::physics::sim::cast_to_contact;
+use crate::physics::sim::{StoneBody, cast_to_contact};
 use crate::search::candidate::{RankedPose, Stand, ValidPose};
 use crate::rng::{rng_for, stream};
 use crate::search::vps::{Outcome, SearchContext};
@@ -170,13 +170,14 @@ pub fn level1_kinematics(
 /// around the midpoint of the two positions that holds every hull vertex
 /// of both, grown by [`STONE_CLEARANCE`].
 fn stone_disc(ctx: &SearchContext, v: &ValidPose) -> (f64, f64, f64) {
-    let stone = &ctx.stones[v.mesh_sample as usize];
-    let (cx, cy) = (0.5 * (v.release_position.x + v.position.x), 0.5 * (v.release_position.y + v.position.y));
-    let r = [isometry(v.release_position, v.release_rotation), isometry(v.position, v.rotation)]
-        .iter()
-        .flat_map(|pose| stone.world_vertices(pose))
-        .map(|w| (w.x - cx).hypot(w.y - cy))
-        .fold(0.0, f64::max);
+    let centre = (0.5 * (v.release_position.x + v.position.x), 0.5 * (v.release_position.y + v.position.y));
+    covering_disc(&ctx.stones[v.mesh_sample as usize], &[isometry(v.release_position, v.release_rotation), isometry(v.position, v.rotation)], centre)
+}
+
+/// A disc around `(cx, cy)` that holds every hull vertex of `stone` at
+/// each of `poses`, grown by [`STONE_CLEARANCE`].
+fn covering_disc(stone: &StoneBody, poses: &[Isometry3<f64>], (cx, cy): (f64, f64)) -> (f64, f64, f64) {
+    let r = poses.iter().flat_map(|pose| stone.world_vertices(pose)).map(|w| (w.x - cx).hypot(w.y - cy)).fold(0.0, f64::max);
     (cx, cy, r + STONE_CLEARANCE)
 }
 
@@ -245,6 +246,9 @@ pub struct Level5 {
     pub poses: Vec<RankedPose>,
     /// Noise samples simulated.
     pub simulations: u32,
+    /// Samples that came to rest in the robot's way
+    /// ([`ReleaseSample::in_the_way`]), counted as failures.
+    pub in_the_way: u32,
 }
 
 /// One noisy release of a pose, simulated to rest.
@@ -255,9 +259,18 @@ pub struct ReleaseSample {
     pub error: Option<Vector3<f64>>,
     /// Rotation between settled and nominal orientation, rad.
     pub rotation_error: f64,
-    /// Valid: under u, in the corridor, settled, and within `dyn_tolerance`
-    /// of the nominal position.
+    /// Valid: under u, in the corridor, settled, within `dyn_tolerance`
+    /// of the nominal position, and (in [`level5_dynamics`]) not in the
+    /// robot's way.
     pub valid: bool,
+    /// Where the stone came to rest (body frame), if it found contact.
+    pub rest: Option<Isometry3<f64>>,
+    /// Set by [`level5_dynamics`]: the stone came to rest where the robot's
+    /// footprint covers it, at the stand pose or on the drive back
+    /// ([`StandFn`] with the rest's disc), so the robot would run into it
+    /// backing out, or would have stopped it (the planner's world has no
+    /// robot in it).
+    pub in_the_way: bool,
     /// Physics steps.
     pub steps: u32,
     /// The mesh sample the stone was simulated as.
@@ -301,7 +314,7 @@ pub fn release_sample(
     let planned = isometry(v.release_position, v.release_rotation);
     let target = noisy_release(&mut rng, &planned, v.stand.as_ref().map(|s| &s.pose), noise);
     let nominal = isometry(v.position, v.rotation);
-    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, steps: 0, mesh_sample };
+    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, rest: None, in_the_way: false, steps: 0, mesh_sample };
     let c = target.translation.vector;
     let Some(patch) = ctx.patch(c.x, c.y, stone) else { return miss };
     let lift = 2.0 * stone.radius;
@@ -315,6 +328,8 @@ pub fn release_sample(
                 error: Some(error),
                 rotation_error: p.rotation.angle_to(&nominal.rotation),
                 valid: matches!(r.outcome, Outcome::Valid { .. }) && error.norm() <= tolerance,
+                rest: Some(p),
+                in_the_way: false,
                 steps: r.steps,
                 mesh_sample,
             }
@@ -370,13 +385,19 @@ pub fn noisy_stand_and_release(
 /// ([`release_sample`]), all run in parallel on the current pool (call
 /// inside `pool.install`). score = |mean error| over the samples that found
 /// contact (infinity if none did); success = valid samples / dyn_samples.
-/// Sorted by [`level5_order`]. With `dyn_samples = 0` level 5 is off:
+/// A sample is not valid when its stone came to rest in the robot's way
+/// ([`ReleaseSample::in_the_way`]: `stand` asked of the pose's stand pose
+/// with the rest's disc): the planner's world has no robot in it, so such
+/// a stone would have been stopped by a wheel, or be under the robot when
+/// it backs out. Sorted by [`level5_order`]. With `dyn_samples = 0` level 5 is off:
 /// score 0, success 1 for all.
+#[allow(clippy::too_many_arguments)]
 pub fn level5_dynamics(
     ctx: &SearchContext,
     poses: Vec<ValidPose>,
     noise: &PlacementNoise,
     fp: &FilterParams,
+    stand: &StandFn,
     seed: u64,
     cancel: &CancelToken,
 ) -> Result<Level5, Cancelled> {
@@ -386,7 +407,14 @@ pub fn level5_dynamics(
         .with_max_len(1)
         .map(|i| {
             cancel.check()?;
-            Ok(release_sample(ctx, &poses[i / n.max(1)], noise, seed, (i % n.max(1)) as u32, fp.dyn_tolerance, cancel))
+            let v = &poses[i / n.max(1)];
+            let mut s = release_sample(ctx, v, noise, seed, (i % n.max(1)) as u32, fp.dyn_tolerance, cancel);
+            if let (Some(rest), Some(at)) = (s.rest, v.stand) {
+                let disc = covering_disc(&ctx.stones[s.mesh_sample as usize], &[rest], (rest.translation.x, rest.translation.y));
+                s.in_the_way = stand(&at.pose, disc).is_none();
+                s.valid &= !s.in_the_way;
+            }
+            Ok(s)
         })
         .collect::<Result<_, Cancelled>>()?;
     cancel.check()?;
@@ -411,7 +439,7 @@ pub fn level5_dynamics(
         })
         .collect();
     out.sort_by(level5_order);
-    Ok(Level5 { poses: out, simulations: samples.len() as u32 })
+    Ok(Level5 { poses: out, simulations: samples.len() as u32, in_the_way: samples.iter().filter(|s| s.in_the_way).count() as u32 })
 }
 
 /// Level 5's ranking: the higher success probability first, then the lower
@@ -610,7 +638,7 @@ mod tests {
         };
         // The ridge pose first, so that the index tie-break cannot help the valley.
         let poses = vec![settle_at(xr, 0), settle_at(xv, 1)];
-        let out = level5_dynamics(&ctx, poses, &s.params.noise, &s.params.filter, 11, &CancelToken::new()).unwrap();
+        let out = level5_dynamics(&ctx, poses, &s.params.noise, &s.params.filter, &stand_anywhere, 11, &CancelToken::new()).unwrap();
         assert_eq!(out.simulations, 32);
         let (best, worst) = (&out.poses[0], &out.poses[1]);
         assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
@@ -642,6 +670,65 @@ mod tests {
         }
     }
 
+    /// The stone (its first mesh sample) released at (0.1, 0.1) on the
+    /// ground of `ctx` and settled: candidate 0.
+    fn settled_at_01(ctx: &SearchContext) -> ValidPose {
+        let stone = &ctx.stones[0];
+        let n = Unit::new_normalize(Vector3::z());
+        let t = crate::search::vps::SamplePoint { t: Point3::new(0.1, 0.1, ctx.h.sample(0.1, 0.1)), normal: n };
+        let start = crate::search::vps::initial_pose(&t, UnitQuaternion::identity(), stone.radius, 0.0);
+        let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (0.1, 0.1), &CancelToken::new());
+        let Outcome::Valid { release, pose, clearance } = r.outcome else { panic!("{:?}", r.outcome) };
+        ValidPose::settled(0, (0, 0, 0), (0.1, 0.1), &release, &pose, clearance)
+    }
+
+    /// A sample whose stone comes to rest where the robot's footprint
+    /// covers it fails, whatever its error: with the footprint far off no
+    /// sample is in the way; with it just past the nominal rest every
+    /// sample is; with it in between, the samples in the way are exactly
+    /// those whose resting hull (plus the clearance) reaches it, counted
+    /// from the samples' own rest poses.
+    #[test]
+    fn level_five_fails_a_sample_that_rests_in_the_robots_way() {
+        let h = HeightMap::from_fn(40, 40, 0.005, |_, _| 0.0);
+        let mut s = open_ground(h, 0.2);
+        s.params.filter.dyn_samples = 16;
+        s.params.noise.position_sigma = 0.01;
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
+        let stone = &ctx.stones[0];
+        let mut v = settled_at_01(&ctx);
+        let pose = pose_isometry(&v);
+        v.stand = Some(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: std::f64::consts::PI }, drive_length: 0.0 });
+        // The robot covers the half plane x > wall.
+        let run = |wall: f64| {
+            let blocked = move |_: &Pose2D, (cx, _, r): (f64, f64, f64)| (cx + r <= wall).then_some(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: 0.0 }, drive_length: 0.0 });
+            level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &blocked, 5, &CancelToken::new()).unwrap()
+        };
+        let free = run(1.0);
+        let anywhere = level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &stand_anywhere, 5, &CancelToken::new()).unwrap();
+        assert_eq!(free.in_the_way, 0);
+        assert_eq!(free.poses[0].success_probability, anywhere.poses[0].success_probability);
+        assert!(free.poses[0].success_probability > 0.0, "{:?}", free.poses[0]);
+        let near = run(pose.translation.x + 0.02);
+        assert_eq!((near.in_the_way, near.poses[0].success_probability), (16, 0.0));
+        // In between: the oracle from each sample's own rest.
+        let draws: Vec<ReleaseSample> = (0..16).map(|k| release_sample(&ctx, &v, &s.params.noise, 5, k, s.params.filter.dyn_tolerance, &CancelToken::new())).collect();
+        let reach: Vec<f64> = draws
+            .iter()
+            .filter_map(|d| d.rest)
+            .map(|p| p.translation.x + stone.world_vertices(&p).map(|w| (w.x - p.translation.x).hypot(w.y - p.translation.y)).fold(0.0, f64::max) + STONE_CLEARANCE)
+            .collect();
+        assert_eq!(reach.len(), 16);
+        let mut sorted = reach.clone();
+        sorted.sort_by(f64::total_cmp);
+        let wall = 0.5 * (sorted[7] + sorted[8]);
+        let mid = run(wall);
+        assert_eq!(mid.in_the_way as usize, reach.iter().filter(|&&x| x > wall).count());
+        assert!(mid.in_the_way > 0 && mid.in_the_way < 16);
+        let valid_clear = draws.iter().zip(&reach).filter(|(d, x)| d.valid && **x <= wall).count();
+        assert_eq!(mid.poses[0].success_probability, valid_clear as f64 / 16.0);
+    }
+
     /// Level 5 simulates the stone as a random one of its mesh samples,
     /// not only the one the search settled: with a second sample 1.6 times
     /// as large (it touches down early and rests higher), draws use both
@@ -654,15 +741,9 @@ mod tests {
         s.params.filter.dyn_samples = 16;
         let settled = |s: &crate::search::scenario::Scenario| {
             let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
-            let stone = &ctx.stones[0];
-            let n = Unit::new_normalize(Vector3::z());
-            let t = crate::search::vps::SamplePoint { t: Point3::new(0.1, 0.1, 0.0), normal: n };
-            let start = crate::search::vps::initial_pose(&t, UnitQuaternion::identity(), stone.radius, 0.0);
-            let r = ctx.settle(stone, &start, &-n, 1.0, 0.0, (0.1, 0.1), &CancelToken::new());
-            let Outcome::Valid { release, pose, clearance } = r.outcome else { panic!("{:?}", r.outcome) };
-            let v = ValidPose::settled(0, (0, 0, 0), (0.1, 0.1), &release, &pose, clearance);
+            let v = settled_at_01(&ctx);
             let draws: Vec<ReleaseSample> = (0..16).map(|k| release_sample(&ctx, &v, &s.params.noise, 5, k, s.params.filter.dyn_tolerance, &CancelToken::new())).collect();
-            let ranked = level5_dynamics(&ctx, vec![v], &s.params.noise, &s.params.filter, 5, &CancelToken::new()).unwrap();
+            let ranked = level5_dynamics(&ctx, vec![v], &s.params.noise, &s.params.filter, &stand_anywhere, 5, &CancelToken::new()).unwrap();
             (draws, ranked.poses[0].score)
         };
         let (one, score_one) = settled(&s);

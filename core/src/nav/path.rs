@@ -56,11 +56,24 @@ pub struct NavOptions {
     /// robot stands already and needs only the robot's own limits. Default
     /// 0.
     pub height_margin: f64,
+    /// Metres the body keeps from anything it could not pass over, on
+    /// every side, on every pose and move after the start
+    /// ([`RobotModel::with_footprint_margin`]): the stones beside a path
+    /// may shift a little after the robot drove it. Default 0.
+    pub footprint_margin: f64,
 }
 
 impl Default for NavOptions {
     fn default() -> Self {
-        Self { headings: 16, stride: 1, turn_cost: 0.02, max_expansions: None, height_margin: 0.0 }
+        Self { headings: 16, stride: 1, turn_cost: 0.02, max_expansions: None, height_margin: 0.0, footprint_margin: 0.0 }
+    }
+}
+
+impl NavOptions {
+    /// The robot every pose and move after the start is checked for: its
+    /// model with the height and footprint margins.
+    pub fn planned(&self, robot: &RobotModel) -> RobotModel {
+        robot.with_height_margin(self.height_margin).with_footprint_margin(self.footprint_margin)
     }
 }
 
@@ -355,7 +368,7 @@ pub fn find_path(h: &HeightMap, robot: &RobotModel, start: Pose2D, goal_cells: &
     let surface = super::wheel::nav_surface(h, robot);
     let h: &HeightMap = &surface;
     let own = robot;
-    let planned = robot.with_height_margin(opts.height_margin);
+    let planned = opts.planned(robot);
     let robot = &planned;
     if h.is_empty() {
         return NavResult {

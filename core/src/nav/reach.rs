@@ -60,7 +60,7 @@ impl<'a> ReachMap<'a> {
             return Err("the height map has no cells".into());
         }
         let own = robot;
-        let planned = robot.with_height_margin(opts.height_margin);
+        let planned = opts.planned(robot);
         let robot = &planned;
         let mut lat = Lattice::new(surface, robot, opts);
         let Some(start) = lat.snap(from) else {

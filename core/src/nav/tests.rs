@@ -390,3 +390,51 @@ fn a_height_margin_lowers_the_step_limit_and_raises_the_clearance() {
     let r = find_path(&h, &robot, start(), &targets, &NavOptions { height_margin: 0.003, ..NavOptions::default() });
     assert!(!r.reachable && r.reason.contains("not navigable"), "{}", r.reason);
 }
+
+/// The distance from point `(x, y)` to the robot's footprint rectangle at
+/// `p` (0 inside it).
+fn distance_to_footprint(robot: &RobotModel, p: &Pose2D, (x, y): (f64, f64)) -> f64 {
+    let (s, c) = p.yaw.sin_cos();
+    let (dx, dy) = (x - p.x, y - p.y);
+    let (fx, fy) = ((c * dx + s * dy).abs(), (-s * dx + c * dy).abs());
+    (fx - 0.5 * robot.length).max(0.0).hypot((fy - 0.5 * robot.width).max(0.0))
+}
+
+#[test]
+fn a_footprint_margin_keeps_the_body_that_far_from_what_it_cannot_pass_over() {
+    // Walls 5 cm tall, over the body's clearance, leave a passage 18 cm
+    // wide (19 cm between the walls' cell centres) for 0.4 <= x <= 0.6;
+    // the body is 16 cm wide.
+    let wall = |x: f64, y: f64| (0.4..=0.6).contains(&x) && !(0.11..=0.29).contains(&y);
+    let (h, targets) = site(100, 0.85, |x, y| if wall(x, y) { 0.05 } else { 0.0 });
+    let robot = RobotModel::default();
+    let walls: Vec<(f64, f64)> = (0..h.len())
+        .map(|k| {
+            let (ix, iy) = h.coords(k);
+            h.cell_center(ix, iy)
+        })
+        .filter(|&(x, y)| wall(x, y))
+        .collect();
+    let gap = |p: &Pose2D| walls.iter().map(|&w| distance_to_footprint(&robot, p, w)).fold(f64::INFINITY, f64::min);
+    let with = |m: f64| find_path(&h, &robot, start(), &targets, &NavOptions { footprint_margin: m, ..NavOptions::default() });
+    // Without a margin the path passes within 2 cm of a wall.
+    let r = with(0.0);
+    assert!(r.reachable, "{}", r.reason);
+    assert!(r.path.iter().map(&gap).fold(f64::INFINITY, f64::min) < 0.02);
+    // With 8 mm, every pose keeps 8 mm from every wall (the start is far
+    // from them anyway), and the reach search finds the same end.
+    let r = with(0.008);
+    assert!(r.reachable, "{}", r.reason);
+    for p in &r.path {
+        assert!(gap(p) >= 0.008 - 1e-9, "{p:?}: {}", gap(p));
+    }
+    let opts = NavOptions { footprint_margin: 0.008, ..NavOptions::default() };
+    assert!(ReachMap::new(&h, &robot, &start(), &opts).unwrap().reach(r.path.last().unwrap()).is_some());
+    // With 2 cm the body would need 20 cm: no way through.
+    let r = with(0.02);
+    assert!(!r.reachable, "{:?}", r.path);
+    let opts = NavOptions { footprint_margin: 0.02, ..NavOptions::default() };
+    let reach = ReachMap::new(&h, &robot, &start(), &opts).unwrap();
+    assert!(reach.reach(&Pose2D { x: 0.8, y: 0.2, yaw: 0.0 }).is_none());
+    assert!(reach.reach(&Pose2D { x: 0.2, y: 0.2, yaw: 0.0 }).is_some());
+}

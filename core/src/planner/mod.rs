@@ -100,6 +100,12 @@ impl SiteState {
         NavOptions { height_margin: self.params.mars.nav_height_margin, ..NavOptions::default() }
     }
 
+    /// Level 1's reach search's options: [`Self::nav_options`] with the
+    /// site's `mars.stand_footprint_margin`.
+    pub fn reach_options(&self) -> NavOptions {
+        NavOptions { footprint_margin: self.params.mars.stand_footprint_margin, ..self.nav_options() }
+    }
+
     /// The mean stone volume for the lower bound, m^3: the parameter if
     /// set, else the mean of the site's stones, else the paper's mean
     /// stone.
@@ -300,7 +306,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     // it is, in one search.
     let t_reach = Instant::now();
     let surface = nav_surface(&st.map, &st.robot);
-    let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &st.nav_options())
+    let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &st.reach_options())
         .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
     let reach_ms = ms(t_reach);
     let stand = |p: &Pose2D, stone: (f64, f64, f64)| reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length });

@@ -79,6 +79,9 @@ pub struct FilterCounts {
     pub after_dynamics: u32,
     /// Level-5 simulations run.
     pub dyn_simulations: u32,
+    /// Level-5 samples that came to rest in the robot's way (counted as
+    /// failures: see `filter::ReleaseSample::in_the_way`).
+    pub dyn_in_the_way: u32,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -217,8 +220,9 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     cancel.check()?;
 
     let t = Instant::now();
-    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.seed, cancel))?;
+    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.stand, input.seed, cancel))?;
     fc.dyn_simulations = scored.simulations;
+    fc.dyn_in_the_way = scored.in_the_way;
     let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(|r| r.success_probability > 0.0).collect();
     fc.after_dynamics = ranked.len() as u32;
     ranked.truncate(input.max_results);

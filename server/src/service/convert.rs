@@ -186,8 +186,8 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations } = *c;
-    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations }
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way } = *c;
+    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way }
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
