@@ -435,7 +435,17 @@ pub async fn build_observed<R: Robot>(
             robot_pose: robot.pose().await?,
             include_candidates: budget.include_candidates,
         };
-        let mut plan = c.plan_deposition(request.clone()).await?.into_inner();
+        let mut plan = match c.plan_deposition(request.clone()).await {
+            Ok(p) => p.into_inner(),
+            // The planner cannot start from where the robot is (a stone
+            // came to rest against it there, as the rescan shows): the
+            // robot cannot go on, and the run stops as stranded rather
+            // than failing.
+            Err(e) if e.code() == tonic::Code::FailedPrecondition && e.message().starts_with("robot_pose") => {
+                break Stop::Stranded(format!("the planner cannot start from where the robot is: {}", e.message()));
+            }
+            Err(e) => return Err(e.into()),
+        };
         observe(Event::Planned { plan: &plan, second_try: false });
         if plan.poses.is_empty()
             && let Some(fallback) = budget.fallback

@@ -10,7 +10,7 @@
 
 use std::time::Instant;
 
-use cairn_core::physics::sim::SimSettings;
+use cairn_core::physics::sim::{PREDICTION_SPEED_FACTOR, SimSettings};
 use cairn_core::search::scenario::{self, BENCHMARK_SEED};
 use cairn_core::search::vps::{Outcome, SearchContext, initial_pose, pose_init_rotation, sample_points};
 use cairn_core::planner::planner_pool;
@@ -28,11 +28,13 @@ struct Setting {
     calm: f64,
     /// Solver iterations (substeps) x PGS iterations per substep.
     solver: (u32, usize),
+    /// `SimSettings::prediction_speed_factor` (0: a fixed prediction).
+    adapt: f64,
 }
 
 impl Setting {
     const fn fast(name: &'static str) -> Self {
-        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1) }
+        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1), adapt: PREDICTION_SPEED_FACTOR }
     }
 }
 
@@ -58,6 +60,7 @@ fn main() {
         Setting { solver: (8, 2), ..f("fast, 8 x 2 solver") },
         Setting { solver: (4, 4), ..f("fast, 4 x 4 solver") },
         Setting { solver: (8, 1), ..f("fast, 8 x 1 solver") },
+        Setting { adapt: 0.5, ..f("fast, prediction 0.5 x the step's travel, 4 mm at least") },
     ];
     // `ROWS=1,5` keeps the reference and those rows.
     let rows: Option<Vec<usize>> = std::env::var("ROWS").ok().map(|v| v.split(',').filter_map(|r| r.trim().parse().ok()).collect());
@@ -81,6 +84,7 @@ fn main() {
             sim.prediction_distance = p;
         }
         sim.pgs_iterations = st.solver.1;
+        sim.prediction_speed_factor = st.adapt;
         ctx.settings = sim;
         // The same starting pose for every setting: offset by the larger
         // radius of the two meshes.

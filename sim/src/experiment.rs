@@ -659,6 +659,10 @@ pub fn summary(spec: &Spec, o: &Outcome, pictures: bool) -> String {
     let k = spec.terrain.kind;
     let _ = writeln!(s, "# Cairn: experiment {} ({}), seed {}\n", o.experiment, k.describe(), o.seed);
     let _ = writeln!(s, "Site `{}`. Stopped: **{}**. Goal reached: **{}**.\n", o.site_id, o.stop, if o.goal_reached { "yes" } else { "no" });
+    let ablated = spec.sim.ablation.describe();
+    if !ablated.is_empty() {
+        let _ = writeln!(s, "**Ablation** (diagnosis only, a world kinder than the real one): the robot was given {ablated}.\n");
+    }
     if let Some(why) = &o.drive_failure {
         let _ = writeln!(s, "The path the planner found failed on the true surface: {why}.\n");
     }

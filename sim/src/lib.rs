@@ -95,6 +95,37 @@ pub struct SimConfig {
     /// check averages the wheels as the paper's suspension does); a world
     /// harsher than the planner's model is as wrong as a kinder one.
     pub physics_drive: bool,
+    /// Diagnosis only, off by default: parts of the robot's knowledge
+    /// replaced by the truth, to measure what not knowing them costs.
+    pub ablation: Ablation,
+}
+
+/// What an ablation gives the robot that it cannot have (`cairn-sim demo
+/// --ablate`): a world kinder than the real one, for diagnosis only. The
+/// experiments (docs/EXPERIMENTS.md) never use it, and a run with one says
+/// so in its summary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Ablation {
+    /// Every structure scan is the true surface: no noise, nothing hidden
+    /// from the camera.
+    pub true_map: bool,
+    /// Every quarry stone is registered from its true mesh instead of a
+    /// partial scan.
+    pub true_shapes: bool,
+}
+
+impl Ablation {
+    /// What is given away, in words; empty for none.
+    pub fn describe(&self) -> String {
+        let mut parts = Vec::new();
+        if self.true_map {
+            parts.push("the true surface as every structure scan");
+        }
+        if self.true_shapes {
+            parts.push("the true stone meshes instead of scans");
+        }
+        parts.join(", ")
+    }
 }
 
 impl Default for SimConfig {
@@ -121,6 +152,7 @@ impl Default for SimConfig {
             stand_yaw_sigma: 0.01,
             deposition_tolerance: 0.02,
             physics_drive: false,
+            ablation: Ablation::default(),
         }
     }
 }
@@ -504,6 +536,9 @@ impl State {
     /// from a side that depends on the stone.
     fn take_scan(&self, handle: &str) -> QuarryStone {
         let s = &self.stones[handle];
+        if self.cfg.ablation.true_shapes {
+            return QuarryStone { handle: handle.to_string(), shape: pb::register_stone_request::Shape::Mesh(pb::Mesh::from(&s.mesh)) };
+        }
         let salt = handle.bytes().fold(self.cfg.seed, |a, b| a.wrapping_mul(31).wrapping_add(b as u64));
         let azimuth = (salt % 360) as f64 * std::f64::consts::PI / 180.0;
         let camera = scanner::Camera::paper(Point3::new(0.0, 0.0, 0.5 * s.extents.z), azimuth);
@@ -620,6 +655,10 @@ impl State {
     /// One view of the robot's camera, the robot standing at `at` on
     /// ground at height `ground_z`: what it sees replaces what it knew.
     fn look_from(&mut self, at: &Pose2D, ground_z: f64) -> Result<()> {
+        if self.cfg.ablation.true_map {
+            self.last_known = self.true_surface();
+            return Ok(());
+        }
         let camera = world::camera_for(at, ground_z);
         let scan = self.world.camera_scan(&camera, &self.last_known, self.cfg.structure_noise.max(0.0), &mut self.rng)?;
         self.last_known = scan.map;
@@ -1097,6 +1136,33 @@ mod tests {
     ) {
         fn send<T: Send>(_: T) {}
         send(cairn_client::construct::build(c, "site", robot, budget, 0));
+    }
+
+    /// Without an ablation the rescan is the camera's (noisy, with hidden
+    /// cells) and a quarry stone is a partial scan; with one, the rescan is
+    /// the true surface exactly and the stone its true mesh.
+    #[test]
+    fn an_ablation_gives_the_robot_the_truth_and_nothing_else_does() {
+        let honest = SimRobot::new(terrain::small(0.04), RobotModel::default(), SimConfig::default()).unwrap();
+        let mut s = honest.lock();
+        s.world.insert_at_rest("pebble", &TriMesh::cuboid(0.02, 0.015, 0.01), DEFAULT_DENSITY, &Isometry3::translation(0.4, 0.15, 0.01));
+        let truth = s.true_surface();
+        let scan = s.scan_structure().unwrap();
+        assert_ne!(scan.heights, truth.heights);
+        let handle = s.more_stones().unwrap()[0].handle.clone();
+        assert!(matches!(s.scan_stone(&handle).shape, pb::register_stone_request::Shape::Scan(_)));
+        drop(s);
+        let cfg = SimConfig { ablation: Ablation { true_map: true, true_shapes: true }, ..SimConfig::default() };
+        assert_eq!(cfg.ablation.describe(), "the true surface as every structure scan, the true stone meshes instead of scans");
+        let ablated = SimRobot::new(terrain::small(0.04), RobotModel::default(), cfg).unwrap();
+        let mut s = ablated.lock();
+        s.world.insert_at_rest("pebble", &TriMesh::cuboid(0.02, 0.015, 0.01), DEFAULT_DENSITY, &Isometry3::translation(0.4, 0.15, 0.01));
+        let truth = s.true_surface();
+        assert_eq!(s.scan_structure().unwrap().heights, truth.heights);
+        let handle = s.more_stones().unwrap()[0].handle.clone();
+        let pb::register_stone_request::Shape::Mesh(m) = s.scan_stone(&handle).shape else { panic!("not a mesh") };
+        assert_eq!(m.triangles.len(), 3 * s.stones[&handle].mesh.triangles.len());
+        assert_eq!(Ablation::default().describe(), "");
     }
 
     #[test]

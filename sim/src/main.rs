@@ -8,7 +8,7 @@ use cairn_client::construct::Budget;
 use cairn_sim::EmbeddedServer;
 use cairn_sim::experiment::{self, DocMeta, Outcome, Progress, Spec};
 use cairn_sim::terrain::Kind;
-use clap::{Args, Parser, Subcommand};
+use clap::{Args, Parser, Subcommand, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -138,12 +138,27 @@ struct DemoArgs {
     /// pile (no suspension yet: harsher than the planner's robot).
     #[arg(long)]
     physics_drive: bool,
+    /// Diagnosis only: give the robot part of the truth, to measure what
+    /// not knowing it costs (`map`: every structure scan is the true
+    /// surface; `shapes`: stones registered from their true meshes).
+    /// Repeatable. The summary says so; the experiments never do it.
+    #[arg(long, value_enum)]
+    ablate: Vec<Ablate>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
     /// Needs a cairn-sim built with `--features rerun`.
     #[arg(long, value_name = "FILE.rrd")]
     rerun: Option<PathBuf>,
+}
+
+/// What `--ablate` gives away.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum Ablate {
+    /// Every structure scan is the true surface.
+    Map,
+    /// Every stone registered from its true mesh.
+    Shapes,
 }
 
 /// Options of `cairn-sim experiments`.
@@ -238,6 +253,7 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     spec.report_dir = Some(a.out.clone());
     spec.placement_pictures = !a.no_step_pictures;
     spec.sim.physics_drive = a.physics_drive;
+    spec.sim.ablation = cairn_sim::Ablation { true_map: a.ablate.contains(&Ablate::Map), true_shapes: a.ablate.contains(&Ablate::Shapes) };
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));
     }

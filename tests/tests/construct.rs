@@ -251,3 +251,48 @@ async fn stones_without_a_pose_are_not_sent_again_on_the_same_structure() {
         assert_eq!(*stride, if *second { 0.009 } else { 0.012 });
     }
 }
+
+/// A robot whose pose the planner cannot start from (its body over the
+/// platform's 4 cm edge, more than its clearance): the plan is refused
+/// with FAILED_PRECONDITION naming `robot_pose`, and the loop stops the run
+/// as stranded instead of failing.
+struct StuckRobot {
+    world: pb::HeightMap,
+}
+
+impl Robot for StuckRobot {
+    async fn scan_quarry(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+        Ok(vec![QuarryStone { handle: "a".into(), shape: pb::register_stone_request::Shape::Mesh(box_mesh(0.015, 0.012, 0.01)) }])
+    }
+    async fn more_stones(&mut self) -> anyhow::Result<Vec<QuarryStone>> {
+        Ok(Vec::new())
+    }
+    async fn scan_structure(&mut self) -> anyhow::Result<pb::HeightMap> {
+        Ok(self.world.clone())
+    }
+    async fn pick(&mut self, _handle: &str) -> anyhow::Result<Pickup> {
+        panic!("the plan is refused, so nothing is picked");
+    }
+    async fn place(&mut self, _stone: &pb::Stone, _plan: &pb::RankedPose) -> anyhow::Result<Placement> {
+        panic!("the plan is refused, so nothing is placed");
+    }
+    async fn drive(&mut self, _path: &pb::Path) -> anyhow::Result<bool> {
+        Ok(false)
+    }
+    async fn pose(&mut self) -> anyhow::Result<Option<pb::Pose2D>> {
+        Ok(Some(pb::Pose2D { x: 0.35, y: 0.15, yaw: 0.0 }))
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_robot_the_planner_cannot_start_from_stops_the_run_as_stranded() {
+    let server = TestServer::start();
+    let mut c = server.client().await;
+    let req = site(0.04);
+    let world = req.height_map.clone().unwrap();
+    let s = c.create_site(req).await.unwrap().into_inner();
+    let report = build(&mut c, &s.id, &mut StuckRobot { world }, &Budget::default(), 5).await.unwrap();
+    let Stop::Stranded(why) = &report.stop else { panic!("{:?}", report.stop) };
+    assert!(why.starts_with("the planner cannot start from where the robot is: robot_pose"), "{why}");
+    assert!(report.steps.is_empty());
+}

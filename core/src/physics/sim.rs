@@ -79,11 +79,24 @@ pub struct SimSettings {
     /// docs/BENCHMARKS.md found no split of the work cheaper at the same
     /// accuracy.
     pub pgs_iterations: usize,
+    /// The contact prediction distance grows with the stone's speed: each
+    /// step predicts contacts this many times as far as the stone's
+    /// fastest point moved in the step before (its linear speed plus its
+    /// angular speed times its radius, times dt), and never less than
+    /// `prediction_distance` ([`PREDICTION_SPEED_FACTOR`]; 0 for a fixed
+    /// distance).
+    pub prediction_speed_factor: f64,
 }
 
 impl From<&SearchParams> for SimSettings {
     fn from(p: &SearchParams) -> Self {
-        Self { search: p.clone(), prediction_distance: PREDICTION_DISTANCE, ccd: USE_CCD, pgs_iterations: 1 }
+        Self {
+            search: p.clone(),
+            prediction_distance: PREDICTION_DISTANCE,
+            ccd: USE_CCD,
+            pgs_iterations: 1,
+            prediction_speed_factor: PREDICTION_SPEED_FACTOR,
+        }
     }
 }
 
@@ -97,6 +110,25 @@ impl From<&SearchParams> for SimSettings {
 /// and the same error against the reference setting (docs/BENCHMARKS.md),
 /// so 4 mm: half the cost of 1 cm, and the tipping box still lands.
 pub const PREDICTION_DISTANCE: f64 = 0.004;
+
+/// How far ahead of a moving stone contacts are predicted, in units of
+/// the distance its fastest point moved in the previous step
+/// ([`SimSettings::prediction_speed_factor`]). rapier computes contacts once
+/// per step: a stone that moves further than the prediction distance in a
+/// step meets triangles it had no contact for, and at dt 0.09 s it can
+/// pass through them. On the benchmark scenario, 89 of the 91 "fell
+/// through" outcomes of a plan (search and level 5) were the stone's
+/// centre dropping below the patch; with a fixed prediction of 2 mm, 4 mm,
+/// 1 cm and 2 cm the search rejected 91, 63, 25 and 20 of its 1323
+/// candidates so, at about 0.6, 1, 1.9 and 3.4 times the time of 4 mm.
+/// Half the step's travel (4 mm at least) rejected 23, but in the
+/// accuracy study (`examples/accuracy_study.rs`, 600 initial poses) it
+/// cost 1.4 times the fixed 4 mm for the same error against the
+/// reference (17.0 against 16.9 mm) and 2 more valid flags unlike the
+/// reference's, and the plan gained 14 valid poses of 596. Off (0) by
+/// default: the candidates it saves are few for the cost
+/// (docs/BENCHMARKS.md, "What fell through").
+pub const PREDICTION_SPEED_FACTOR: f64 = 0.0;
 
 /// Continuous collision detection for the stone: off, since rapier's CCD
 /// looks at the velocity at the start of a step and a stone released at
@@ -231,7 +263,7 @@ pub fn simulate(
         .build();
     colliders.insert_with_parent(collider, handle, &mut bodies);
 
-    let params = IntegrationParameters {
+    let mut params = IntegrationParameters {
         dt: sp.sim_time_step,
         num_solver_iterations: sp.solver_iterations.max(1) as usize,
         normalized_prediction_distance: settings.prediction_distance,
@@ -257,6 +289,11 @@ pub fn simulate(
         }
         if steps.is_multiple_of(STOP_CHECK_STEPS) && should_stop() {
             break SimEnd::Stopped;
+        }
+        if settings.prediction_speed_factor > 0.0 {
+            let b = &bodies[handle];
+            let travel = (b.linvel().norm() + b.angvel().norm() * stone.radius) * sp.sim_time_step;
+            params.normalized_prediction_distance = settings.prediction_distance.max(settings.prediction_speed_factor * travel);
         }
         pipeline.step(
             &gravity,
