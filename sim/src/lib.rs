@@ -584,9 +584,11 @@ impl State {
     /// the moves off it are. A stone that settled against the robot's
     /// body while it stood there (its clearance check fails at `path[0]`)
     /// does not hold it: while the body's clearance is the only fault, gets
-    /// no worse from pose to pose, and the point it touches gets further
-    /// from the robot's centre, the robot is backing out of a contact it
-    /// is already in.
+    /// no worse from pose to pose, and either the point it touches gets
+    /// further from the robot's centre (a stone under it) or the overlap
+    /// shrinks (a stone against its edge, where the deepest point moves
+    /// with the body), the robot is backing out of a contact it is
+    /// already in.
     fn blocked_after(&self, path: &[Pose2D], standing: usize) -> Option<(usize, String)> {
         let surface = cairn_core::nav::wheel_surface(&self.true_surface(), self.rover.wheel_radius);
         let checker = PoseChecker::new(&self.rover, surface.cell);
@@ -604,7 +606,7 @@ impl State {
             }
             if i >= standing && !c.navigable {
                 match (leaving, touching(p, &c.reason)) {
-                    (Some(was), Some(now)) if now.0 >= was.0 - 1e-12 && now.1 > was.1 + 1e-9 => leaving = Some(now),
+                    (Some(was), Some(now)) if now.0 >= was.0 - 1e-12 && (now.1 > was.1 + 1e-9 || now.0 > was.0 + 1e-9) => leaving = Some(now),
                     _ => return Some((i, format!("the robot cannot stand at ({:.3}, {:.3}): {:?}", p.x, p.y, c.reason))),
                 }
             }
@@ -646,10 +648,85 @@ impl State {
     /// true height plus the scanner's noise; cells it cannot see (hidden
     /// behind stones or the terrain, out of the field of view or range)
     /// keep the height the robot last knew.
+    ///
+    /// When that view shows the robot cannot stand where it waits (a stone
+    /// rolled back against its body and stopped there, so the planner
+    /// would refuse to start from this pose), it first backs away
+    /// ([`State::step_away`]) and looks again from where it stopped.
     fn scan_structure(&mut self) -> Result<pb::HeightMap> {
         let at = self.home;
         self.look_from(&at, self.terrain.ground.sample(at.x, at.y))?;
+        if self.stranded.is_none() && !self.stands_on_view(&at) {
+            self.step_away(at)?;
+        }
         Ok(pb::HeightMap::from(&self.last_known))
+    }
+
+    /// Whether the robot can stand at `p` by its own limits on what it
+    /// last saw: the check the planner makes of the pose it starts from.
+    fn stands_on_view(&self, p: &Pose2D) -> bool {
+        let view = cairn_core::nav::wheel_surface(&self.last_known, self.rover.wheel_radius);
+        PoseChecker::new(&self.rover, view.cell).check(&view, p).navigable
+    }
+
+    /// The robot waits at `at` and cannot stand there on its view: it
+    /// drives straight back (or else on) along its heading, one lattice
+    /// move at a time, to the nearest pose within [`HOME_RADIUS`] of the
+    /// start where it can stand on that view. Every move is checked on the
+    /// true surface as a robot leaving a contact it is in
+    /// ([`State::blocked_after`]). That pose is its home from now on, and
+    /// it looks again from there. With no such pose it is stranded.
+    fn step_away(&mut self, at: Pose2D) -> Result<()> {
+        let cell = self.last_known.cell;
+        // The lattice move along the heading (the planner's lattice has
+        // the 16-neighbour directions): a robot pose off those headings
+        // has none.
+        let step = cairn_core::mars::stencil::OFFSETS
+            .iter()
+            .filter(|(dx, dy)| cairn_core::nav::angle_diff((*dy as f64).atan2(*dx as f64), at.yaw).abs() < 1e-6)
+            .map(|&(dx, dy)| (dx as f64 * cell, dy as f64 * cell))
+            .min_by(|a, b| a.0.hypot(a.1).total_cmp(&b.0.hypot(b.1)));
+        let start = self.terrain.start;
+        let mut found = None;
+        if let Some((sx, sy)) = step {
+            let mut open = [true, true];
+            for k in 1.. {
+                let mut any = false;
+                for (d, sign) in [-1.0, 1.0].into_iter().enumerate() {
+                    let p = Pose2D { x: at.x + sign * k as f64 * sx, y: at.y + sign * k as f64 * sy, ..at };
+                    if !open[d] || (p.x - start.x).hypot(p.y - start.y) > HOME_RADIUS + 1e-9 {
+                        open[d] = false;
+                        continue;
+                    }
+                    any = true;
+                    let way: Vec<Pose2D> =
+                        (0..=k).map(|i| Pose2D { x: at.x + sign * i as f64 * sx, y: at.y + sign * i as f64 * sy, ..at }).collect();
+                    if self.blocked_after(&way, 1).is_some() {
+                        open[d] = false;
+                    } else if self.stands_on_view(&p) {
+                        found = Some(p);
+                        break;
+                    }
+                }
+                if found.is_some() || !any {
+                    break;
+                }
+            }
+        }
+        match found {
+            Some(p) => {
+                tracing::info!(x = p.x, y = p.y, "a stone rests against the robot where it waits: it backed away and waits there");
+                self.home = p;
+                self.look_from(&p, self.terrain.ground.sample(p.x, p.y))
+            }
+            None => {
+                self.stranded = Some(format!(
+                    "a stone came to rest against the robot where it waits by the quarry, at ({:.3}, {:.3}), and it cannot back away from it",
+                    at.x, at.y
+                ));
+                Ok(())
+            }
+        }
     }
 
     /// One view of the robot's camera, the robot standing at `at` on
@@ -1124,6 +1201,60 @@ mod tests {
             s.way_home(stand, stand, &back).unwrap();
             assert!(s.stranded.as_deref().is_some_and(|w| w.contains("no other way back")), "{:?}", s.stranded);
         }
+    }
+
+    /// A stone that rolled back against the front of the waiting robot, so
+    /// that the planner would refuse to start from its pose: the scan
+    /// after the placement shows it, and the robot backs away to the
+    /// nearest pose where it can stand (the planner's own start check
+    /// passes there, and at no pose between), and plans and scans from
+    /// there. With the edge of the map behind it, it is stranded.
+    #[tokio::test]
+    async fn a_stone_against_the_waiting_robot_makes_it_back_away() {
+        let rover = experiment::sim_rover();
+        // The planner's start check, on the view the scan returned.
+        let planner_starts = |map: &HeightMap, p: &Pose2D| {
+            let surface = cairn_core::nav::nav_surface(map, &rover);
+            cairn_core::nav::ReachMap::new(&surface, &rover, p, &cairn_core::nav::NavOptions::default()).is_ok()
+        };
+        // A 5 cm stone 2 cm ahead of the body's front, where the mast
+        // camera sees it: the wheels' surface puts it into the body.
+        let nose = |s: &mut State, start: Pose2D| {
+            let block = TriMesh::cuboid(0.01, 0.01, 0.025);
+            s.world.insert_at_rest("nose", &block, DEFAULT_DENSITY, &Isometry3::translation(start.x + 0.5 * s.rover.length + 0.03, start.y, 0.025));
+        };
+        let terrain = Terrain { start: Pose2D { x: 0.2, y: 0.15, yaw: 0.0 }, ..terrain::small(0.04) };
+        let start = terrain.start;
+        let mut robot = SimRobot::new(terrain, rover.clone(), quiet()).unwrap();
+        // Nothing against it: it stays.
+        let sent = robot.scan_structure().await.unwrap();
+        let map = robot.lock().last_known.clone();
+        assert_eq!(sent, pb::HeightMap::from(&map));
+        assert_eq!(robot.lock().home, start);
+        assert!(planner_starts(&map, &start));
+        nose(&mut robot.lock(), start);
+        let sent = robot.scan_structure().await.unwrap();
+        let map = robot.lock().last_known.clone();
+        assert_eq!(sent, pb::HeightMap::from(&map));
+        let home = robot.lock().home;
+        assert!(robot.lock().stranded.is_none(), "{:?}", robot.lock().stranded);
+        assert!(!planner_starts(&map, &start), "the stone is in the robot's way at the start");
+        assert!(home.x < start.x && home.y == start.y && home.yaw == start.yaw && start.x - home.x <= HOME_RADIUS + 1e-9, "{home:?}");
+        assert!(planner_starts(&map, &home), "{home:?}");
+        let cell = map.cell;
+        let between = ((start.x - home.x) / cell).round() as usize;
+        assert!((1..between).all(|i| !planner_starts(&map, &Pose2D { x: start.x - i as f64 * cell, ..start })), "not the nearest: {home:?}");
+        assert_eq!(robot.pose().await.unwrap(), Some(pb::Pose2D::from(&home)));
+        // On the small site the start's footprint ends at the map's edge:
+        // it can go neither back nor on.
+        let terrain = terrain::small(0.04);
+        let start = terrain.start;
+        let mut robot = SimRobot::new(terrain, rover.clone(), quiet()).unwrap();
+        nose(&mut robot.lock(), start);
+        robot.scan_structure().await.unwrap();
+        assert!(!planner_starts(&robot.lock().last_known, &start));
+        assert_eq!(robot.lock().home, start);
+        assert!(robot.stranded().await.unwrap().is_some_and(|w| w.contains("cannot back away")), "{:?}", robot.lock().stranded);
     }
 
     /// The construction loop with the simulated robot can run on a

@@ -12,7 +12,7 @@ pub mod pose;
 pub mod reach;
 pub mod wheel;
 
-pub use path::{NavOptions, NavResult, find_path, wheel_step};
+pub use path::{NavOptions, NavResult, angle_diff, find_path, wheel_step};
 pub use pose::{PoseCheck, PoseChecker, PoseFailure, pose_check};
 pub use reach::{ReachMap, Reached};
 pub use wheel::{nav_surface, wheel_surface};

@@ -188,7 +188,7 @@ fn square_max(v: &[f64], nx: usize, ny: usize, r: usize, outside: f64) -> Vec<f6
 }
 
 /// `a - b` wrapped to (-pi, pi].
-pub(crate) fn angle_diff(a: f64, b: f64) -> f64 {
+pub fn angle_diff(a: f64, b: f64) -> f64 {
     let d = (a - b).rem_euclid(std::f64::consts::TAU);
     if d > std::f64::consts::PI { d - std::f64::consts::TAU } else { d }
 }
