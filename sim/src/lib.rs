@@ -687,32 +687,22 @@ impl State {
             .map(|&(dx, dy)| (dx as f64 * cell, dy as f64 * cell))
             .min_by(|a, b| a.0.hypot(a.1).total_cmp(&b.0.hypot(b.1)));
         let start = self.terrain.start;
-        let mut found = None;
-        if let Some((sx, sy)) = step {
-            let mut open = [true, true];
-            for k in 1.. {
-                let mut any = false;
-                for (d, sign) in [-1.0, 1.0].into_iter().enumerate() {
-                    let p = Pose2D { x: at.x + sign * k as f64 * sx, y: at.y + sign * k as f64 * sy, ..at };
-                    if !open[d] || (p.x - start.x).hypot(p.y - start.y) > HOME_RADIUS + 1e-9 {
-                        open[d] = false;
-                        continue;
-                    }
-                    any = true;
-                    let way: Vec<Pose2D> =
-                        (0..=k).map(|i| Pose2D { x: at.x + sign * i as f64 * sx, y: at.y + sign * i as f64 * sy, ..at }).collect();
-                    if self.blocked_after(&way, 1).is_some() {
-                        open[d] = false;
-                    } else if self.stands_on_view(&p) {
-                        found = Some(p);
-                        break;
-                    }
-                }
-                if found.is_some() || !any {
-                    break;
-                }
-            }
-        }
+        // The nearest pose each way (back first on a tie) where it can
+        // stand, before that way is blocked or leaves HOME_RADIUS.
+        let found = step.and_then(|(sx, sy)| {
+            let along = |sign: f64, i: usize| Pose2D { x: at.x + sign * i as f64 * sx, y: at.y + sign * i as f64 * sy, ..at };
+            let nearest = |sign: f64| {
+                (1..)
+                    .take_while(|&k| {
+                        let p = along(sign, k);
+                        (p.x - start.x).hypot(p.y - start.y) <= HOME_RADIUS + 1e-9
+                    })
+                    .take_while(|&k| self.blocked_after(&(0..=k).map(|i| along(sign, i)).collect::<Vec<_>>(), 1).is_none())
+                    .find(|&k| self.stands_on_view(&along(sign, k)))
+                    .map(|k| (k, along(sign, k)))
+            };
+            [nearest(-1.0), nearest(1.0)].into_iter().flatten().min_by_key(|&(k, _)| k).map(|(_, p)| p)
+        });
         match found {
             Some(p) => {
                 tracing::info!(x = p.x, y = p.y, "a stone rests against the robot where it waits: it backed away and waits there");
