@@ -458,7 +458,7 @@ fn show_plan(p: &pb::DepositionPlan) {
         println!("plan {} for stone {} on structure v{} (seed {})", p.id, p.stone_id, p.structure_version, p.seed);
     }
     println!(
-        "  search   {} points, {} candidates, {} settled, {} valid  (above u {}, outside corridor {}, off map {}, unsettled {}, fell through {}, left its patch {}, no contact {})",
+        "  search   {} points, {} candidates, {} settled, {} valid  (above u {}, outside corridor {}, off map {}, unsettled {}, fell through {}, left its patch {}, no contact {}, moved a placed stone {})",
         sc.sample_points,
         sc.candidates,
         sc.settled,
@@ -469,12 +469,28 @@ fn show_plan(p: &pb::DepositionPlan) {
         sc.rejected_unsettled,
         sc.rejected_fell_through,
         sc.rejected_left_patch,
-        sc.rejected_no_contact
+        sc.rejected_no_contact,
+        sc.rejected_moved_stone
     );
     println!(
-        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {} ({} level-5 samples, {} in the robot's way)",
-        fc.input, fc.after_kinematics, fc.after_distance, fc.after_functionality, fc.after_mars, fc.after_dynamics, fc.dyn_simulations, fc.dyn_in_the_way
+        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {} ({} level-5 samples, {} in the robot's way, {} moved a placed stone)",
+        fc.input,
+        fc.after_kinematics,
+        fc.after_distance,
+        fc.after_functionality,
+        fc.after_mars,
+        fc.after_dynamics,
+        fc.dyn_simulations,
+        fc.dyn_in_the_way,
+        fc.dyn_moved_stone
     );
+    let left = p.placed_not_seen + p.placed_covered + p.placed_unstable;
+    if p.placed_bodies + left > 0 {
+        println!(
+            "  placed   {} placed stones simulated as bodies, {left} left in the map ({} not seen where reported, {} covered, {} unstable)",
+            p.placed_bodies, p.placed_not_seen, p.placed_covered, p.placed_unstable
+        );
+    }
     println!("  time     {:.0} ms total (search {:.0} ms, dynamics {:.0} ms) on {} thread(s)", t.total_ms, t.search_ms, t.dynamics_ms, p.threads);
     for r in &p.poses {
         let pos = r.rest_pose.as_ref().and_then(|q| q.position).unwrap_or_default();

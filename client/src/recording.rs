@@ -370,6 +370,7 @@ pub fn stage_class(stage: pb::CandidateStage) -> Option<(&'static str, [u8; 3])>
         S::Unsettled => ("unsettled", [230, 160, 0]),
         S::OutsideCorridor => ("outside the corridor", [160, 60, 160]),
         S::AboveMars => ("above u", [220, 40, 40]),
+        S::MovedStone => ("moved a placed stone", [250, 110, 170]),
         S::Filter1 => ("dropped at level 1 (kinematics)", [80, 140, 230]),
         S::Filter2 => ("dropped at level 2 (distance)", [60, 170, 230]),
         S::Filter3 => ("dropped at level 3 (functionality)", [40, 200, 220]),

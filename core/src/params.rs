@@ -206,6 +206,14 @@ macro_rules! param_schema {
                 linear_damping: f64 = 0.1, Range(0.0, 100.0), "1/s";
                 /// Threads of the planner pool for one request; 0 means all.
                 threads: u32 = 0, Count(0, 1024), "threads";
+                /// Placed stones as bodies: when > 0, the stones the
+                /// site's placement reports saw come to rest are simulated
+                /// as bodies that can move, on the scan without them
+                /// ([`crate::search::placed`]), and a candidate or level-5
+                /// sample that moves a placed stone's hull further than
+                /// this is rejected; 0: they are part of the frozen map,
+                /// as in the paper.
+                placed_move_tolerance: f64 = 0.0, Range(0.0, 0.1), "m";
             }
             /// Hierarchical filtering parameters (paper II-C). Each keep
             /// share is the fraction of the previous level's poses a level
@@ -358,7 +366,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 37);
+        assert_eq!(s.len(), 38);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

@@ -47,6 +47,7 @@ from cairn.v1.plan_pb2 import (
     CANDIDATE_STAGE_FILTER_4,
     CANDIDATE_STAGE_FILTER_5,
     CANDIDATE_STAGE_RANKED,
+    CANDIDATE_STAGE_MOVED_STONE,
     Candidate,
     CandidateStage,
     DepositionPlan,
@@ -121,6 +122,7 @@ __all__ = [
     "PlacementReport", "ReportPlacementRequest",
     # plan
     "CANDIDATE_STAGE_UNSPECIFIED", "CANDIDATE_STAGE_NO_CONTACT", "CANDIDATE_STAGE_OFF_MAP", "CANDIDATE_STAGE_FELL_THROUGH", "CANDIDATE_STAGE_LEFT_PATCH", "CANDIDATE_STAGE_UNSETTLED", "CANDIDATE_STAGE_OUTSIDE_CORRIDOR", "CANDIDATE_STAGE_ABOVE_MARS", "CANDIDATE_STAGE_FILTER_1", "CANDIDATE_STAGE_FILTER_2", "CANDIDATE_STAGE_FILTER_3", "CANDIDATE_STAGE_FILTER_4", "CANDIDATE_STAGE_FILTER_5", "CANDIDATE_STAGE_RANKED",
+    "CANDIDATE_STAGE_MOVED_STONE",
     "Candidate", "CandidateStage", "DepositionPlan", "FilterCounts", "GetPlanRequest", "PhaseTimings", "PlanDepositionRequest", "RankedPose",
     "SearchCounts", "StoneAttempt",
     # robot

@@ -71,6 +71,7 @@ STAGE_CLASSES: dict[int, tuple[str, tuple[int, int, int]]] = {
     pb.CANDIDATE_STAGE_UNSETTLED: ("unsettled", (230, 160, 0)),
     pb.CANDIDATE_STAGE_OUTSIDE_CORRIDOR: ("outside the corridor", (160, 60, 160)),
     pb.CANDIDATE_STAGE_ABOVE_MARS: ("above u", (220, 40, 40)),
+    pb.CANDIDATE_STAGE_MOVED_STONE: ("moved a placed stone", (250, 110, 170)),
     pb.CANDIDATE_STAGE_FILTER_1: ("dropped at level 1 (kinematics)", (80, 140, 230)),
     pb.CANDIDATE_STAGE_FILTER_2: ("dropped at level 2 (distance)", (60, 170, 230)),
     pb.CANDIDATE_STAGE_FILTER_3: ("dropped at level 3 (functionality)", (40, 200, 220)),

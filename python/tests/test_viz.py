@@ -29,6 +29,7 @@ REJECTIONS = {
     pb.CANDIDATE_STAGE_UNSETTLED: "rejected_unsettled",
     pb.CANDIDATE_STAGE_OUTSIDE_CORRIDOR: "rejected_outside_corridor",
     pb.CANDIDATE_STAGE_ABOVE_MARS: "rejected_above_mars",
+    pb.CANDIDATE_STAGE_MOVED_STONE: "rejected_moved_stone",
 }
 FILTERED = [
     pb.CANDIDATE_STAGE_FILTER_1,

@@ -50,7 +50,12 @@ pub struct Spec {
 /// [`crate::NAV_HEIGHT_MARGIN`] for the scanner's noise.
 pub fn fast_parameters() -> pb::Parameters {
     pb::Parameters {
-        search: Some(pb::SearchParameters { point_stride: Some(0.02), pose_inits: Some(2), ..Default::default() }),
+        search: Some(pb::SearchParameters {
+            point_stride: Some(0.02),
+            pose_inits: Some(2),
+            placed_move_tolerance: Some(PLACED_MOVE_TOLERANCE),
+            ..Default::default()
+        }),
         filter: Some(pb::FilterParameters { dyn_samples: Some(4), accept_success: Some(ACCEPT_SUCCESS), ..Default::default() }),
         mars: Some(pb::MarsParameters {
             rise_tolerance: Some(RISE_TOLERANCE),
@@ -68,6 +73,13 @@ pub fn fast_parameters() -> pb::Parameters {
 /// at b4b0723 the robot was stranded backing out: a stone placed four
 /// steps earlier beside its way in had moved 2 cm towards it.
 pub const STAND_FOOTPRINT_MARGIN: f64 = 0.02;
+
+/// The sim sites' `search.placed_move_tolerance`, m: 0, placed stones are
+/// part of the frozen map, as in the paper. With them as bodies (`cairn-sim
+/// demo --placed-move-tolerance 0.01`), experiment 1 at seed 1 failed more
+/// depositions, not fewer (docs/BENCHMARKS.md, "Placed stones as bodies"),
+/// so the sites leave it off.
+pub const PLACED_MOVE_TOLERANCE: f64 = 0.0;
 
 /// The level-5 success probability the sim sites accept a stone's best
 /// pose at (`filter.accept_success`): below it the plan searches the
@@ -1100,7 +1112,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, `filter.accept_success` {}, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         {} pose inits, {} level-5 samples, `filter.accept_success` {}, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
@@ -1112,6 +1124,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         search.pose_inits.map_or("-".to_string(), |n| n.to_string()),
         filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
         filter.accept_success.map_or("-".to_string(), |a| a.to_string()),
+        search.placed_move_tolerance.map_or("0".to_string(), |t| t.to_string()),
         SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,
         mars.nav_height_margin.unwrap_or(f64::NAN) * 1e3,

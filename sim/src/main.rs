@@ -144,6 +144,12 @@ struct DemoArgs {
     /// Repeatable. The summary says so; the experiments never do it.
     #[arg(long, value_enum)]
     ablate: Vec<Ablate>,
+    /// The site's `search.placed_move_tolerance`, m (default 0: placed
+    /// stones are part of the frozen map, as in the paper; 0.01: they are
+    /// bodies in the planner's world, and a candidate that moves one
+    /// further than that is rejected), to compare the two.
+    #[arg(long, value_name = "M")]
+    placed_move_tolerance: Option<f64>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
@@ -254,6 +260,10 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     spec.placement_pictures = !a.no_step_pictures;
     spec.sim.physics_drive = a.physics_drive;
     spec.sim.ablation = cairn_sim::Ablation { true_map: a.ablate.contains(&Ablate::Map), true_shapes: a.ablate.contains(&Ablate::Shapes) };
+    if let Some(t) = a.placed_move_tolerance {
+        anyhow::ensure!((0.0..=0.1).contains(&t), "--placed-move-tolerance must be in [0, 0.1] m, got {t}");
+        spec.parameters.search.get_or_insert_default().placed_move_tolerance = Some(t);
+    }
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));
     }

@@ -237,3 +237,73 @@ async fn the_noise_is_learned_from_the_record_and_level_5_uses_it() {
     assert_eq!(bad.code(), tonic::Code::InvalidArgument);
     assert!(bad.message().contains("noise.learn_min_reports"), "{bad:?}");
 }
+
+/// Placed stones as bodies through the real server: a stone reported at
+/// rest where the rescan shows it is simulated as a body, one reported
+/// where the rescan shows bare ground stays part of the map, and the
+/// plan (and the stored plan) says so. Off (the default), neither counts.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn placed_stones_the_scan_shows_are_simulated_as_bodies() {
+    let server = TestServer::start();
+    let mut c = server.client().await;
+    let (site, stone) = setup(&mut c).await;
+    let pose = |x: f64, y: f64, z: f64| pb::Pose { position: Some(pb::Vec3 { x, y, z }), orientation: Some(pb::Quaternion { x: 0.0, y: 0.0, z: 0.0, w: 1.0 }) };
+    let mut map = c
+        .get_structure(pb::GetStructureRequest { site_id: site.clone(), version: None })
+        .await
+        .unwrap()
+        .into_inner()
+        .height_map
+        .unwrap();
+    // A 4 x 4 x 2 cm box at rest on the ground before the platform: the
+    // rescan shows it.
+    let (bx, by) = (0.405, 0.155);
+    for (i, z) in map.heights.iter_mut().enumerate() {
+        let (x, y) = ((i as u32 % map.nx) as f64 * map.cell, (i as u32 / map.nx) as f64 * map.cell);
+        if (x - bx).abs() < 0.02 && (y - by).abs() < 0.02 {
+            *z = 0.02;
+        }
+    }
+    let report = |name: &'static str, at: pb::Pose, structure: pb::HeightMap, version: u64| {
+        let mut c = c.clone();
+        let site = site.clone();
+        async move {
+            let s = c.register_stone(box_stone(&site, name, 0.02, 0.02, 0.01)).await.unwrap().into_inner();
+            c.report_placement(pb::ReportPlacementRequest {
+                site_id: site.clone(),
+                stone_id: s.id,
+                plan_id: String::new(),
+                outcome: pb::PlacementOutcome::Placed as i32,
+                intended: Some(at),
+                observed: Some(at),
+                structure: Some(structure),
+                expected_structure_version: Some(version),
+                request_id: format!("report-{name}"),
+            })
+            .await
+            .unwrap()
+            .into_inner()
+        }
+    };
+    report("seen", pose(bx, by, 0.01), map.clone(), 1).await;
+    // Reported at (0.3, 0.05), but the rescan shows bare ground there.
+    report("gone", pose(0.305, 0.055, 0.01), map.clone(), 2).await;
+    let plan = |tolerance: Option<f64>| {
+        let mut r = request(&site, &stone, 2);
+        r.expected_structure_version = Some(3);
+        r.overrides.as_mut().unwrap().search.as_mut().unwrap().placed_move_tolerance = tolerance;
+        r
+    };
+    let on = c.plan_deposition(plan(Some(0.01))).await.unwrap().into_inner();
+    assert_eq!((on.placed_bodies, on.placed_not_seen, on.placed_covered, on.placed_unstable), (1, 1, 0, 0), "{:?}", on.search);
+    assert!(!on.poses.is_empty(), "{:?}", on.search);
+    assert_eq!(on.parameters.as_ref().unwrap().search.as_ref().unwrap().placed_move_tolerance, Some(0.01));
+    let stored = c.get_plan(pb::GetPlanRequest { plan_id: on.id.clone() }).await.unwrap().into_inner();
+    assert_eq!((stored.placed_bodies, stored.placed_not_seen), (1, 1));
+    let off = c.plan_deposition(plan(None)).await.unwrap().into_inner();
+    assert_eq!((off.placed_bodies, off.placed_not_seen, off.search.unwrap().rejected_moved_stone), (0, 0, 0));
+    // Out of its bounds.
+    let bad = c.plan_deposition(plan(Some(0.2))).await.unwrap_err();
+    assert_eq!(bad.code(), tonic::Code::InvalidArgument);
+    assert!(bad.message().contains("search.placed_move_tolerance"), "{bad:?}");
+}

@@ -29,7 +29,7 @@ use crate::nav::PoseChecker;
 use crate::params::{FilterParams, PlacementNoise};
 use crate::physics::frame::isometry;
 use crate::search::cancel::{CancelToken, Cancelled};
-use crate::physics::sim::{StoneBody, cast_to_contact};
+use crate::physics::sim::{StoneBody, cast_among};
 use crate::search::candidate::{RankedPose, Stand, ValidPose};
 use crate::rng::{rng_for, stream};
 use crate::search::vps::{Outcome, SearchContext};
@@ -249,6 +249,9 @@ pub struct Level5 {
     /// Samples that came to rest in the robot's way
     /// ([`ReleaseSample::in_the_way`]), counted as failures.
     pub in_the_way: u32,
+    /// Samples that moved a placed stone ([`ReleaseSample::moved_stone`]),
+    /// counted as failures.
+    pub moved_stone: u32,
 }
 
 /// One noisy release of a pose, simulated to rest.
@@ -271,6 +274,9 @@ pub struct ReleaseSample {
     /// backing out, or would have stopped it (the planner's world has no
     /// robot in it).
     pub in_the_way: bool,
+    /// It moved a placed stone further than `search.placed_move_tolerance`
+    /// (not valid).
+    pub moved_stone: bool,
     /// Physics steps.
     pub steps: u32,
     /// The mesh sample the stone was simulated as.
@@ -314,12 +320,12 @@ pub fn release_sample(
     let planned = isometry(v.release_position, v.release_rotation);
     let target = noisy_release(&mut rng, &planned, v.stand.as_ref().map(|s| &s.pose), noise);
     let nominal = isometry(v.position, v.rotation);
-    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, rest: None, in_the_way: false, steps: 0, mesh_sample };
+    let miss = ReleaseSample { error: None, rotation_error: 0.0, valid: false, rest: None, in_the_way: false, moved_stone: false, steps: 0, mesh_sample };
     let c = target.translation.vector;
     let Some(patch) = ctx.patch(c.x, c.y, stone) else { return miss };
     let lift = 2.0 * stone.radius;
     let above = isometry(c + Vector3::new(0.0, 0.0, lift), target.rotation);
-    let at = cast_to_contact(stone, &above, &-Vector3::z_axis(), lift, &patch).unwrap_or(target);
+    let at = cast_among(stone, &above, &-Vector3::z_axis(), lift, &patch, &ctx.neighbours(&patch)).unwrap_or(target);
     let r = ctx.settle_from(stone, &at, &patch, cancel);
     match r.pose {
         Some(p) if r.outcome != Outcome::OffMap => {
@@ -330,6 +336,7 @@ pub fn release_sample(
                 valid: matches!(r.outcome, Outcome::Valid { .. }) && error.norm() <= tolerance,
                 rest: Some(p),
                 in_the_way: false,
+                moved_stone: r.outcome == Outcome::MovedStone,
                 steps: r.steps,
                 mesh_sample,
             }
@@ -439,7 +446,12 @@ pub fn level5_dynamics(
         })
         .collect();
     out.sort_by(level5_order);
-    Ok(Level5 { poses: out, simulations: samples.len() as u32, in_the_way: samples.iter().filter(|s| s.in_the_way).count() as u32 })
+    Ok(Level5 {
+        poses: out,
+        simulations: samples.len() as u32,
+        in_the_way: samples.iter().filter(|s| s.in_the_way).count() as u32,
+        moved_stone: samples.iter().filter(|s| s.moved_stone).count() as u32,
+    })
 }
 
 /// Level 5's ranking: the higher success probability first, then the lower

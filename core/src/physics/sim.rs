@@ -11,7 +11,7 @@ use parry3d_f64::query::{self, Ray, ShapeCastOptions};
 use parry3d_f64::shape::SharedShape;
 use rapier3d_f64::prelude::{
     BroadPhaseBvh, CCDSolver, ColliderBuilder, ColliderSet, ImpulseJointSet, IntegrationParameters, IslandManager,
-    MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodySet,
+    MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle, RigidBodySet, RigidBodyType,
 };
 
 use super::frame::TerrainPatch;
@@ -168,6 +168,23 @@ pub struct SimResult {
     pub end: SimEnd,
     /// Steps taken.
     pub steps: u32,
+    /// The farthest any hull vertex of a loose neighbour moved from where
+    /// it started, m (0 without loose neighbours).
+    pub moved: f64,
+}
+
+/// A stone already on the site, simulated beside the one being placed
+/// ([`simulate_among`]).
+#[derive(Clone, Copy)]
+pub struct Neighbour<'a> {
+    /// Its body.
+    pub body: &'a StoneBody,
+    /// Where it rests, body frame.
+    pub pose: Isometry3<f64>,
+    /// Loose: it can be pushed, tipped or sunk by the stone's load
+    /// ([`simulate_among`]'s second phase). Else fixed: a stone at the
+    /// patch's edge, whose support lies partly off the patch.
+    pub loose: bool,
 }
 
 /// Move the stone from `start` along `dir` until it touches the patch, up to
@@ -200,6 +217,40 @@ pub fn cast_to_contact(
     let mut pose = *start;
     pose.translation.vector += dir.into_inner() * hit.time_of_impact;
     Some(pose)
+}
+
+/// [`cast_to_contact`] against the patch and the `neighbours`: the stone
+/// stops at the first of them it touches. `None` when it touches none.
+pub fn cast_among(
+    stone: &StoneBody,
+    start: &Isometry3<f64>,
+    dir: &Unit<Vector3<f64>>,
+    max_distance: f64,
+    patch: &TerrainPatch,
+    neighbours: &[Neighbour],
+) -> Option<Isometry3<f64>> {
+    let mut best = cast_to_contact(stone, start, dir, max_distance, patch);
+    let mut reach = best.map_or(max_distance, |p| (p.translation.vector - start.translation.vector).norm());
+    let options = ShapeCastOptions {
+        max_time_of_impact: reach,
+        target_distance: 0.0,
+        stop_at_penetration: true,
+        compute_impact_geometry_on_penetration: false,
+    };
+    for n in neighbours {
+        let options = ShapeCastOptions { max_time_of_impact: reach, ..options };
+        let Ok(Some(hit)) = query::cast_shapes(&n.pose, &Vector3::zeros(), &*n.body.shape, start, &dir.into_inner(), &*stone.shape, options)
+        else {
+            continue;
+        };
+        if best.is_none() || hit.time_of_impact < reach {
+            reach = hit.time_of_impact;
+            let mut pose = *start;
+            pose.translation.vector += dir.into_inner() * reach;
+            best = Some(pose);
+        }
+    }
+    best
 }
 
 /// How deep the stone at `pose` sits inside the patch's surface, m (0 when
@@ -240,45 +291,35 @@ pub fn simulate(
     settings: &SimSettings,
     should_stop: &dyn Fn() -> bool,
 ) -> SimResult {
-    let sp = &settings.search;
-    let mut bodies = RigidBodySet::new();
-    let mut colliders = ColliderSet::new();
-    let terrain = ColliderBuilder::new(patch.shape.clone())
-        .position(patch.pose)
-        .friction(sp.friction)
-        .restitution(sp.restitution)
-        .build();
-    colliders.insert(terrain);
-    let body = RigidBodyBuilder::dynamic()
-        .pose(*start)
-        .angular_damping(sp.angular_damping)
-        .linear_damping(sp.linear_damping)
-        .ccd_enabled(settings.ccd)
-        .build();
-    let handle = bodies.insert(body);
-    let collider = ColliderBuilder::new(stone.shape.clone())
-        .mass_properties(stone.mass_properties)
-        .friction(sp.friction)
-        .restitution(sp.restitution)
-        .build();
-    colliders.insert_with_parent(collider, handle, &mut bodies);
+    simulate_among(stone, start, patch, &[], settings, should_stop)
+}
 
-    let mut params = IntegrationParameters {
-        dt: sp.sim_time_step,
-        num_solver_iterations: sp.solver_iterations.max(1) as usize,
-        normalized_prediction_distance: settings.prediction_distance,
-        normalized_allowed_linear_error: ALLOWED_PENETRATION,
-        num_internal_pgs_iterations: settings.pgs_iterations.max(1),
-        ..IntegrationParameters::default()
-    };
-    let gravity = Vector3::new(0.0, 0.0, GRAVITY);
-    let mut pipeline = PhysicsPipeline::new();
-    let mut islands = IslandManager::new();
-    let mut broad = BroadPhaseBvh::new();
-    let mut narrow = NarrowPhase::new();
-    let mut joints = ImpulseJointSet::new();
-    let mut multibody = MultibodyJointSet::new();
-    let mut ccd = CCDSolver::new();
+/// [`simulate`] among `neighbours`, the stones already on the site near
+/// it, in two phases:
+/// 1. the stone settles with every neighbour fixed, so that it rests on,
+///    leans on or rolls off their shapes (a loose stack solved at the
+///    search's 0.09 s step never comes to rest: a stone on a loose 6 x 6
+///    cm plate rocked at 0.5 rad/s for all 300 steps, where on the same
+///    plate fixed it rested in 9);
+/// 2. when it settled touching a loose neighbour, the loose ones become
+///    dynamic and everything runs on for at most [`LOAD_STEPS`] steps, or
+///    until all are calm: does its load push, tip or sink them?
+///
+/// The result is the stone's rest of phase 1, and how far the loose
+/// neighbours moved in phase 2 (0 without phase 2).
+pub fn simulate_among(
+    stone: &StoneBody,
+    start: &Isometry3<f64>,
+    patch: &TerrainPatch,
+    neighbours: &[Neighbour],
+    settings: &SimSettings,
+    should_stop: &dyn Fn() -> bool,
+) -> SimResult {
+    let sp = &settings.search;
+    let mut e = Engine::new(patch, settings);
+    let handle = e.add(stone, start, RigidBodyBuilder::dynamic().ccd_enabled(settings.ccd));
+    let loose: Vec<(RigidBodyHandle, &Neighbour)> =
+        neighbours.iter().map(|n| (e.add(n.body, &n.pose, RigidBodyBuilder::fixed()), n)).filter(|(_, n)| n.loose).collect();
 
     let floor = patch.min_z - 2.0 * stone.radius;
     let mut calm = 0u32;
@@ -291,26 +332,13 @@ pub fn simulate(
             break SimEnd::Stopped;
         }
         if settings.prediction_speed_factor > 0.0 {
-            let b = &bodies[handle];
+            let b = &e.bodies[handle];
             let travel = (b.linvel().norm() + b.angvel().norm() * stone.radius) * sp.sim_time_step;
-            params.normalized_prediction_distance = settings.prediction_distance.max(settings.prediction_speed_factor * travel);
+            e.params.normalized_prediction_distance = settings.prediction_distance.max(settings.prediction_speed_factor * travel);
         }
-        pipeline.step(
-            &gravity,
-            &params,
-            &mut islands,
-            &mut broad,
-            &mut narrow,
-            &mut bodies,
-            &mut colliders,
-            &mut joints,
-            &mut multibody,
-            &mut ccd,
-            &(),
-            &(),
-        );
+        e.step();
         steps += 1;
-        let b = &bodies[handle];
+        let b = &e.bodies[handle];
         let p = b.translation();
         if p.z < floor {
             break SimEnd::FellBelow;
@@ -321,7 +349,7 @@ pub fn simulate(
         if b.is_sleeping() {
             break SimEnd::Settled;
         }
-        if b.linvel().norm() < sp.settle_linear_speed && b.angvel().norm() < sp.settle_angular_speed {
+        if e.calm(handle) {
             calm += 1;
             if calm >= sp.settle_steps.max(1) {
                 break SimEnd::Settled;
@@ -330,7 +358,154 @@ pub fn simulate(
             calm = 0;
         }
     };
-    SimResult { pose: *bodies[handle].position(), end, steps }
+    let rest = *e.bodies[handle].position();
+    let mut moved = 0.0;
+    if end == SimEnd::Settled && e.touches(handle, loose.iter().map(|(h, _)| *h)) {
+        for (h, _) in &loose {
+            e.bodies[*h].set_body_type(RigidBodyType::Dynamic, true);
+        }
+        e.bodies[handle].wake_up(true);
+        let mut calm = 0u32;
+        for _ in 0..LOAD_STEPS {
+            e.step();
+            steps += 1;
+            if e.calm(handle) && loose.iter().all(|(h, _)| e.calm(*h)) {
+                calm += 1;
+                if calm >= sp.settle_steps.max(1) {
+                    break;
+                }
+            } else {
+                calm = 0;
+            }
+        }
+        moved = loose.iter().map(|(h, n)| displacement(n.body, &n.pose, e.bodies[*h].position())).fold(0.0, f64::max);
+    }
+    SimResult { pose: rest, end, steps, moved }
+}
+
+/// The most steps of [`simulate_among`]'s second phase (2.7 s at the
+/// search's step): long enough for a loaded stone to tip or slide a
+/// centimetre, short enough that the rocking of a loose stack at that step
+/// (millimetres a second) stays under the move tolerance.
+pub const LOAD_STEPS: u32 = 30;
+
+/// How far the farthest hull vertex of `body` moved from `from` to `to`, m.
+pub fn displacement(body: &StoneBody, from: &Isometry3<f64>, to: &Isometry3<f64>) -> f64 {
+    body.vertices.iter().map(|v| (to * v - from * v).norm()).fold(0.0, f64::max)
+}
+
+/// Let the `stones` (body, pose), all awake, settle together on `patch`
+/// until every one is calm for `settle_steps` steps (or asleep), or
+/// `sim_iters` steps pass. Their poses at the end, in order.
+pub fn settle_together(stones: &[(&StoneBody, Isometry3<f64>)], patch: &TerrainPatch, settings: &SimSettings) -> Vec<Isometry3<f64>> {
+    let sp = &settings.search;
+    let mut e = Engine::new(patch, settings);
+    let handles: Vec<_> = stones.iter().map(|(b, p)| e.add(b, p, RigidBodyBuilder::dynamic())).collect();
+    let mut calm = 0u32;
+    for _ in 0..sp.sim_iters {
+        e.step();
+        if handles.iter().all(|h| e.calm(*h)) {
+            calm += 1;
+            if calm >= sp.settle_steps.max(1) {
+                break;
+            }
+        } else {
+            calm = 0;
+        }
+    }
+    handles.iter().map(|h| *e.bodies[*h].position()).collect()
+}
+
+/// A rapier world of one terrain patch and stone bodies, stepped with the
+/// search's settings.
+struct Engine<'a> {
+    settings: &'a SimSettings,
+    params: IntegrationParameters,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    pipeline: PhysicsPipeline,
+    islands: IslandManager,
+    broad: BroadPhaseBvh,
+    narrow: NarrowPhase,
+    joints: ImpulseJointSet,
+    multibody: MultibodyJointSet,
+    ccd: CCDSolver,
+}
+
+impl<'a> Engine<'a> {
+    fn new(patch: &TerrainPatch, settings: &'a SimSettings) -> Self {
+        let sp = &settings.search;
+        let mut colliders = ColliderSet::new();
+        colliders.insert(ColliderBuilder::new(patch.shape.clone()).position(patch.pose).friction(sp.friction).restitution(sp.restitution).build());
+        let params = IntegrationParameters {
+            dt: sp.sim_time_step,
+            num_solver_iterations: sp.solver_iterations.max(1) as usize,
+            normalized_prediction_distance: settings.prediction_distance,
+            normalized_allowed_linear_error: ALLOWED_PENETRATION,
+            num_internal_pgs_iterations: settings.pgs_iterations.max(1),
+            ..IntegrationParameters::default()
+        };
+        Self {
+            settings,
+            params,
+            bodies: RigidBodySet::new(),
+            colliders,
+            pipeline: PhysicsPipeline::new(),
+            islands: IslandManager::new(),
+            broad: BroadPhaseBvh::new(),
+            narrow: NarrowPhase::new(),
+            joints: ImpulseJointSet::new(),
+            multibody: MultibodyJointSet::new(),
+            ccd: CCDSolver::new(),
+        }
+    }
+
+    /// Add `stone` at `pose` as the body `builder` makes (dynamic, fixed),
+    /// with the search's damping and contact model.
+    fn add(&mut self, stone: &StoneBody, pose: &Isometry3<f64>, builder: RigidBodyBuilder) -> RigidBodyHandle {
+        let sp = &self.settings.search;
+        let handle = self.bodies.insert(builder.pose(*pose).angular_damping(sp.angular_damping).linear_damping(sp.linear_damping).build());
+        let collider =
+            ColliderBuilder::new(stone.shape.clone()).mass_properties(stone.mass_properties).friction(sp.friction).restitution(sp.restitution).build();
+        self.colliders.insert_with_parent(collider, handle, &mut self.bodies);
+        handle
+    }
+
+    fn step(&mut self) {
+        self.pipeline.step(
+            &Vector3::new(0.0, 0.0, GRAVITY),
+            &self.params,
+            &mut self.islands,
+            &mut self.broad,
+            &mut self.narrow,
+            &mut self.bodies,
+            &mut self.colliders,
+            &mut self.joints,
+            &mut self.multibody,
+            &mut self.ccd,
+            &(),
+            &(),
+        );
+    }
+
+    /// True when `h`'s colliders have an active contact with a collider of
+    /// one of `others`.
+    fn touches(&self, h: RigidBodyHandle, others: impl Iterator<Item = RigidBodyHandle>) -> bool {
+        let others: Vec<RigidBodyHandle> = others.collect();
+        self.bodies[h].colliders().iter().any(|c| {
+            self.narrow.contact_pairs_with(*c).filter(|p| p.has_any_active_contact).any(|p| {
+                let other = if p.collider1 == *c { p.collider2 } else { p.collider1 };
+                self.colliders[other].parent().is_some_and(|b| others.contains(&b))
+            })
+        })
+    }
+
+    /// Asleep, or under both settle speeds.
+    fn calm(&self, h: RigidBodyHandle) -> bool {
+        let b = &self.bodies[h];
+        let sp = &self.settings.search;
+        b.is_sleeping() || (b.linvel().norm() < sp.settle_linear_speed && b.angvel().norm() < sp.settle_angular_speed)
+    }
 }
 
 #[cfg(test)]

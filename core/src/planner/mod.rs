@@ -16,6 +16,7 @@
 pub mod corridor;
 pub mod stone;
 
+use std::sync::Arc;
 use std::time::Instant;
 
 use crate::geom::HeightMap;
@@ -23,6 +24,8 @@ use crate::mars::{self, TargetSelection};
 use crate::model::{PAPER_MEAN_STONE_VOLUME, Pose2D, RobotModel};
 use crate::nav::{NavOptions, ReachMap, nav_surface};
 use crate::params::Params;
+use crate::physics::sim::SimSettings;
+use crate::search::placed::{KnownStone, PlacedWorld};
 use crate::search::candidate::{SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
@@ -86,6 +89,10 @@ pub struct SiteState {
     /// Mean volume of the site's registered stones, m^3 (`None` when it
     /// has none).
     pub stones_mean_volume: Option<f64>,
+    /// The stones the placement reports saw come to rest, in report order
+    /// (read only when `search.placed_move_tolerance` > 0): a plan makes
+    /// them bodies on the terrain without them ([`PlacedWorld::build`]).
+    pub known_stones: Vec<KnownStone>,
 }
 
 impl SiteState {
@@ -235,6 +242,9 @@ pub struct Deposition {
     /// The robot's pose the plan was made from (the lattice pose its
     /// drives start at).
     pub robot_pose: Pose2D,
+    /// The placed stones as the plan simulated them (`None`: part of the
+    /// map).
+    pub placed: Option<Arc<PlacedWorld>>,
 }
 
 /// The bound on the sample grid, checked before MARS.
@@ -302,6 +312,13 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             &own_pool
         }
     };
+    // The placed stones as bodies, once for every stone of the request.
+    let t_placed = Instant::now();
+    let tolerance = sp.placed_move_tolerance;
+    let placed = (tolerance > 0.0 && !st.known_stones.is_empty())
+        .then(|| Arc::new(run_pool.install(|| PlacedWorld::build(&st.map, &st.known_stones, tolerance, &SimSettings::from(sp)))));
+    let placed_ms = ms(t_placed);
+    cancel.check()?;
     // Level 1's stand poses: everything the robot can drive to from where
     // it is, in one search.
     let t_reach = Instant::now();
@@ -334,6 +351,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             params: &st.params,
             seed: req.seed,
             max_results: req.max_results,
+            placed: placed.clone(),
         };
         let out = stone::plan_on(&input, &points, run_pool, cancel).map_err(|e| match e {
             PlanError::Invalid(why) => PlannerError::Inconsistent(format!("stone '{}': {why}", stone.id)),
@@ -368,8 +386,9 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     let mut timings = plan.as_ref().map(|o| o.timings).unwrap_or_default();
     timings.mars_ms = gap.elapsed_ms;
     timings.reach_ms = reach_ms;
+    timings.placed_ms = placed_ms;
     timings.total_ms = ms(t0);
-    Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start() })
+    Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start(), placed })
 }
 
 #[cfg(test)]

@@ -42,6 +42,9 @@ pub struct PlanInput<'a> {
     pub seed: u64,
     /// Most poses returned.
     pub max_results: usize,
+    /// The stones already placed, as bodies on the terrain without them;
+    /// `None`: part of h.
+    pub placed: Option<std::sync::Arc<crate::search::placed::PlacedWorld>>,
 }
 
 /// The plan input of a scenario.
@@ -61,6 +64,7 @@ impl Scenario {
             params: &self.params,
             seed: self.seed,
             max_results,
+            placed: None,
         }
     }
 }
@@ -82,6 +86,9 @@ pub struct FilterCounts {
     /// Level-5 samples that came to rest in the robot's way (counted as
     /// failures: see `filter::ReleaseSample::in_the_way`).
     pub dyn_in_the_way: u32,
+    /// Level-5 samples that moved a placed stone further than
+    /// `search.placed_move_tolerance` (failures).
+    pub dyn_moved_stone: u32,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -90,6 +97,10 @@ pub struct FilterCounts {
 #[allow(missing_docs)]
 pub struct PhaseTimings {
     pub mars_ms: f64,
+    /// Making the placed stones bodies ([`crate::search::placed`]): the
+    /// split of the scan and the first settling (0 when they are part of
+    /// the map).
+    pub placed_ms: f64,
     /// Level 1's one lattice search from the robot's pose.
     pub reach_ms: f64,
     pub search_ms: f64,
@@ -169,6 +180,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let mut ctx = SearchContext::new(input.h, input.u, input.corridor, input.stone, p)
         .ok_or(PlanError::Invalid("grids must match h and the stone needs a valid hull"))?;
     ctx.wrist = input.robot.wrist;
+    ctx.placed = input.placed.clone();
     let mut timings = PhaseTimings::default();
 
     let t = Instant::now();
@@ -223,6 +235,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.stand, input.seed, cancel))?;
     fc.dyn_simulations = scored.simulations;
     fc.dyn_in_the_way = scored.in_the_way;
+    fc.dyn_moved_stone = scored.moved_stone;
     let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(|r| r.success_probability > 0.0).collect();
     fc.after_dynamics = ranked.len() as u32;
     ranked.truncate(input.max_results);
@@ -304,6 +317,7 @@ mod tests {
         assert_eq!(count(CandidateStage::OffMap), out.search.rejected_off_map);
         assert_eq!(count(CandidateStage::FellThrough), out.search.rejected_fell_through);
         assert_eq!(count(CandidateStage::LeftPatch), out.search.rejected_left_patch);
+        assert_eq!(count(CandidateStage::MovedStone), out.search.rejected_moved_stone);
         assert_eq!(count(CandidateStage::Filtered(1)), f.input - f.after_kinematics);
         assert_eq!(count(CandidateStage::Filtered(2)), f.after_kinematics - f.after_distance);
         assert_eq!(count(CandidateStage::Filtered(3)), f.after_distance - f.after_functionality);

@@ -34,6 +34,7 @@ fn ledge() -> SiteState {
         targets,
         params,
         stones_mean_volume: None,
+        known_stones: Vec::new(),
     }
 }
 
@@ -286,4 +287,42 @@ fn every_stand_pose_is_reachable_from_the_robots_pose() {
     req.robot_pose = Some(Pose2D { x: 2.0, y: 0.15, yaw: 0.0 });
     let e = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();
     assert!(matches!(&e, PlannerError::Unplannable(m) if m.starts_with("robot_pose")), "{e}");
+}
+
+/// Placed stones as bodies in a whole plan: three boxes set down in front
+/// of the ledge, in the scan and reported. With the tolerance set, all
+/// three are bodies, the plan is the same on one thread and on two, and
+/// it differs from the frozen map's; with it 0 they are part of the map.
+#[test]
+fn placed_stones_are_bodies_and_the_plan_is_deterministic() {
+    use crate::physics::sim::StoneBody;
+    use crate::search::placed::KnownStone;
+    let mut st = ledge();
+    let before = std::sync::Arc::new(st.map.clone());
+    let body = StoneBody::from_mesh(&crate::geom::mesh::TriMesh::cuboid(0.014, 0.014, 0.01), 0.02, nalgebra::Matrix3::identity() * 3e-6).unwrap();
+    for (k, &(x, y)) in [(0.405, 0.125), (0.405, 0.175), (0.365, 0.15)].iter().enumerate() {
+        for i in 0..st.map.len() {
+            let (cx, cy) = st.map.cell_center(st.map.coords(i).0, st.map.coords(i).1);
+            if (cx - x).abs() < 0.015 && (cy - y).abs() < 0.015 {
+                st.map.heights[i] = 0.02;
+            }
+        }
+        st.known_stones.push(KnownStone { id: format!("b{k}"), body: body.clone(), pose: nalgebra::Isometry3::translation(x, y, 0.01), before: before.clone() });
+    }
+    st.params.search.placed_move_tolerance = 0.01;
+    let req = request(vec![candidate("a")]);
+    let one = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
+    let two = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    let w = one.placed.as_ref().expect("placed stones as bodies");
+    assert_eq!((w.stones.len(), w.left_in_map.len()), (3, 0), "{w:?}");
+    let (a, b) = (one.plan.as_ref().unwrap(), two.plan.as_ref().unwrap());
+    assert!(!a.poses.is_empty(), "{:?}", a.search);
+    assert_eq!(format!("{:?}{:?}{:?}", a.poses, a.search, a.filter), format!("{:?}{:?}{:?}", b.poses, b.search, b.filter));
+    assert!(one.timings.placed_ms > 0.0);
+    st.params.search.placed_move_tolerance = 0.0;
+    let frozen = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    assert!(frozen.placed.is_none());
+    let f = frozen.plan.as_ref().unwrap();
+    assert_eq!(f.search.rejected_moved_stone, 0);
+    assert_ne!(format!("{:?}", a.search), format!("{:?}", f.search), "the bodies change the search");
 }

@@ -126,6 +126,8 @@ pub enum CandidateStage {
     Unsettled,
     OutsideCorridor,
     AboveMars,
+    /// Otherwise valid, but it moved a placed stone.
+    MovedStone,
     /// Valid, dropped by filter level 1..=5 (5: no level-5 sample stayed
     /// valid, or cut by `max_results`).
     Filtered(u8),
@@ -154,8 +156,9 @@ pub struct CandidateRecord {
 
 /// Valid Pose Search counts (proto `SearchCounts`). Rejections are
 /// exclusive, checked in the order no contact, off map, fell through,
-/// left its patch, unsettled, outside corridor, above u; `settled` = valid + outside
-/// corridor + above u (at rest on the terrain).
+/// left its patch, unsettled, outside corridor, above u, moved a placed
+/// stone; `settled` = valid + outside corridor + above u + moved a stone
+/// (at rest on the terrain).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[allow(missing_docs)]
 pub struct SearchCounts {
@@ -170,6 +173,10 @@ pub struct SearchCounts {
     pub rejected_fell_through: u32,
     pub rejected_no_contact: u32,
     pub rejected_left_patch: u32,
+    /// Otherwise valid, but moved a placed stone further than
+    /// `search.placed_move_tolerance` (0 while placed stones are part of
+    /// the map).
+    pub rejected_moved_stone: u32,
     /// Total physics steps.
     pub physics_steps: u64,
 }

@@ -5,6 +5,8 @@
 //!   -n_t, forward simulation and the validity checks.
 //! - [`candidate`]: what the search produces and the filters refine (the
 //!   stone as simulated, valid and ranked poses, the counts).
+//! - [`placed`]: the stones already placed, as bodies on the terrain
+//!   without them.
 //! - [`cancel`]: [`CancelToken`] and [`Cancelled`].
 //! - [`scenario`]: the seeded benchmark scenario shared by benches and
 //!   tests.
@@ -14,6 +16,7 @@
 
 pub mod cancel;
 pub mod candidate;
+pub mod placed;
 pub mod scenario;
 pub mod vps;
 

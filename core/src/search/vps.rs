@@ -27,7 +27,8 @@ use super::candidate::{CandidateRecord, CandidateStage, SearchCounts, StoneShape
 use crate::rng::{rng_for, stream};
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::{TerrainPatch, isometry};
-use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_to_contact, penetration_depth, simulate};
+use super::placed::PlacedWorld;
+use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_among, penetration_depth, simulate_among};
 use crate::model::Wrist;
 use crate::params::Params;
 
@@ -75,6 +76,13 @@ pub struct SearchContext<'a> {
     pub rise_tolerance: f64,
     /// The orientations the gripper can make (the default: yaw only).
     pub wrist: Wrist,
+    /// The stones already placed, as bodies on the terrain without them
+    /// (`search.placed_move_tolerance` > 0); `None`: they are part of h,
+    /// frozen.
+    pub placed: Option<std::sync::Arc<PlacedWorld>>,
+    /// A candidate that moves a placed stone's hull further than this is
+    /// rejected ([`Outcome::MovedStone`]), m.
+    pub move_tolerance: f64,
 }
 
 impl<'a> SearchContext<'a> {
@@ -97,24 +105,50 @@ impl<'a> SearchContext<'a> {
             init_offset: params.search.init_offset,
             rise_tolerance: params.mars.rise_tolerance,
             wrist: Wrist::default(),
+            placed: None,
+            move_tolerance: params.search.placed_move_tolerance,
         })
+    }
+
+    /// The terrain the stone is simulated on: h, or the terrain without
+    /// the placed stones when they are bodies.
+    pub fn ground(&self) -> &HeightMap {
+        self.placed.as_ref().map_or(self.h, |w| &w.base)
     }
 
     /// The terrain patch for a stone near `(x, y)`.
     pub fn patch(&self, x: f64, y: f64, stone: &StoneBody) -> Option<TerrainPatch> {
-        TerrainPatch::around(self.h, x, y, PATCH_RADII * stone.radius + self.init_offset)
+        TerrainPatch::around(self.ground(), x, y, PATCH_RADII * stone.radius + self.init_offset)
+    }
+
+    /// The placed stones over `patch`, as bodies (none when they are part
+    /// of h).
+    pub fn neighbours(&self, patch: &TerrainPatch) -> Vec<crate::physics::sim::Neighbour<'_>> {
+        self.placed.as_ref().map(|w| w.neighbours(patch.min, patch.max)).unwrap_or_default()
     }
 
     /// Classify a simulated stone: the rejection reasons in a fixed order
     /// (off map, fell through, unsettled, outside corridor, above u).
-    /// `penetration` is the stone's depth inside the patch surface, m.
-    pub fn classify(&self, stone: &StoneBody, release: &Isometry3<f64>, pose: &Isometry3<f64>, end: SimEnd, penetration: f64) -> Outcome {
+    /// `penetration` is the stone's depth inside the patch surface, m;
+    /// `moved` how far it moved a placed stone, m. The fall-through tests
+    /// are against the terrain simulated ([`Self::ground`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn classify(
+        &self,
+        stone: &StoneBody,
+        release: &Isometry3<f64>,
+        pose: &Isometry3<f64>,
+        end: SimEnd,
+        penetration: f64,
+        moved: f64,
+    ) -> Outcome {
         let c = pose.translation.vector;
         if end == SimEnd::Stopped {
             return Outcome::Stopped;
         }
+        let ground = self.ground();
         let Some((ix, iy)) = self.h.cell_of(c.x, c.y) else { return Outcome::OffMap };
-        if end == SimEnd::FellBelow || c.z < self.h.sample(c.x, c.y) {
+        if end == SimEnd::FellBelow || c.z < ground.sample(c.x, c.y) {
             return Outcome::FellThrough;
         }
         if end == SimEnd::LeftPatch {
@@ -123,7 +157,7 @@ impl<'a> SearchContext<'a> {
         let mut lowest_gap = f64::INFINITY;
         let mut clearance = f64::INFINITY;
         for v in stone.world_vertices(pose) {
-            lowest_gap = lowest_gap.min(v.z - self.h.lowest_corner(v.x, v.y));
+            lowest_gap = lowest_gap.min(v.z - ground.lowest_corner(v.x, v.y));
             clearance = clearance.min(self.u.sample(v.x, v.y) - v.z);
         }
         if lowest_gap < -FALL_TOLERANCE || penetration > PENETRATION_TOLERANCE {
@@ -137,6 +171,9 @@ impl<'a> SearchContext<'a> {
         }
         if clearance < -self.rise_tolerance {
             return Outcome::AboveMars;
+        }
+        if moved > self.move_tolerance {
+            return Outcome::MovedStone;
         }
         Outcome::Valid { release: *release, pose: *pose, clearance }
     }
@@ -157,7 +194,8 @@ impl<'a> SearchContext<'a> {
     ) -> Settle {
         let Some(patch) = self.patch(px, py, stone) else { return Settle { outcome: Outcome::OffMap, pose: None, steps: 0 } };
         let no_contact = Settle { outcome: Outcome::NoContact, pose: None, steps: 0 };
-        let (mut contact, dir) = match cast_to_contact(stone, start, dir, max_cast, &patch) {
+        let neighbours = self.neighbours(&patch);
+        let (mut contact, dir) = match cast_among(stone, start, dir, max_cast, &patch, &neighbours) {
             None => return no_contact,
             Some(c) if c.translation.vector != start.translation.vector => (c, *dir),
             // The start already overlaps the terrain: not at t (the offset
@@ -174,7 +212,7 @@ impl<'a> SearchContext<'a> {
                 up.translation.vector.z = c.z.max(top + stone.radius + self.init_offset);
                 let down = -Vector3::z_axis();
                 let reach = up.translation.vector.z - c.z + max_cast;
-                match cast_to_contact(stone, &up, &down, reach, &patch) {
+                match cast_among(stone, &up, &down, reach, &patch, &neighbours) {
                     Some(contact) if contact.translation.vector != up.translation.vector => (contact, down),
                     _ => return no_contact,
                 }
@@ -184,12 +222,14 @@ impl<'a> SearchContext<'a> {
         self.settle_from(stone, &contact, &patch, cancel)
     }
 
-    /// Simulate `stone` released at `release` to rest on `patch`, and
-    /// classify the result.
+    /// Simulate `stone` released at `release` to rest on `patch` among the
+    /// placed stones over it ([`Self::neighbours`]), and classify the
+    /// result.
     pub fn settle_from(&self, stone: &StoneBody, release: &Isometry3<f64>, patch: &TerrainPatch, cancel: &CancelToken) -> Settle {
-        let r = simulate(stone, release, patch, &self.settings, &|| cancel.is_cancelled());
+        let neighbours = self.neighbours(patch);
+        let r = simulate_among(stone, release, patch, &neighbours, &self.settings, &|| cancel.is_cancelled());
         let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, patch) };
-        Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth), pose: Some(r.pose), steps: r.steps }
+        Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth, r.moved), pose: Some(r.pose), steps: r.steps }
     }
 }
 
@@ -249,6 +289,9 @@ pub enum Outcome {
     LeftPatch,
     /// The shape cast never touched the terrain.
     NoContact,
+    /// Otherwise valid, but it moved a placed stone's hull further than
+    /// `search.placed_move_tolerance` (only with placed stones as bodies).
+    MovedStone,
     /// The cancel token fired.
     Stopped,
 }
@@ -418,11 +461,12 @@ pub fn collect_valid(results: &[CandidateResult], points: &[SamplePoint]) -> (Ve
             Outcome::FellThrough => counts.rejected_fell_through += 1,
             Outcome::LeftPatch => counts.rejected_left_patch += 1,
             Outcome::NoContact => counts.rejected_no_contact += 1,
+            Outcome::MovedStone => counts.rejected_moved_stone += 1,
             Outcome::Stopped => {}
         }
     }
     counts.valid = valid.len() as u32;
-    counts.settled = counts.valid + counts.rejected_above_mars + counts.rejected_outside_corridor;
+    counts.settled = counts.valid + counts.rejected_above_mars + counts.rejected_outside_corridor + counts.rejected_moved_stone;
     (valid, counts)
 }
 
@@ -442,6 +486,7 @@ pub fn candidate_records(results: &[CandidateResult], points: &[SamplePoint]) ->
                 Outcome::Unsettled => (CandidateStage::Unsettled, None),
                 Outcome::FellThrough => (CandidateStage::FellThrough, None),
                 Outcome::LeftPatch => (CandidateStage::LeftPatch, None),
+                Outcome::MovedStone => (CandidateStage::MovedStone, None),
                 Outcome::NoContact | Outcome::Stopped => (CandidateStage::NoContact, None),
             };
             CandidateRecord {
@@ -512,7 +557,7 @@ mod tests {
         let start = initial_pose(&p, UnitQuaternion::identity(), stone.radius, ctx.init_offset);
         let patch = ctx.patch(p.t.x, p.t.y, stone).unwrap();
         // The start overlaps the wall: a cast from it does not move.
-        let stuck = cast_to_contact(stone, &start, &-p.normal, 1.0, &patch).unwrap();
+        let stuck = crate::physics::sim::cast_to_contact(stone, &start, &-p.normal, 1.0, &patch).unwrap();
         assert_eq!(stuck.translation.vector, start.translation.vector);
         let r = ctx.settle(stone, &start, &-p.normal, 3.0 * stone.radius + ctx.init_offset, 0.0, (p.t.x, p.t.y), &CancelToken::new());
         let pose = r.pose.expect("a start above the wall");

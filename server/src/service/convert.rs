@@ -3,6 +3,7 @@
 //! plain geometry conversions are `cairn_proto::domain`'s; the parameters
 //! are `super::params`'.)
 
+use cairn_core::search::placed::LeftInMap;
 use super::params;
 use cairn_core::filter::learn::{self, Deviation};
 use cairn_core::geom::HeightMap;
@@ -167,6 +168,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
         rejected_fell_through,
         rejected_no_contact,
         rejected_left_patch,
+        rejected_moved_stone,
         physics_steps,
     } = *c;
     pb::SearchCounts {
@@ -181,18 +183,20 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
         rejected_fell_through,
         rejected_no_contact,
         rejected_left_patch,
+        rejected_moved_stone,
         physics_steps,
     }
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way } = *c;
-    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way }
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone } =
+        *c;
+    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone }
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
-    let PhaseTimings { mars_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
-    pb::PhaseTimings { mars_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
+    let PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
+    pb::PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
 }
 
 fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
@@ -224,6 +228,7 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
         CandidateStage::Unsettled => (S::Unsettled, 0),
         CandidateStage::OutsideCorridor => (S::OutsideCorridor, 0),
         CandidateStage::AboveMars => (S::AboveMars, 0),
+        CandidateStage::MovedStone => (S::MovedStone, 0),
         CandidateStage::Filtered(1) => (S::Filter1, 0),
         CandidateStage::Filtered(2) => (S::Filter2, 0),
         CandidateStage::Filtered(3) => (S::Filter3, 0),
@@ -268,10 +273,16 @@ pub fn noise_estimate_to_pb(site_id: &str, reports: u32, deviations: &[Deviation
     }
 }
 
+/// How many of the site's placed stones the plan left in the map for one
+/// of `why`.
+fn placed_left(d: &Deposition, why: &[LeftInMap]) -> u32 {
+    d.placed.as_ref().map_or(0, |w| w.left_in_map.iter().filter(|(_, w)| why.contains(w)).count() as u32)
+}
+
 /// A deposition plan as a message (id and time are the store's), with its
 /// candidates when `include_candidates`.
 pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64, include_candidates: bool) -> pb::DepositionPlan {
-    let Deposition { stone_id, plan, attempts, gap, timings, threads, robot_pose } = d;
+    let Deposition { stone_id, plan, attempts, gap, timings, threads, robot_pose, placed } = d;
     let sel = &gap.selection;
     pb::DepositionPlan {
         id: String::new(),
@@ -297,5 +308,9 @@ pub fn plan_to_pb(st: &SiteState, d: &Deposition, seed: u64, include_candidates:
         },
         // Set by the service, which learned the noise (or did not).
         noise_learned_from: 0,
+        placed_bodies: placed.as_ref().map_or(0, |w| w.stones.len() as u32),
+        placed_not_seen: placed_left(d, &[LeftInMap::NotSeen, LeftInMap::OffMap]),
+        placed_covered: placed_left(d, &[LeftInMap::Covered]),
+        placed_unstable: placed_left(d, &[LeftInMap::Unstable]),
     }
 }

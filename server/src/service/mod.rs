@@ -290,6 +290,7 @@ impl Planner for PlannerService {
             let mut st = state::load(&self.store, &req.view).await?;
             state::expect_version(&st, req.expected_structure_version)?;
             let learned_from = state::learn_noise(&self.store, &mut st).await?;
+            state::known_stones(&self.store, &mut st).await?;
             let robot_pose = req.robot_pose.as_ref().map(|p| validate::pose2d_on_map("robot_pose", p, &st.map)).transpose()?;
             let stones = state::stone_candidates(&self.store, &st, &req.stone_ids).await?;
             let dreq = planner::DepositionRequest { stones, seed: req.seed, max_results: req.max_results as usize, robot_pose, max_steps: self.max_plan_steps };

@@ -13,7 +13,12 @@ use cairn_core::model::Pose2D;
 use cairn_core::planner::{SiteState, StoneCandidate};
 use cairn_core::search::StoneShapes;
 use cairn_proto::v1 as pb;
+use cairn_core::geom::HeightMap;
+use cairn_core::physics::sim::StoneBody;
+use cairn_core::search::placed::KnownStone;
 use nalgebra::{Isometry3, Matrix3, Translation3};
+use std::collections::HashMap;
+use std::sync::Arc;
 
 /// The site of `view` at its structure version (default the latest), with
 /// the view's overrides over the site's parameters.
@@ -31,7 +36,7 @@ pub async fn load(store: &Store, view: &SiteView) -> Result<SiteState, ServiceEr
         Some(o) => params::apply_overrides(&base, o),
         None => base,
     };
-    Ok(SiteState { site_id: site.id, version: structure.version, map, robot, start, targets, params, stones_mean_volume })
+    Ok(SiteState { site_id: site.id, version: structure.version, map, robot, start, targets, params, stones_mean_volume, known_stones: Vec::new() })
 }
 
 /// The stored stones `ids` of the site as plan candidates, in order: each
@@ -96,6 +101,54 @@ pub async fn placement_deviations(store: &Store, site_id: &str, version: Option<
 fn stored_pose(what: &str, p: &pb::Pose) -> Result<Isometry3<f64>, ServiceError> {
     let (v, q) = validate::pose(what, p).map_err(|e| ServiceError::stored(what, e))?;
     Ok(Isometry3::from_parts(Translation3::from(v), q))
+}
+
+/// The stones placed on the site up to `st`'s structure version, for the
+/// plan to make bodies of ([`PlacedWorld::build`]), when
+/// `search.placed_move_tolerance` > 0: every placement report with an
+/// observed pose (placed, or a failed deposition that came to rest on the
+/// map), the stone's first registered mesh sample at that pose, and the
+/// structure the report's placement was made on: the version before the
+/// one the report produced, or the one it saw when it carried no rescan.
+/// A later report of the same stone replaces an earlier one.
+pub async fn known_stones(store: &Store, st: &mut SiteState) -> Result<(), ServiceError> {
+    if st.params.search.placed_move_tolerance <= 0.0 {
+        return Ok(());
+    }
+    let mut known: Vec<KnownStone> = Vec::new();
+    let mut maps: HashMap<u64, Arc<HeightMap>> = HashMap::new();
+    let mut after = 0u64;
+    loop {
+        let page = store.list_placements(&st.site_id, after, REPORT_PAGE).await?;
+        for r in page.iter().filter(|r| r.structure_version <= st.version) {
+            let Some(observed) = &r.observed else { continue };
+            let pose = stored_pose("placement.observed", observed)?;
+            let stone = store.get_stone(&r.stone_id).await?;
+            let shapes = stone_shapes(&stone)?;
+            let Some(body) = StoneBody::from_mesh(&shapes.samples[0], shapes.mass, shapes.inertia) else {
+                return Err(ServiceError::Internal(format!("stored stone '{}' has no valid hull", stone.id)));
+            };
+            let produced = store.get_structure(&st.site_id, Some(r.structure_version)).await?;
+            let version = if produced.placement_id == r.id { r.structure_version.saturating_sub(1).max(1) } else { r.structure_version };
+            let before = match maps.get(&version) {
+                Some(m) => m.clone(),
+                None => {
+                    let s = if version == produced.version { produced } else { store.get_structure(&st.site_id, Some(version)).await? };
+                    let m = validate::height_map("structure.height_map", s.height_map.as_ref().unwrap_or(&pb::HeightMap::default()))
+                        .map_err(|e| ServiceError::stored("structure", e))?;
+                    maps.entry(version).or_insert(Arc::new(m)).clone()
+                }
+            };
+            known.retain(|k| k.id != stone.id);
+            known.push(KnownStone { id: stone.id, body, pose, before });
+        }
+        match page.last() {
+            Some(last) if page.len() == REPORT_PAGE as usize => after = last.sequence,
+            _ => break,
+        }
+    }
+    st.known_stones = known;
+    Ok(())
 }
 
 /// Level 5's noise for a plan on `st`: when [`learn::plans_learn`] holds
