@@ -893,9 +893,9 @@ mod tests {
         assert_eq!(rank_colour(1, 1, 255), [40, 220, 40, 255]);
         assert_eq!(rank_colour(3, 5, 10), [140, 130, 40, 10]);
         let all = stages();
-        assert_eq!(all.len(), 14);
+        assert_eq!(all.len(), 15);
         assert_eq!(all.first(), Some(&pb::CandidateStage::Unspecified));
-        assert_eq!(all.last(), Some(&pb::CandidateStage::Ranked));
+        assert_eq!(all.last(), Some(&pb::CandidateStage::MovedStone));
         assert!(stage_class(pb::CandidateStage::Unspecified).is_none());
         assert!(all[1..].iter().all(|&s| stage_class(s).is_some()));
         assert_eq!(stage_class(pb::CandidateStage::Ranked), Some(("ranked", [30, 230, 30])));

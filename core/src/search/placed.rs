@@ -68,6 +68,10 @@ pub const COVERED_SHARE: f64 = 0.25;
 /// The first settling steps at the search's step divided by this.
 pub const SETTLE_SUBSTEPS: u32 = 3;
 
+/// The first settling runs at most this long, s: a stone that has not come
+/// to rest by then is moving, and it is measured where it got to.
+pub const SETTLE_SECONDS: f64 = 2.0;
+
 /// At most this many rounds of settling the placed stones and leaving in
 /// the map those that moved.
 pub const SETTLE_PASSES: usize = 3;
@@ -260,14 +264,15 @@ impl PlacedWorld {
     }
 
     /// The settings of the first settling: the search's, at a third of its
-    /// step for three times the steps. A pile of estimated shapes settles
-    /// with many contacts at once, and at the search's 0.09 s stones
-    /// dropped a few centimetres pass through the terrain (in the demo's
-    /// pile of 42, 18 fell out of the world); this runs once per plan.
+    /// step, for at most [`SETTLE_SECONDS`]. A pile of estimated shapes
+    /// settles with many contacts at once, and at the search's 0.09 s
+    /// stones dropped a few centimetres pass through the terrain (in the
+    /// demo's pile of 42, 18 fell out of the world); this runs once per
+    /// plan, and with the search's 300 steps it cost 14 s on a pile of 35.
     fn settle_settings(settings: &SimSettings) -> SimSettings {
         let mut fine = settings.clone();
         fine.search.sim_time_step /= SETTLE_SUBSTEPS as f64;
-        fine.search.sim_iters = fine.search.sim_iters.saturating_mul(SETTLE_SUBSTEPS);
+        fine.search.sim_iters = (SETTLE_SECONDS / fine.search.sim_time_step).ceil().clamp(1.0, 1e6) as u32;
         fine.search.settle_steps = fine.search.settle_steps.saturating_mul(SETTLE_SUBSTEPS);
         fine
     }
