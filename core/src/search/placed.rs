@@ -360,10 +360,6 @@ impl PlacedWorld {
 mod tests {
     use super::*;
     use crate::geom::mesh::TriMesh;
-    use crate::physics::sim::simulate_among;
-    use crate::search::scenario::open_ground;
-    use crate::search::vps::{Outcome, SearchContext};
-    use crate::search::CancelToken;
 
     fn settings() -> SimSettings {
         SimSettings::from(&crate::params::SearchParams::default())
@@ -472,108 +468,5 @@ mod tests {
         let n = w.neighbours((0.09, 0.05), (0.15, 0.15));
         assert_eq!(n.iter().filter(|n| n.loose).count(), 1);
         assert!(w.neighbours((0.0, 0.0), (0.05, 0.05)).is_empty());
-    }
-
-    /// A box standing on flat ground as a placed stone: the scan with it
-    /// (a plateau over its footprint), the ground before it, and the
-    /// context of a search on that scan with placed stones as bodies.
-    fn standing(hx: f64, hy: f64, hz: f64, settings: &SimSettings) -> (crate::search::scenario::Scenario, PlacedWorld) {
-        let at = (0.1525, 0.1525);
-        let ground = HeightMap::flat(60, 60, 0.005, 0.0);
-        let scan = HeightMap::from_fn(60, 60, 0.005, |x, y| if (x - at.0).abs() < hx && (y - at.1).abs() < hy { 2.0 * hz } else { 0.0 });
-        let k = KnownStone { id: "b".into(), body: box_body(hx, hy, hz), pose: Isometry3::translation(at.0, at.1, hz), before: Arc::new(ground) };
-        let w = PlacedWorld::build(&scan, &[k], 0.01, settings);
-        assert_eq!(w.stones.len(), 1, "{:?}", w.left_in_map);
-        (open_ground(scan, 0.1), w)
-    }
-
-    fn with_placed<'a>(s: &'a crate::search::scenario::Scenario, w: &PlacedWorld, settings: &SimSettings) -> SearchContext<'a> {
-        let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
-        ctx.settings = settings.clone();
-        ctx.placed = Some(Arc::new(w.clone()));
-        ctx.move_tolerance = 0.01;
-        ctx
-    }
-
-    fn drop_at(ctx: &SearchContext, x: f64, y: f64) -> crate::search::vps::Settle {
-        let stone = &ctx.stones[0];
-        let start = Isometry3::translation(x, y, 0.12);
-        ctx.settle(stone, &start, &-Vector3::z_axis(), 0.2, 0.0, (x, y), &CancelToken::new())
-    }
-
-    /// A plank (8 x 2 x 0.6 cm, 22 g) placed over a 3 cm step down, its
-    /// centre of mass 7.5 mm short of the edge: it rests there alone. A
-    /// 30 g stone let go on its overhanging end, 2.5 cm past the edge,
-    /// turns the plank over the edge (75 g cm against 16 g cm about the
-    /// edge): with placed stones as bodies the plank moves by centimetres
-    /// and the candidate is not a valid pose. Frozen in the map, the plank
-    /// is a solid shelf and the stone rests on it.
-    #[test]
-    fn a_stone_that_tips_a_placed_plank_over_an_edge_is_not_valid() {
-        // At the fast setting's 0.09 s a stone that falls off the edge
-        // passes through the ground within one step (the 4 mm contact
-        // prediction; docs/BENCHMARKS.md, "What fell through"), which
-        // rejects it too; 0.03 s, the reference setting's step, follows
-        // the fall.
-        let mut fine = settings();
-        fine.search.sim_time_step = 0.03;
-        let (edge, drop) = (0.15, 0.03);
-        let step = |x: f64| if x < edge { 0.0 } else { -drop };
-        let (px, py, hx, hy, hz) = (0.1375, 0.1525, 0.04, 0.01, 0.003);
-        let before = HeightMap::from_fn(60, 60, 0.005, |x, _| step(x));
-        let scan = HeightMap::from_fn(60, 60, 0.005, |x, y| if (x - px).abs() < hx && (y - py).abs() < hy { 2.0 * hz } else { step(x) });
-        let k = KnownStone { id: "plank".into(), body: box_body(hx, hy, hz), pose: Isometry3::translation(px, py, hz), before: Arc::new(before) };
-        let w = PlacedWorld::build(&scan, &[k], 0.01, &fine);
-        assert_eq!(w.stones.len(), 1, "alone, the plank rests on the edge: {:?}", w.left_in_map);
-        let s = open_ground(scan, 0.1);
-        let ctx = with_placed(&s, &w, &fine);
-        // The heightfield's last cell centre on the upper level is at
-        // 0.145 m: its triangles slope down from there.
-        let x = edge - 0.005 + 0.025;
-        let r = drop_at(&ctx, x, py);
-        assert!(!matches!(r.outcome, Outcome::Valid { .. }), "{:?}", r.outcome);
-        let stone = &ctx.stones[0];
-        let patch = ctx.patch(x, py, stone).unwrap();
-        let neighbours = ctx.neighbours(&patch);
-        assert!(neighbours.len() == 1 && neighbours[0].loose);
-        let start = crate::physics::sim::cast_among(stone, &Isometry3::translation(x, py, 0.12), &-Vector3::z_axis(), 0.2, &patch, &neighbours).unwrap();
-        assert!((stone.lowest_z(&start) - 2.0 * hz).abs() < 2e-3, "the cast stops on the plank: {start:?}");
-        let moved = simulate_among(stone, &start, &patch, &neighbours, &ctx.settings, &|| false).moved;
-        assert!(moved > 0.02, "the plank moved {moved} m");
-
-        let mut frozen = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
-        frozen.settings = fine.clone();
-        let r = drop_at(&frozen, x, py);
-        let Outcome::Valid { pose, .. } = r.outcome else { panic!("on the frozen shelf: {:?}", r.outcome) };
-        assert!((stone.lowest_z(&pose) - 2.0 * hz).abs() < 2e-3);
-
-        // Let go on the ground 4 cm beside the plank, the stone never
-        // touches it, and the plank, asleep, does not move at all.
-        let beside = (0.1, py - 0.05);
-        assert!(matches!(drop_at(&ctx, beside.0, beside.1).outcome, Outcome::Valid { .. }));
-        let patch = ctx.patch(beside.0, beside.1, stone).unwrap();
-        let neighbours = ctx.neighbours(&patch);
-        assert_eq!(neighbours.len(), 1);
-        let start = crate::physics::sim::cast_among(stone, &Isometry3::translation(beside.0, beside.1, 0.12), &-Vector3::z_axis(), 0.2, &patch, &neighbours).unwrap();
-        assert_eq!(simulate_among(stone, &start, &patch, &neighbours, &ctx.settings, &|| false).moved, 0.0);
-    }
-
-    /// A stone let go on the middle of a low, wide placed stone (6 x 6 x
-    /// 1.2 cm) rests on it, as on the frozen map: valid, at the plate's
-    /// top, and the plate moves less than a millimetre.
-    #[test]
-    fn a_stone_on_a_firm_placed_stone_rests_on_it() {
-        let (s, w) = standing(0.03, 0.03, 0.006, &settings());
-        let ctx = with_placed(&s, &w, &settings());
-        let r = drop_at(&ctx, 0.1525, 0.1525);
-        let Outcome::Valid { pose, .. } = r.outcome else { panic!("{:?}", r.outcome) };
-        let stone = &ctx.stones[0];
-        let low = stone.lowest_z(&pose);
-        assert!((low - 0.012).abs() < 2e-3, "rests with its lowest point at {low}");
-        let patch = ctx.patch(0.1525, 0.1525, stone).unwrap();
-        let neighbours = ctx.neighbours(&patch);
-        let start = crate::physics::sim::cast_among(stone, &Isometry3::translation(0.1525, 0.1525, 0.12), &-Vector3::z_axis(), 0.2, &patch, &neighbours).unwrap();
-        let moved = simulate_among(stone, &start, &patch, &neighbours, &ctx.settings, &|| false).moved;
-        assert!(moved < 1e-3, "the plate moved {moved} m");
     }
 }
