@@ -137,8 +137,12 @@ pub struct PlacedWorld {
     pub left_in_map: Vec<(String, LeftInMap)>,
 }
 
-/// A hull's footprint on the grid: (cell index, top z, bottom z).
-fn footprint(h: &HeightMap, body: &StoneBody, pose: &Isometry3<f64>) -> Vec<(usize, f64, f64)> {
+/// A hull's footprint on the grid: (cell index, top z, bottom z) of each
+/// cell centre under it.
+type Footprint = Vec<(usize, f64, f64)>;
+
+/// The footprint of `body` at `pose` on `h`'s grid.
+fn footprint(h: &HeightMap, body: &StoneBody, pose: &Isometry3<f64>) -> Footprint {
     let (lo, hi) = bounds(body, pose);
     let (x0, y0) = (h.origin_x, h.origin_y);
     let first = |v: f64, o: f64| ((v - o) / h.cell).ceil().max(0.0) as usize;
@@ -201,7 +205,7 @@ impl PlacedWorld {
     pub fn build(h: &HeightMap, known: &[KnownStone], tolerance: f64, settings: &SimSettings) -> Self {
         let same_grid = |m: &HeightMap| m.nx == h.nx && m.ny == h.ny && m.cell == h.cell && m.origin_x == h.origin_x && m.origin_y == h.origin_y;
         let mut left = Vec::new();
-        let mut feet: Vec<Option<Vec<(usize, f64, f64)>>> = known
+        let mut feet: Vec<Option<Footprint>> = known
             .iter()
             .map(|k| {
                 let f = footprint(h, &k.body, &k.pose);
@@ -280,7 +284,7 @@ impl PlacedWorld {
     /// Leave in the map every modelled stone more than [`COVERED_SHARE`]
     /// of whose footprint the scan shows higher than every modelled hull
     /// over it, until none is.
-    fn uncover(h: &HeightMap, known: &[KnownStone], feet: &mut [Option<Vec<(usize, f64, f64)>>], left: &mut Vec<(String, LeftInMap)>, tolerance: f64) {
+    fn uncover(h: &HeightMap, known: &[KnownStone], feet: &mut [Option<Footprint>], left: &mut Vec<(String, LeftInMap)>, tolerance: f64) {
         loop {
             let mut top = vec![f64::NEG_INFINITY; h.len()];
             for f in feet.iter().flatten() {
@@ -310,7 +314,7 @@ impl PlacedWorld {
     }
 
     /// The terrain without the modelled stones (the module's docs).
-    fn base(h: &HeightMap, known: &[KnownStone], feet: &[Option<Vec<(usize, f64, f64)>>]) -> HeightMap {
+    fn base(h: &HeightMap, known: &[KnownStone], feet: &[Option<Footprint>]) -> HeightMap {
         let mut base = h.clone();
         let mut set = vec![false; h.len()];
         for (k, f) in feet.iter().enumerate() {
@@ -460,7 +464,7 @@ mod tests {
         }
         let w = PlacedWorld::build(&scan2, &[first, second], 0.01, &settings());
         assert_eq!(w.stones.len(), 2, "{:?}", w.left_in_map);
-        assert!(w.base.heights.iter().all(|&z| z <= 0.0 && z >= -BASE_CLEARANCE - 1e-12));
+        assert!(w.base.heights.iter().all(|z| (-BASE_CLEARANCE - 1e-12..=0.0).contains(z)));
         // Over a rectangle that holds the lower box: both loose; over a
         // smaller one, fixed.
         let n = w.neighbours((0.05, 0.05), (0.15, 0.15));

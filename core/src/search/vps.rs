@@ -802,7 +802,7 @@ mod placed_tests {
         assert!((stone.lowest_z(&pose) - 2.0 * hz).abs() < 2e-3);
 
         // Let go on the ground 4 cm beside the plank, the stone never
-        // touches it, and the plank, asleep, does not move at all.
+        // touches it: no load phase, and the plank does not move at all.
         let beside = (0.1, py - 0.05);
         assert!(matches!(drop_at(&ctx, beside.0, beside.1).outcome, Outcome::Valid { .. }));
         let patch = ctx.patch(beside.0, beside.1, stone).unwrap();
