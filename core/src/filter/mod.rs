@@ -325,8 +325,9 @@ pub fn release_sample(
     let Some(patch) = ctx.patch(c.x, c.y, stone) else { return miss };
     let lift = 2.0 * stone.radius;
     let above = isometry(c + Vector3::new(0.0, 0.0, lift), target.rotation);
-    let at = cast_among(stone, &above, &-Vector3::z_axis(), lift, &patch, &ctx.neighbours(&patch)).unwrap_or(target);
-    let r = ctx.settle_from(stone, &at, &patch, cancel);
+    let neighbours = ctx.neighbours(&patch);
+    let at = cast_among(stone, &above, &-Vector3::z_axis(), lift, &patch, &neighbours).unwrap_or(target);
+    let r = ctx.settle_from(stone, &at, &patch, &neighbours, cancel);
     match r.pose {
         Some(p) if r.outcome != Outcome::OffMap => {
             let error = p.translation.vector - nominal.translation.vector;

@@ -8,7 +8,7 @@
 use nalgebra::{Isometry3, Matrix3, Point3, Unit, Vector3};
 use parry3d_f64::mass_properties::MassProperties;
 use parry3d_f64::query::{self, Ray, ShapeCastOptions};
-use parry3d_f64::shape::SharedShape;
+use parry3d_f64::shape::{Shape, SharedShape};
 use rapier3d_f64::prelude::{
     BroadPhaseBvh, CCDSolver, ColliderBuilder, ColliderSet, ImpulseJointSet, IntegrationParameters, IslandManager,
     MultibodyJointSet, NarrowPhase, PhysicsPipeline, RigidBodyBuilder, RigidBodyHandle, RigidBodySet, RigidBodyType,
@@ -198,25 +198,7 @@ pub fn cast_to_contact(
     max_distance: f64,
     patch: &TerrainPatch,
 ) -> Option<Isometry3<f64>> {
-    let options = ShapeCastOptions {
-        max_time_of_impact: max_distance,
-        target_distance: 0.0,
-        stop_at_penetration: true,
-        compute_impact_geometry_on_penetration: false,
-    };
-    let hit = query::cast_shapes(
-        &patch.pose,
-        &Vector3::zeros(),
-        &*patch.shape,
-        start,
-        &dir.into_inner(),
-        &*stone.shape,
-        options,
-    )
-    .ok()??;
-    let mut pose = *start;
-    pose.translation.vector += dir.into_inner() * hit.time_of_impact;
-    Some(pose)
+    cast_among(stone, start, dir, max_distance, patch, &[])
 }
 
 /// [`cast_to_contact`] against the patch and the `neighbours`: the stone
@@ -229,28 +211,36 @@ pub fn cast_among(
     patch: &TerrainPatch,
     neighbours: &[Neighbour],
 ) -> Option<Isometry3<f64>> {
-    let mut best = cast_to_contact(stone, start, dir, max_distance, patch);
-    let mut reach = best.map_or(max_distance, |p| (p.translation.vector - start.translation.vector).norm());
+    let mut first = time_to_contact(stone, start, dir, max_distance, &patch.pose, &*patch.shape);
+    for n in neighbours {
+        if let Some(t) = time_to_contact(stone, start, dir, first.unwrap_or(max_distance), &n.pose, &*n.body.shape) {
+            first = Some(first.map_or(t, |f| f.min(t)));
+        }
+    }
+    let mut pose = *start;
+    pose.translation.vector += dir.into_inner() * first?;
+    Some(pose)
+}
+
+/// How far the stone moves from `start` along `dir` until it touches
+/// `shape` at `at`, up to `max_distance` m (0 when it already touches or
+/// penetrates it).
+fn time_to_contact(
+    stone: &StoneBody,
+    start: &Isometry3<f64>,
+    dir: &Unit<Vector3<f64>>,
+    max_distance: f64,
+    at: &Isometry3<f64>,
+    shape: &dyn Shape,
+) -> Option<f64> {
     let options = ShapeCastOptions {
-        max_time_of_impact: reach,
+        max_time_of_impact: max_distance,
         target_distance: 0.0,
         stop_at_penetration: true,
         compute_impact_geometry_on_penetration: false,
     };
-    for n in neighbours {
-        let options = ShapeCastOptions { max_time_of_impact: reach, ..options };
-        let Ok(Some(hit)) = query::cast_shapes(&n.pose, &Vector3::zeros(), &*n.body.shape, start, &dir.into_inner(), &*stone.shape, options)
-        else {
-            continue;
-        };
-        if best.is_none() || hit.time_of_impact < reach {
-            reach = hit.time_of_impact;
-            let mut pose = *start;
-            pose.translation.vector += dir.into_inner() * reach;
-            best = Some(pose);
-        }
-    }
-    best
+    let hit = query::cast_shapes(at, &Vector3::zeros(), shape, start, &dir.into_inner(), &*stone.shape, options).ok()??;
+    Some(hit.time_of_impact)
 }
 
 /// How deep the stone at `pose` sits inside the patch's surface, m (0 when

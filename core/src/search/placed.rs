@@ -361,15 +361,17 @@ impl PlacedWorld {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use crate::geom::mesh::TriMesh;
 
-    fn settings() -> SimSettings {
+    /// The search's default engine settings.
+    pub(crate) fn settings() -> SimSettings {
         SimSettings::from(&crate::params::SearchParams::default())
     }
 
-    fn box_body(hx: f64, hy: f64, hz: f64) -> StoneBody {
+    /// A box of half extents (m) of stone (2300 kg/m^3) as a body.
+    pub(crate) fn box_body(hx: f64, hy: f64, hz: f64) -> StoneBody {
         let mesh = TriMesh::cuboid(hx, hy, hz);
         let mp = mesh.mass_properties(2300.0);
         StoneBody::from_mesh(&mesh, mp.mass, mp.inertia).unwrap()

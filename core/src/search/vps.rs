@@ -28,7 +28,7 @@ use crate::rng::{rng_for, stream};
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::{TerrainPatch, isometry};
 use super::placed::PlacedWorld;
-use crate::physics::sim::{SimEnd, SimSettings, StoneBody, cast_among, penetration_depth, simulate_among};
+use crate::physics::sim::{Neighbour, SimEnd, SimSettings, StoneBody, cast_among, penetration_depth, simulate_among};
 use crate::model::Wrist;
 use crate::params::Params;
 
@@ -123,7 +123,7 @@ impl<'a> SearchContext<'a> {
 
     /// The placed stones over `patch`, as bodies (none when they are part
     /// of h).
-    pub fn neighbours(&self, patch: &TerrainPatch) -> Vec<crate::physics::sim::Neighbour<'_>> {
+    pub fn neighbours(&self, patch: &TerrainPatch) -> Vec<Neighbour<'_>> {
         self.placed.as_ref().map(|w| w.neighbours(patch.min, patch.max)).unwrap_or_default()
     }
 
@@ -219,15 +219,22 @@ impl<'a> SearchContext<'a> {
             }
         };
         contact.translation.vector -= dir.into_inner() * lift;
-        self.settle_from(stone, &contact, &patch, cancel)
+        self.settle_from(stone, &contact, &patch, &neighbours, cancel)
     }
 
-    /// Simulate `stone` released at `release` to rest on `patch` among the
-    /// placed stones over it ([`Self::neighbours`]), and classify the
-    /// result.
-    pub fn settle_from(&self, stone: &StoneBody, release: &Isometry3<f64>, patch: &TerrainPatch, cancel: &CancelToken) -> Settle {
-        let neighbours = self.neighbours(patch);
-        let r = simulate_among(stone, release, patch, &neighbours, &self.settings, &|| cancel.is_cancelled());
+    /// Simulate `stone` released at `release` to rest on `patch` among
+    /// `neighbours`, the placed stones over it ([`Self::neighbours`] of the
+    /// patch, which the caller's cast to contact used too), and classify
+    /// the result.
+    pub fn settle_from(
+        &self,
+        stone: &StoneBody,
+        release: &Isometry3<f64>,
+        patch: &TerrainPatch,
+        neighbours: &[Neighbour],
+        cancel: &CancelToken,
+    ) -> Settle {
+        let r = simulate_among(stone, release, patch, neighbours, &self.settings, &|| cancel.is_cancelled());
         let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, patch) };
         Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth, r.moved), pose: Some(r.pose), steps: r.steps }
     }
@@ -711,22 +718,12 @@ mod tests {
 #[cfg(test)]
 mod placed_tests {
     use super::*;
-    use crate::geom::mesh::TriMesh;
     use crate::physics::sim::simulate_among;
+    use crate::search::placed::tests::{box_body, settings};
     use crate::search::placed::{KnownStone, PlacedWorld};
     use crate::search::scenario::open_ground;
     use nalgebra::Isometry3;
     use std::sync::Arc;
-
-    fn settings() -> SimSettings {
-        SimSettings::from(&crate::params::SearchParams::default())
-    }
-
-    fn box_body(hx: f64, hy: f64, hz: f64) -> StoneBody {
-        let mesh = TriMesh::cuboid(hx, hy, hz);
-        let mp = mesh.mass_properties(2300.0);
-        StoneBody::from_mesh(&mesh, mp.mass, mp.inertia).unwrap()
-    }
 
     /// A box standing on flat ground as a placed stone: the scan with it
     /// (a plateau over its footprint), the ground before it, and the

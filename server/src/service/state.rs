@@ -26,8 +26,7 @@ pub async fn load(store: &Store, view: &SiteView) -> Result<SiteState, ServiceEr
     let site = store.get_site(&view.site_id).await?;
     let structure = store.get_structure(&view.site_id, view.version).await?;
     let stones_mean_volume = store.mean_stone_volume(&view.site_id).await?;
-    let map = validate::height_map("structure.height_map", structure.height_map.as_ref().unwrap_or(&pb::HeightMap::default()))
-        .map_err(|e| ServiceError::stored("structure", e))?;
+    let map = stored_map(&structure)?;
     let (_, robot) = validate::robot("robot", site.robot.as_ref()).map_err(|e| ServiceError::stored("robot", e))?;
     let start = Pose2D::from(site.start.as_ref().unwrap_or(&pb::Pose2D::default()));
     let targets = validate::target_cells("target", site.target.as_ref(), &map).map_err(|e| ServiceError::stored("target", e))?;
@@ -79,23 +78,59 @@ pub fn expect_version(st: &SiteState, expected: Option<u64>) -> Result<(), Servi
 const REPORT_PAGE: u32 = 1000;
 
 /// A site's placement reports up to structure version `version` (all when
+/// `None`), in order, read page by page.
+async fn placements_up_to(store: &Store, site_id: &str, version: Option<u64>) -> Result<Vec<pb::PlacementReport>, ServiceError> {
+    let (mut out, mut after) = (Vec::new(), 0u64);
+    loop {
+        let page = store.list_placements(site_id, after, REPORT_PAGE).await?;
+        let next = match page.last() {
+            Some(last) if page.len() == REPORT_PAGE as usize => Some(last.sequence),
+            _ => None,
+        };
+        out.extend(page.into_iter().filter(|r| version.is_none_or(|v| r.structure_version <= v)));
+        match next {
+            Some(n) => after = n,
+            None => return Ok(out),
+        }
+    }
+}
+
+/// A site's placement reports up to structure version `version` (all when
 /// `None`): how many there are, and the deviation of each observed rest
 /// pose from its intended one, in order.
 pub async fn placement_deviations(store: &Store, site_id: &str, version: Option<u64>) -> Result<(u32, Vec<Deviation>), ServiceError> {
-    let (mut reports, mut out, mut after) = (0u32, Vec::new(), 0u64);
-    loop {
-        let page = store.list_placements(site_id, after, REPORT_PAGE).await?;
-        for r in page.iter().filter(|r| version.is_none_or(|v| r.structure_version <= v)) {
-            reports += 1;
-            if let (Some(i), Some(o)) = (&r.intended, &r.observed) {
-                out.push(Deviation::between(&stored_pose("placement.intended", i)?, &stored_pose("placement.observed", o)?));
-            }
-        }
-        match page.last() {
-            Some(last) if page.len() == REPORT_PAGE as usize => after = last.sequence,
-            _ => return Ok((reports, out)),
+    let reports = placements_up_to(store, site_id, version).await?;
+    let mut out = Vec::new();
+    for r in &reports {
+        if let (Some(i), Some(o)) = (&r.intended, &r.observed) {
+            out.push(Deviation::between(&stored_pose("placement.intended", i)?, &stored_pose("placement.observed", o)?));
         }
     }
+    Ok((reports.len() as u32, out))
+}
+
+/// A stored structure's height map; one that no longer validates is
+/// INTERNAL.
+fn stored_map(structure: &pb::Structure) -> Result<HeightMap, ServiceError> {
+    validate::height_map("structure.height_map", structure.height_map.as_ref().unwrap_or(&pb::HeightMap::default()))
+        .map_err(|e| ServiceError::stored("structure", e))
+}
+
+/// Structure `version` of the site: the placement that produced it (empty
+/// when none did) and its height map, read once per version into `cache`.
+async fn cached_structure(
+    store: &Store,
+    site_id: &str,
+    version: u64,
+    cache: &mut HashMap<u64, (String, Arc<HeightMap>)>,
+) -> Result<(String, Arc<HeightMap>), ServiceError> {
+    if let Some(hit) = cache.get(&version) {
+        return Ok(hit.clone());
+    }
+    let s = store.get_structure(site_id, Some(version)).await?;
+    let entry = (s.placement_id.clone(), Arc::new(stored_map(&s)?));
+    cache.insert(version, entry.clone());
+    Ok(entry)
 }
 
 fn stored_pose(what: &str, p: &pb::Pose) -> Result<Isometry3<f64>, ServiceError> {
@@ -116,36 +151,25 @@ pub async fn known_stones(store: &Store, st: &mut SiteState) -> Result<(), Servi
         return Ok(());
     }
     let mut known: Vec<KnownStone> = Vec::new();
-    let mut maps: HashMap<u64, Arc<HeightMap>> = HashMap::new();
-    let mut after = 0u64;
-    loop {
-        let page = store.list_placements(&st.site_id, after, REPORT_PAGE).await?;
-        for r in page.iter().filter(|r| r.structure_version <= st.version) {
-            let Some(observed) = &r.observed else { continue };
-            let pose = stored_pose("placement.observed", observed)?;
-            let stone = store.get_stone(&r.stone_id).await?;
-            let shapes = stone_shapes(&stone)?;
-            let Some(body) = StoneBody::from_mesh(&shapes.samples[0], shapes.mass, shapes.inertia) else {
-                return Err(ServiceError::Internal(format!("stored stone '{}' has no valid hull", stone.id)));
-            };
-            let produced = store.get_structure(&st.site_id, Some(r.structure_version)).await?;
-            let version = if produced.placement_id == r.id { r.structure_version.saturating_sub(1).max(1) } else { r.structure_version };
-            let before = match maps.get(&version) {
-                Some(m) => m.clone(),
-                None => {
-                    let s = if version == produced.version { produced } else { store.get_structure(&st.site_id, Some(version)).await? };
-                    let m = validate::height_map("structure.height_map", s.height_map.as_ref().unwrap_or(&pb::HeightMap::default()))
-                        .map_err(|e| ServiceError::stored("structure", e))?;
-                    maps.entry(version).or_insert(Arc::new(m)).clone()
-                }
-            };
-            known.retain(|k| k.id != stone.id);
-            known.push(KnownStone { id: stone.id, body, pose, before });
-        }
-        match page.last() {
-            Some(last) if page.len() == REPORT_PAGE as usize => after = last.sequence,
-            _ => break,
-        }
+    // A report with a rescan produced its version, and the report before
+    // it usually the version before: each is read once.
+    let mut structures = HashMap::new();
+    for r in placements_up_to(store, &st.site_id, Some(st.version)).await? {
+        let Some(observed) = &r.observed else { continue };
+        let pose = stored_pose("placement.observed", observed)?;
+        let stone = store.get_stone(&r.stone_id).await?;
+        let shapes = stone_shapes(&stone)?;
+        let Some(body) = StoneBody::from_mesh(&shapes.samples[0], shapes.mass, shapes.inertia) else {
+            return Err(ServiceError::Internal(format!("stored stone '{}' has no valid hull", stone.id)));
+        };
+        let (produced_by, seen) = cached_structure(store, &st.site_id, r.structure_version, &mut structures).await?;
+        let before = if produced_by == r.id {
+            cached_structure(store, &st.site_id, r.structure_version.saturating_sub(1).max(1), &mut structures).await?.1
+        } else {
+            seen
+        };
+        known.retain(|k| k.id != stone.id);
+        known.push(KnownStone { id: stone.id, body, pose, before });
     }
     st.known_stones = known;
     Ok(())
