@@ -5,10 +5,14 @@
 //! the observed points extruded straight down).
 //!
 //! ```text
-//! cargo run --release -p cairn-core --example stone_quality -- [DIR] [--max-faces N]
+//! cargo run --release -p cairn-core --example stone_quality -- [DIR] [--max-faces N] [--settle]
 //! ```
-//! DIR defaults to the shipped `data/stones`. Prints one row per stone,
-//! then the medians and 90th percentiles.
+//! DIR defaults to the shipped `data/stones`. Each stone lies as
+//! `real::rest` lays it (its shortest principal axis vertical, on its
+//! lowest vertex), or with `--settle` as it would come to rest from there
+//! (`real::settle`: on its stable hull face, as the simulated quarry's
+//! stones lie). Prints one row per stone, then the medians and 90th
+//! percentiles.
 
 use cairn_core::stone::{compare, real};
 use std::path::PathBuf;
@@ -27,16 +31,25 @@ fn quantile(values: &[f64], q: f64) -> f64 {
 fn main() {
     let mut dir = real::shipped_dir();
     let mut max_faces = 250usize;
+    let mut settle = false;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
-        if a == "--max-faces" {
+        if a == "--settle" {
+            settle = true;
+        } else if a == "--max-faces" {
             max_faces = args.next().and_then(|s| s.parse().ok()).expect("--max-faces N");
         } else {
             dir = PathBuf::from(a);
         }
     }
     let files = real::list(&dir).unwrap_or_else(|e| panic!("{e}"));
-    println!("stones in {}: {}, max_faces {max_faces}, noise 1 mm, scale {:.4e} m/unit", dir.display(), files.len(), real::DATASET_UNIT_M);
+    println!(
+        "stones in {}: {}, max_faces {max_faces}, noise 1 mm, scale {:.4e} m/unit, {}",
+        dir.display(),
+        files.len(),
+        real::DATASET_UNIT_M,
+        if settle { "settled on a stable face" } else { "on the lowest vertex" }
+    );
     println!(
         "{:<14} {:>5} {:>6} | {:>7} {:>7} {:>7} {:>7} | {:>7} {:>7} {:>7} {:>7} | {:>6} notes",
         "stone", "pts", "L cm", "vol", "ext", "haus", "mean", "b.vol", "b.ext", "b.haus", "b.mean", "ms"
@@ -48,7 +61,7 @@ fn main() {
     let mut failures = Vec::new();
     for (i, f) in files.iter().enumerate() {
         let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let truth = match real::load_rested(f, real::DATASET_UNIT_M) {
+        let truth = match real::load_rested(f, real::DATASET_UNIT_M).and_then(|m| if settle { real::settle(&m) } else { Ok(m) }) {
             Ok(t) => t,
             Err(e) => {
                 failures.push(format!("{name}: {e}"));
@@ -96,8 +109,9 @@ fn main() {
     println!();
     println!("{:<28} {:>10} {:>10} {:>10} {:>10}", "metric", "full p50", "full p90", "naive p50", "naive p90");
     type Metric = (&'static str, fn(&compare::Comparison) -> f64);
-    let metrics: [Metric; 4] = [
+    let metrics: [Metric; 5] = [
         ("volume error", |c| c.volume_error),
+        ("volume / true volume", |c| c.volume_ratio),
         ("extents error", |c| c.extents_error),
         ("Hausdorff / L", |c| c.hausdorff),
         ("mean surface distance / L", |c| c.mean_distance),

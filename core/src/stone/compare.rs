@@ -16,6 +16,8 @@ use rand::{Rng, SeedableRng};
 pub struct Comparison {
     /// |V - V_true| / V_true.
     pub volume_error: f64,
+    /// V / V_true: above 1 where the volume is overestimated.
+    pub volume_ratio: f64,
     /// Mean over x, y, z of |e - e_true| / e_true, axis-aligned extents.
     pub extents_error: f64,
     /// Symmetric Hausdorff distance over the true longest extent.
@@ -81,6 +83,7 @@ pub fn compare(mesh: &TriMesh, truth: &TriMesh) -> Comparison {
     let (max_ba, mean_ba) = one_sided(&b, mesh);
     Comparison {
         volume_error: (mesh.signed_volume() - vt).abs() / vt,
+        volume_ratio: mesh.signed_volume() / vt,
         extents_error: (0..3).map(|i| (e[i] - et[i]).abs() / et[i]).sum::<f64>() / 3.0,
         hausdorff: max_ab.max(max_ba) / size,
         mean_distance: 0.5 * (mean_ab + mean_ba) / size,

@@ -61,6 +61,54 @@ pub fn rest(mesh: &TriMesh) -> Result<TriMesh, StoneError> {
     Ok(TriMesh { vertices: turned.into_iter().map(|p| p + offset).collect(), triangles: mesh.triangles.clone() })
 }
 
+/// The mesh as it lies when it has settled from its pose: on the face of
+/// its convex hull that is stable (the centre of mass above it) and faces
+/// most nearly straight down, turned onto the ground z = 0 by the
+/// smallest rotation, its centre of mass above the origin. A quasi-static
+/// stand-in for a drop: a stone laid by [`rest`] touches the ground at
+/// its lowest vertex only, which no stone at rest does; this one stands
+/// on three points or more, as the simulated quarry's stones do after
+/// their drop in the physics (`cairn-sim`'s quarry). A hull always has a
+/// stable face; should rounding leave none, the mesh comes back as it was.
+pub fn settle(mesh: &TriMesh) -> Result<TriMesh, StoneError> {
+    use super::{geom2d, reconstruct};
+    use nalgebra::{Point2, Point3};
+    mesh.validate_closed()?;
+    let hull = reconstruct::convex_hull(&mesh.vertices).ok_or_else(|| StoneError::File("the mesh has no convex hull".into()))?;
+    let com = mesh.mass_properties(1.0).center_of_mass;
+    let tolerance = 1e-6 * mesh.extents().max();
+    let mut best: Option<(f64, Vector3<f64>)> = None;
+    for t in &hull.triangles {
+        let [a, b, c] = hull.corners(t);
+        let Some(n) = (b - a).cross(&(c - a)).try_normalize(1e-30) else { continue };
+        if best.is_some_and(|(down, _)| -n.z <= down) {
+            continue;
+        }
+        // The whole face (coplanar hull triangles together) in its plane.
+        let u = if n.x.abs() < 0.9 { Vector3::x().cross(&n) } else { Vector3::y().cross(&n) }.normalize();
+        let v = n.cross(&u);
+        let offset = n.dot(&a.coords);
+        let face: Vec<Point2<f64>> = hull
+            .vertices
+            .iter()
+            .filter(|p| (n.dot(&p.coords) - offset).abs() <= tolerance)
+            .map(|p| Point2::new(p.coords.dot(&u), p.coords.dot(&v)))
+            .collect();
+        let poly = geom2d::convex_hull(&face);
+        let q = Point2::new(com.coords.dot(&u), com.coords.dot(&v));
+        let k = poly.len();
+        let above = k >= 3 && (0..k).all(|i| (poly[(i + 1) % k] - poly[i]).perp(&(q - poly[i])) >= 0.0);
+        if above {
+            best = Some((-n.z, n));
+        }
+    }
+    let Some((_, n)) = best else { return Ok(mesh.clone()) };
+    let rot = Rotation3::rotation_between(&n, &-Vector3::z()).unwrap_or_else(|| Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI));
+    let turned: Vec<Point3<f64>> = mesh.vertices.iter().map(|p| Point3::from(rot * (p - com))).collect();
+    let zmin = turned.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+    Ok(TriMesh { vertices: turned.into_iter().map(|p| p + Vector3::new(0.0, 0.0, -zmin)).collect(), triangles: mesh.triangles.clone() })
+}
+
 /// A mesh file scaled by `unit_m` metres per file unit and laid at rest
 /// (see [`rest`]). Use [`DATASET_UNIT_M`] for the shipped stones.
 pub fn load_rested(path: &Path, unit_m: f64) -> Result<TriMesh, StoneError> {
@@ -97,6 +145,32 @@ pub fn shipped_dir() -> std::path::PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Oracles: a box tipped by 20 degrees about x falls back onto its
+    /// bottom face (turned back by 20 degrees, flat on the ground); a
+    /// shipped stone settles onto three hull vertices or more, its centre
+    /// of mass above their hull, the ground below everything.
+    #[test]
+    fn a_settled_mesh_stands_on_a_stable_face() {
+        let tipped = Rotation3::from_axis_angle(&Vector3::x_axis(), 20f64.to_radians());
+        let b = TriMesh::cuboid(0.02, 0.01, 0.005);
+        let b = TriMesh { vertices: b.vertices.iter().map(|p| tipped * p).collect(), triangles: b.triangles.clone() };
+        let s = settle(&b).unwrap();
+        let e = s.extents();
+        assert!((e.x - 0.04).abs() < 1e-9 && (e.y - 0.02).abs() < 1e-9 && (e.z - 0.01).abs() < 1e-9, "{e:?}");
+        for f in list(&shipped_dir()).unwrap().iter().take(6) {
+            let m = settle(&load_rested(f, DATASET_UNIT_M).unwrap()).unwrap();
+            let size = m.extents().max();
+            let contact: Vec<nalgebra::Point2<f64>> =
+                m.vertices.iter().filter(|p| p.z < 1e-6 * size).map(|p| nalgebra::Point2::new(p.x, p.y)).collect();
+            assert!(contact.len() >= 3, "{}: {} contact vertices", f.display(), contact.len());
+            assert!(m.vertices.iter().all(|p| p.z >= -1e-12));
+            let c = m.mass_properties(1.0).center_of_mass;
+            let poly = super::super::geom2d::convex_hull(&contact);
+            let k = poly.len();
+            assert!(k >= 3 && (0..k).all(|i| (poly[(i + 1) % k] - poly[i]).perp(&(nalgebra::Point2::new(c.x, c.y) - poly[i])) >= -1e-12));
+        }
+    }
 
     #[test]
     fn shipped_stones_load_at_rest_and_scale() {

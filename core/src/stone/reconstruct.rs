@@ -40,12 +40,20 @@ impl Default for ImplicitParams {
 }
 
 /// A closed surface through oriented points (normals pointing out): the
-/// zero set of f(x) = sum_i w_i n_i . (x - p_i) / sum_i w_i over the
-/// nearest points, w_i = exp(-|x - p_i|^2 / h^2), cleaned (see [`clean`]).
-/// The field is intersected with z >= 0, the ground frame's free space.
-/// `None` when it yields no closed surface.
-pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params: &ImplicitParams) -> Option<TriMesh> {
-    if points.len() < 4 || points.len() != normals.len() {
+/// zero set of f(x) = sum_i w_i (n_i . (x - p_i) + s_i) / sum_i w_i over
+/// the nearest points, w_i = exp(-|x - p_i|^2 / h^2), cleaned (see
+/// [`clean`]). The field is intersected with z >= 0, the ground frame's
+/// free space. `None` when it yields no closed surface.
+///
+/// s_i (`sags`, m; empty for none) moves point i's tangent plane inward.
+/// Between its samples a curved surface lies inside their tangent planes,
+/// so Hoppe's zero set (all s_i = 0) bulges out of a convex stone: by
+/// 5.5 % of the volume for a sphere sampled by 60 points, 8 % by 40 (the
+/// test `sparse_spheres_keep_their_volume`). The mean sagitta of a chord
+/// c long on a curvature kappa, c^2 kappa / 12, puts the surface back
+/// ([`super::extrude`] gives each point its own).
+pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], sags: &[f64], params: &ImplicitParams) -> Option<TriMesh> {
+    if points.len() < 4 || points.len() != normals.len() || !(sags.is_empty() || sags.len() == points.len()) {
         return None;
     }
     let (lo, hi) = points.iter().fold((points[0], points[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
@@ -58,7 +66,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     let origin = lo - Vector3::repeat(pad);
     let dims: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / cell).ceil() as usize + 1);
     let radius = params.radius_cells * cell;
-    let field_of = PointField::new(points, normals, origin, radius.max(cell), radius, params.neighbours);
+    let field_of = PointField::new(points, normals, sags, origin, radius.max(cell), radius, params.neighbours);
     // Grid values are kept at least 1 % of a cell from zero (the surface
     // moves by at most that): every crossing then lies strictly inside its
     // edge, the surface is a manifold, and no two of its vertices coincide
@@ -91,8 +99,8 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
     mesh.validate_closed().ok().map(|_| mesh)
 }
 
-/// The field of [`implicit_surface`]: f(x) = sum_i w_i n_i . (x - p_i) /
-/// sum_i w_i over the `k` nearest points found in a ring of buckets around
+/// The field of [`implicit_surface`]: f(x) = sum_i w_i (n_i . (x - p_i) +
+/// s_i) / sum_i w_i over the `k` nearest points found in a ring of buckets around
 /// x, w_i = exp(-(|x - p_i|^2 - d_0^2) / h^2), d_0 the nearest distance.
 ///
 /// The ring is a cube of buckets (`bucket` m on a side) around x's bucket,
@@ -102,6 +110,8 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params
 struct PointField<'a> {
     points: &'a [Point3<f64>],
     normals: &'a [Vector3<f64>],
+    /// Each tangent plane's inward offset s_i (empty: none).
+    sags: &'a [f64],
     origin: Point3<f64>,
     bucket: f64,
     h2: f64,
@@ -117,7 +127,7 @@ struct PointField<'a> {
 impl<'a> PointField<'a> {
     /// Buckets of `bucket` m from `origin` (at or below every point) on;
     /// Gaussian weight radius `radius` m; `k` nearest points.
-    fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
+    fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], sags: &'a [f64], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
         let point_bucket: Vec<[i64; 3]> = points.iter().map(|p| bucket_key(&origin, bucket, p)).collect();
         let dims: [i64; 3] = std::array::from_fn(|j| point_bucket.iter().map(|b| b[j]).max().unwrap_or(0).max(0) + 1);
         let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize];
@@ -126,7 +136,7 @@ impl<'a> PointField<'a> {
             let [x, y, z] = b.map(|v| v.max(0));
             buckets[((z * dims[1] + y) * dims[0] + x) as usize].push(i);
         }
-        Self { points, normals, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
+        Self { points, normals, sags, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
     }
 
     /// Keep `e` in `near` if it is among the k nearest so far.
@@ -205,7 +215,7 @@ impl<'a> PointField<'a> {
             // Relative to the nearest, so that far from the cloud the
             // weights do not all underflow.
             let w = (-(d2 - d0) / self.h2).exp();
-            num += w * self.normals[i].dot(&(x - self.points[i]));
+            num += w * (self.normals[i].dot(&(x - self.points[i])) + self.sags.get(i).copied().unwrap_or(0.0));
             den += w;
         }
         num / den
@@ -536,7 +546,7 @@ mod tests {
                 (0..n).map(|_| Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize()).collect();
             let origin = Point3::new(-0.01, -0.01, -0.01);
             let (bucket, k) = (0.0025 * (1 + trial % 3) as f64, 6);
-            let field = PointField::new(&points, &normals, origin, bucket, 0.0025, k);
+            let field = PointField::new(&points, &normals, &[], origin, bucket, 0.0025, k);
             let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64) };
             let oracle = |x: &Point3<f64>| -> f64 {
                 let c = key(x);
@@ -585,11 +595,41 @@ mod tests {
         let lift = Vector3::new(0.0, 0.0, 0.0201);
         let sphere = TriMesh::uv_sphere(0.02, 20, 40).translated(lift);
         let normals: Vec<Vector3<f64>> = sphere.vertices.iter().map(|p| (p - lift).coords.normalize()).collect();
-        let m = implicit_surface(&sphere.vertices, &normals, &ImplicitParams::default()).expect("closed");
+        let m = implicit_surface(&sphere.vertices, &normals, &[], &ImplicitParams::default()).expect("closed");
         let v = m.signed_volume();
         let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.02f64.powi(3);
         assert!((v - exact).abs() / exact < 0.03, "{v} vs {exact}");
         assert!(compare_radius(&m.translated(-lift), 0.02) < 0.001);
+    }
+
+    /// A sphere sampled by 40 to 200 points (Fibonacci lattice, the
+    /// spacing of a scan's 22 points over a stone's top and more): Hoppe's
+    /// zero set bulges out of it by 2 to 8 % of the volume; with each
+    /// tangent plane moved in by the mean sagitta of the spacing, the
+    /// volume is within 2 %.
+    #[test]
+    fn sparse_spheres_keep_their_volume() {
+        let r: f64 = 0.015;
+        let centre = Point3::new(0.0, 0.0, r + 1e-4);
+        let exact = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+        for n in [40usize, 60, 100, 200] {
+            let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+            let points: Vec<Point3<f64>> = (0..n)
+                .map(|i| {
+                    let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
+                    let (s, c) = (golden * i as f64).sin_cos();
+                    centre + Vector3::new((1.0 - z * z).sqrt() * c, (1.0 - z * z).sqrt() * s, z) * r
+                })
+                .collect();
+            let normals: Vec<Vector3<f64>> = points.iter().map(|p| (p - centre).normalize()).collect();
+            // Mean nearest-neighbour spacing of the lattice.
+            let spacing = (4.0 * std::f64::consts::PI * r * r / n as f64).sqrt();
+            let sags = vec![spacing * spacing / (12.0 * r); n];
+            let plain = implicit_surface(&points, &normals, &[], &ImplicitParams::default()).unwrap().signed_volume() / exact;
+            let fixed = implicit_surface(&points, &normals, &sags, &ImplicitParams::default()).unwrap().signed_volume() / exact;
+            assert!(plain > 1.015, "{n} points: Hoppe's zero set {plain}");
+            assert!((fixed - 1.0).abs() < 0.02, "{n} points: with the sagitta {fixed} (without {plain})");
+        }
     }
 
     fn compare_radius(m: &TriMesh, r: f64) -> f64 {
@@ -626,3 +666,4 @@ mod tests {
         assert!(parts.len() >= 2);
     }
 }
+
