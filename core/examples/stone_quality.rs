@@ -109,9 +109,10 @@ fn main() {
     println!();
     println!("{:<28} {:>10} {:>10} {:>10} {:>10}", "metric", "full p50", "full p90", "naive p50", "naive p90");
     type Metric = (&'static str, fn(&compare::Comparison) -> f64);
-    let metrics: [Metric; 5] = [
+    let metrics: [Metric; 6] = [
         ("volume error", |c| c.volume_error),
         ("volume / true volume", |c| c.volume_ratio),
+        ("convex hull volume error", |c| c.hull_error),
         ("extents error", |c| c.extents_error),
         ("Hausdorff / L", |c| c.hausdorff),
         ("mean surface distance / L", |c| c.mean_distance),

@@ -18,6 +18,9 @@ pub struct Comparison {
     pub volume_error: f64,
     /// V / V_true: above 1 where the volume is overestimated.
     pub volume_ratio: f64,
+    /// |V_hull - V_hull,true| / V_hull,true for the convex hulls: the
+    /// planner simulates the hulls of a stone's mesh samples.
+    pub hull_error: f64,
     /// Mean over x, y, z of |e - e_true| / e_true, axis-aligned extents.
     pub extents_error: f64,
     /// Symmetric Hausdorff distance over the true longest extent.
@@ -72,6 +75,10 @@ fn one_sided(points: &[Point3<f64>], mesh: &TriMesh) -> (f64, f64) {
     (max, sum / points.len().max(1) as f64)
 }
 
+fn hull_volume(mesh: &TriMesh) -> Option<f64> {
+    reconstruct::convex_hull(&mesh.vertices).map(|h| h.signed_volume())
+}
+
 /// Compares `mesh` with `truth`, both in the same frame.
 pub fn compare(mesh: &TriMesh, truth: &TriMesh) -> Comparison {
     let vt = truth.signed_volume();
@@ -84,6 +91,7 @@ pub fn compare(mesh: &TriMesh, truth: &TriMesh) -> Comparison {
     Comparison {
         volume_error: (mesh.signed_volume() - vt).abs() / vt,
         volume_ratio: mesh.signed_volume() / vt,
+        hull_error: hull_volume(mesh).zip(hull_volume(truth)).map_or(f64::NAN, |(h, ht)| (h - ht).abs() / ht),
         extents_error: (0..3).map(|i| (e[i] - et[i]).abs() / et[i]).sum::<f64>() / 3.0,
         hausdorff: max_ab.max(max_ba) / size,
         mean_distance: 0.5 * (mean_ab + mean_ba) / size,

@@ -15,6 +15,7 @@
 //! boundary"); below the widest line the point set mirrors the part above
 //! it (see [`extrude`] for why not a straight wall to the ground).
 
+use super::reconstruct::Bend;
 use super::{cloud, geom2d};
 use nalgebra::{Point2, Point3, Vector2, Vector3};
 
@@ -25,26 +26,17 @@ pub struct Oriented {
     pub points: Vec<Point3<f64>>,
     /// Outward unit normals.
     pub normals: Vec<Vector3<f64>>,
-    /// How far inside each point's tangent plane the surface passes
-    /// between it and its neighbours, m: the mean sagitta c^2 kappa / 12
-    /// of the spacing c at the curvature kappa there (see
+    /// How the surface curves at each point (its osculating quadric; see
     /// [`super::reconstruct::implicit_surface`]).
-    pub sags: Vec<f64>,
+    pub bends: Vec<Bend>,
 }
 
 impl Oriented {
-    fn push(&mut self, p: Point3<f64>, n: Vector3<f64>, sag: f64) {
+    fn push(&mut self, p: Point3<f64>, n: Vector3<f64>, bend: Bend) {
         self.points.push(p);
         self.normals.push(n);
-        self.sags.push(sag);
+        self.bends.push(bend);
     }
-}
-
-/// The mean sagitta of a chord `c` long on a curve of curvature `kappa`:
-/// the sagitta c^2 kappa / 8 at the chord's middle, two thirds of it on
-/// average along the chord (a parabola).
-fn mean_sag(c: f64, kappa: f64) -> f64 {
-    c * c * kappa.max(0.0) / 12.0
 }
 
 /// What the extrusion found out about the observed surface, reused by the
@@ -235,7 +227,7 @@ fn arc(c: &ContourPoint, factor: f64, cap: f64, mid: f64) -> (f64, f64, f64, f64
 pub fn extrude(a: &Analysis, observed: &[Point3<f64>], factors: &[f64]) -> Oriented {
     let mut upper = Oriented::default();
     for ((p, n), k) in observed.iter().zip(&a.normals).zip(&a.curvature) {
-        upper.push(*p, *n, mean_sag(a.step, *k));
+        upper.push(*p, *n, Bend::sphere(*k));
     }
     let xy: Vec<Point2<f64>> = a.contour.iter().map(|c| c.at).collect();
     let area = geom2d::polygon_area(&xy).max(0.0);
@@ -253,26 +245,26 @@ pub fn extrude(a: &Analysis, observed: &[Point3<f64>], factors: &[f64]) -> Orien
         // Arc points between the observed rim and the wall.
         let arc_len = (phi_end - c.theta).max(0.0) * r;
         let arc_steps = (arc_len / step).ceil() as usize;
-        let arc_sag = mean_sag(arc_len / arc_steps.max(1) as f64, 1.0 / r);
         for i in 1..=arc_steps {
             let phi = c.theta + (phi_end - c.theta) * i as f64 / arc_steps as f64;
             let h = r * (phi.sin() - c.theta.sin()) * scale;
             let z = c.z0 - r * (c.theta.cos() - phi.cos());
             let p = Point3::new(c.at.x, c.at.y, z.max(mid)) + out3 * h;
-            upper.push(p, (out3 * phi.sin() + Vector3::z() * phi.cos()).normalize(), arc_sag);
+            // Curved by 1 / r across the rim, straight along it.
+            upper.push(p, (out3 * phi.sin() + Vector3::z() * phi.cos()).normalize(), Bend::cylinder(1.0 / r, out3 * phi.cos() - Vector3::z() * phi.sin()));
         }
         // The vertical boundary from the arc's end down to the widest line.
         let base = Point3::new(c.at.x, c.at.y, mid) + out3 * run;
         let wall_steps = ((wall_top - mid) / step).ceil() as usize;
         for i in 0..wall_steps {
-            upper.push(base + Vector3::z() * ((wall_top - mid) * i as f64 / wall_steps as f64), out3, 0.0);
+            upper.push(base + Vector3::z() * ((wall_top - mid) * i as f64 / wall_steps as f64), out3, Bend::FLAT);
         }
     }
     // Below the widest line: the mirror image of the upper part.
     let mut out = upper.clone();
-    for ((p, n), sag) in upper.points.iter().zip(&upper.normals).zip(&upper.sags) {
+    for ((p, n), bend) in upper.points.iter().zip(&upper.normals).zip(&upper.bends) {
         if p.z > mid {
-            out.push(Point3::new(p.x, p.y, 2.0 * mid - p.z), Vector3::new(n.x, n.y, -n.z), *sag);
+            out.push(Point3::new(p.x, p.y, 2.0 * mid - p.z), Vector3::new(n.x, n.y, -n.z), bend.mirrored());
         }
     }
     out
