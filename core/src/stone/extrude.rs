@@ -15,7 +15,6 @@
 //! boundary"); below the widest line the point set mirrors the part above
 //! it (see [`extrude`] for why not a straight wall to the ground).
 
-use super::reconstruct::Bend;
 use super::{cloud, geom2d};
 use nalgebra::{Point2, Point3, Vector2, Vector3};
 
@@ -26,16 +25,12 @@ pub struct Oriented {
     pub points: Vec<Point3<f64>>,
     /// Outward unit normals.
     pub normals: Vec<Vector3<f64>>,
-    /// How the surface curves at each point (its osculating quadric; see
-    /// [`super::reconstruct::implicit_surface`]).
-    pub bends: Vec<Bend>,
 }
 
 impl Oriented {
-    fn push(&mut self, p: Point3<f64>, n: Vector3<f64>, bend: Bend) {
+    fn push(&mut self, p: Point3<f64>, n: Vector3<f64>) {
         self.points.push(p);
         self.normals.push(n);
-        self.bends.push(bend);
     }
 }
 
@@ -47,8 +42,6 @@ pub struct Analysis {
     pub points: Vec<Point3<f64>>,
     /// Their outward normals.
     pub normals: Vec<Vector3<f64>>,
-    /// Their curvature, the median over each neighbourhood, bounded, 1/m.
-    pub curvature: Vec<f64>,
     /// Contour samples: ground position, outward unit direction, height z0,
     /// normal tilt theta from the vertical (rad), curvature (1/m).
     pub contour: Vec<ContourPoint>,
@@ -91,17 +84,14 @@ pub fn analyse(points: &[Point3<f64>], sensor: Option<Point3<f64>>) -> Analysis 
         None => p - foot,
     });
     let curv = cloud::curvature(points, &normals, &nb);
-    // Denoise: each point moves along its normal onto the quadric fitted
-    // to its neighbourhood, which removes most of the range noise of a
-    // smooth stone surface and keeps its curvature. (A plane through the
-    // neighbourhood's centroid, as before, cut into every convex cap: with
-    // 10 of a scan's ~22 points a neighbourhood spans half the stone, and
-    // the top came out 11 % of the true height too low, median over the
-    // 132 stones; docs/STONES.md.)
+    // Denoise: each point moves onto the plane fitted to its neighbourhood
+    // (along its normal only), which removes most of the range noise of a
+    // smooth stone surface.
     let points: Vec<Point3<f64>> = (0..n)
         .map(|i| {
+            let c = nb[i].iter().fold(points[i].coords, |a, &j| a + points[j].coords) / (nb[i].len() + 1) as f64;
             let p = points[i];
-            let mut q = p + normals[i] * onto_quadric(points, &nb[i], i, &normals[i]);
+            let mut q = p - normals[i] * normals[i].dot(&(p.coords - c));
             q.z = q.z.max(0.0);
             q
         })
@@ -157,41 +147,7 @@ pub fn analyse(points: &[Point3<f64>], sensor: Option<Point3<f64>>) -> Analysis 
             ContourPoint { at, out, z0, theta, kappa }
         })
         .collect();
-    Analysis { points: points.to_vec(), normals, curvature: smoothed, contour, step }
-}
-
-/// How far to move point `i` along its unit normal `n` to reach the
-/// quadric w = a + b u + c v + d u^2 + e u v + f v^2 fitted by least
-/// squares to it and its neighbours `nb` in the frame (u, v, n) at the
-/// point: the fitted a. Where the fit is degenerate (fewer than 6
-/// neighbours, or they lie on a curve), the plane through their centroid
-/// along `n` stands in.
-fn onto_quadric(points: &[Point3<f64>], nb: &[usize], i: usize, n: &Vector3<f64>) -> f64 {
-    let p = points[i];
-    let u_axis = if n.x.abs() < 0.9 { Vector3::x().cross(n) } else { Vector3::y().cross(n) }.normalize();
-    let v_axis = n.cross(&u_axis);
-    let mut ata = nalgebra::Matrix6::<f64>::zeros();
-    let mut atb = nalgebra::Vector6::<f64>::zeros();
-    let mut centroid = Vector3::zeros();
-    for &j in nb.iter().chain(std::iter::once(&i)) {
-        let d = points[j] - p;
-        centroid += d;
-        let (u, v, w) = (d.dot(&u_axis), d.dot(&v_axis), d.dot(n));
-        let row = nalgebra::Vector6::new(1.0, u, v, u * u, u * v, v * v);
-        ata += row * row.transpose();
-        atb += row * w;
-    }
-    let plane = n.dot(&centroid) / (nb.len() + 1) as f64;
-    if nb.len() < 6 {
-        return plane;
-    }
-    // Relative to the fit's scale, a near-singular system means the
-    // neighbours do not span a surface patch.
-    let scale = ata.diagonal().max();
-    match ata.cholesky() {
-        Some(c) if c.l().diagonal().min() > 1e-6 * scale.sqrt() => c.solve(&atb)[0],
-        _ => plane,
-    }
+    Analysis { points: points.to_vec(), normals, contour, step }
 }
 
 /// Expansion, wall top and arc end angle of one contour point scaled by
@@ -226,8 +182,8 @@ fn arc(c: &ContourPoint, factor: f64, cap: f64, mid: f64) -> (f64, f64, f64, f64
 /// baseline does; docs/STONES.md compares the two.
 pub fn extrude(a: &Analysis, observed: &[Point3<f64>], factors: &[f64]) -> Oriented {
     let mut upper = Oriented::default();
-    for ((p, n), k) in observed.iter().zip(&a.normals).zip(&a.curvature) {
-        upper.push(*p, *n, Bend::sphere(*k));
+    for (p, n) in observed.iter().zip(&a.normals) {
+        upper.push(*p, *n);
     }
     let xy: Vec<Point2<f64>> = a.contour.iter().map(|c| c.at).collect();
     let area = geom2d::polygon_area(&xy).max(0.0);
@@ -250,21 +206,20 @@ pub fn extrude(a: &Analysis, observed: &[Point3<f64>], factors: &[f64]) -> Orien
             let h = r * (phi.sin() - c.theta.sin()) * scale;
             let z = c.z0 - r * (c.theta.cos() - phi.cos());
             let p = Point3::new(c.at.x, c.at.y, z.max(mid)) + out3 * h;
-            // Curved by 1 / r across the rim, straight along it.
-            upper.push(p, (out3 * phi.sin() + Vector3::z() * phi.cos()).normalize(), Bend::cylinder(1.0 / r, out3 * phi.cos() - Vector3::z() * phi.sin()));
+            upper.push(p, (out3 * phi.sin() + Vector3::z() * phi.cos()).normalize());
         }
         // The vertical boundary from the arc's end down to the widest line.
         let base = Point3::new(c.at.x, c.at.y, mid) + out3 * run;
         let wall_steps = ((wall_top - mid) / step).ceil() as usize;
         for i in 0..wall_steps {
-            upper.push(base + Vector3::z() * ((wall_top - mid) * i as f64 / wall_steps as f64), out3, Bend::FLAT);
+            upper.push(base + Vector3::z() * ((wall_top - mid) * i as f64 / wall_steps as f64), out3);
         }
     }
     // Below the widest line: the mirror image of the upper part.
     let mut out = upper.clone();
-    for ((p, n), bend) in upper.points.iter().zip(&upper.normals).zip(&upper.bends) {
+    for (p, n) in upper.points.iter().zip(&upper.normals) {
         if p.z > mid {
-            out.push(Point3::new(p.x, p.y, 2.0 * mid - p.z), Vector3::new(n.x, n.y, -n.z), bend.mirrored());
+            out.push(Point3::new(p.x, p.y, 2.0 * mid - p.z), Vector3::new(n.x, n.y, -n.z));
         }
     }
     out

@@ -174,8 +174,7 @@ fn sample_seed(seed: u64, s: u64) -> u64 {
 /// their convex hull when it is not closed (noted). Returns the mesh and whether
 /// it is the hull.
 fn surface(oriented: &extrude::Oriented, what: &str, notes: &mut Vec<String>) -> Result<(TriMesh, bool), StoneError> {
-    let params = reconstruct::ImplicitParams::default();
-    if let Some(m) = reconstruct::implicit_surface(&oriented.points, &oriented.normals, &oriented.bends, &params) {
+    if let Some(m) = reconstruct::implicit_surface(&oriented.points, &oriented.normals, &reconstruct::ImplicitParams::default()) {
         return Ok((m, false));
     }
     notes.push(format!("{what}: the implicit surface is not closed; using the convex hull of the extruded points"));

@@ -9,9 +9,8 @@
 //! registration, and its depth-5 surface carried spurious sheets (volume
 //! off by 30 %). Cairn instead takes the implicit surface of the same
 //! oriented points that Hoppe et al. (SIGGRAPH 1992) use, the signed
-//! distance to the tangent planes of the nearest points (here to their
-//! osculating quadrics, [`Bend`]), smoothed by Gaussian weights over the
-//! 10 nearest ([`implicit_surface`]); like
+//! distance to the tangent planes of the nearest points, smoothed here by
+//! Gaussian weights over the 6 nearest ([`implicit_surface`]); like
 //! Poisson it turns points and estimated normals into a closed surface,
 //! in milliseconds. Its zero set is extracted by marching tetrahedra on a
 //! Kuhn subdivision of the grid, which, unlike table-driven marching cubes,
@@ -34,76 +33,19 @@ pub struct ImplicitParams {
     pub radius_cells: f64,
 }
 
-// The blend, 10 points over a 3-cell radius, by measurement on the 132
-// stones (docs/STONES.md): with each point's osculating quadric it keeps
-// the volume and smooths the noise; the 6 points over 2 cells that served
-// with tangent planes left the surface dimpled by the 1 mm range noise, a
-// median concavity 1 - V / V_hull of 0.19 against the true stones' 0.12,
-// so that the hulls the planner simulates were too large.
-
 impl Default for ImplicitParams {
     fn default() -> Self {
-        Self { resolution: 32, neighbours: 10, radius_cells: 3.0 }
-    }
-}
-
-/// How a sample's surface curves away from its tangent plane: the
-/// osculating quadric w = -(iso |t|^2 + along (dir . t)^2) / 2 over the
-/// tangent offset t (`dir` a unit tangent; 0 curvatures for a plane).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Bend {
-    /// Curvature in every tangent direction, 1/m.
-    pub iso: f64,
-    /// Curvature added along `dir`, 1/m.
-    pub along: f64,
-    /// Unit tangent direction of `along`.
-    pub dir: Vector3<f64>,
-}
-
-impl Bend {
-    /// No curvature: the tangent plane.
-    pub const FLAT: Bend = Bend { iso: 0.0, along: 0.0, dir: Vector3::new(0.0, 0.0, 0.0) };
-
-    /// The same curvature in every direction (a sphere's).
-    pub fn sphere(kappa: f64) -> Self {
-        Bend { iso: kappa, ..Bend::FLAT }
-    }
-
-    /// Curvature `kappa` along `dir` only (a cylinder's across its axis).
-    pub fn cylinder(kappa: f64, dir: Vector3<f64>) -> Self {
-        Bend { along: kappa, dir, ..Bend::FLAT }
-    }
-
-    /// The bend mirrored in a horizontal plane.
-    pub fn mirrored(&self) -> Self {
-        Bend { dir: Vector3::new(self.dir.x, self.dir.y, -self.dir.z), ..*self }
-    }
-
-    /// Signed distance of `d` (the offset from the sample) to the
-    /// osculating quadric of a sample with unit normal `n`, to second
-    /// order: n . d + (iso |t|^2 + along (dir . d)^2) / 2.
-    fn distance(&self, n: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
-        let nd = n.dot(d);
-        let t2 = (d.norm_squared() - nd * nd).max(0.0);
-        let td = self.dir.dot(d);
-        nd + 0.5 * (self.iso * t2 + self.along * td * td)
+        Self { resolution: 32, neighbours: 6, radius_cells: 2.0 }
     }
 }
 
 /// A closed surface through oriented points (normals pointing out): the
-/// zero set of f(x) = sum_i w_i q_i(x - p_i) / sum_i w_i over the nearest
-/// points, w_i = exp(-|x - p_i|^2 / h^2), cleaned (see [`clean`]). The
-/// field is intersected with z >= 0, the ground frame's free space.
+/// zero set of f(x) = sum_i w_i n_i . (x - p_i) / sum_i w_i over the
+/// nearest points, w_i = exp(-|x - p_i|^2 / h^2), cleaned (see [`clean`]).
+/// The field is intersected with z >= 0, the ground frame's free space.
 /// `None` when it yields no closed surface.
-///
-/// q_i is the signed distance to point i's osculating quadric
-/// ([`Bend`]; `bends` empty for none: Hoppe et al.'s tangent planes).
-/// Between its samples a curved surface lies inside their tangent planes,
-/// so the tangent planes' zero set bulges out of a convex stone: by 5.5 %
-/// of the volume for a sphere sampled by 60 points, 8 % by 40, and more
-/// the wider the blend (the test `sparse_spheres_keep_their_volume`).
-pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], bends: &[Bend], params: &ImplicitParams) -> Option<TriMesh> {
-    if points.len() < 4 || points.len() != normals.len() || !(bends.is_empty() || bends.len() == points.len()) {
+pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], params: &ImplicitParams) -> Option<TriMesh> {
+    if points.len() < 4 || points.len() != normals.len() {
         return None;
     }
     let (lo, hi) = points.iter().fold((points[0], points[0]), |(lo, hi), p| (lo.inf(p), hi.sup(p)));
@@ -116,7 +58,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], bends:
     let origin = lo - Vector3::repeat(pad);
     let dims: [usize; 3] = std::array::from_fn(|k| (((hi[k] - lo[k]) + 2.0 * pad) / cell).ceil() as usize + 1);
     let radius = params.radius_cells * cell;
-    let field_of = PointField::new(points, normals, bends, origin, radius.max(cell), radius, params.neighbours);
+    let field_of = PointField::new(points, normals, origin, radius.max(cell), radius, params.neighbours);
     // Grid values are kept at least 1 % of a cell from zero (the surface
     // moves by at most that): every crossing then lies strictly inside its
     // edge, the surface is a manifold, and no two of its vertices coincide
@@ -149,7 +91,7 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], bends:
     mesh.validate_closed().ok().map(|_| mesh)
 }
 
-/// The field of [`implicit_surface`]: f(x) = sum_i w_i q_i(x - p_i) /
+/// The field of [`implicit_surface`]: f(x) = sum_i w_i n_i . (x - p_i) /
 /// sum_i w_i over the `k` nearest points found in a ring of buckets around
 /// x, w_i = exp(-(|x - p_i|^2 - d_0^2) / h^2), d_0 the nearest distance.
 ///
@@ -160,8 +102,6 @@ pub fn implicit_surface(points: &[Point3<f64>], normals: &[Vector3<f64>], bends:
 struct PointField<'a> {
     points: &'a [Point3<f64>],
     normals: &'a [Vector3<f64>],
-    /// Each point's osculating quadric (empty: tangent planes).
-    bends: &'a [Bend],
     origin: Point3<f64>,
     bucket: f64,
     h2: f64,
@@ -177,7 +117,7 @@ struct PointField<'a> {
 impl<'a> PointField<'a> {
     /// Buckets of `bucket` m from `origin` (at or below every point) on;
     /// Gaussian weight radius `radius` m; `k` nearest points.
-    fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], bends: &'a [Bend], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
+    fn new(points: &'a [Point3<f64>], normals: &'a [Vector3<f64>], origin: Point3<f64>, bucket: f64, radius: f64, k: usize) -> Self {
         let point_bucket: Vec<[i64; 3]> = points.iter().map(|p| bucket_key(&origin, bucket, p)).collect();
         let dims: [i64; 3] = std::array::from_fn(|j| point_bucket.iter().map(|b| b[j]).max().unwrap_or(0).max(0) + 1);
         let mut buckets: Vec<Vec<usize>> = vec![Vec::new(); (dims[0] * dims[1] * dims[2]) as usize];
@@ -186,7 +126,7 @@ impl<'a> PointField<'a> {
             let [x, y, z] = b.map(|v| v.max(0));
             buckets[((z * dims[1] + y) * dims[0] + x) as usize].push(i);
         }
-        Self { points, normals, bends, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
+        Self { points, normals, origin, bucket, h2: radius * radius, k: k.max(1), dims, buckets, point_bucket }
     }
 
     /// Keep `e` in `near` if it is among the k nearest so far.
@@ -265,8 +205,7 @@ impl<'a> PointField<'a> {
             // Relative to the nearest, so that far from the cloud the
             // weights do not all underflow.
             let w = (-(d2 - d0) / self.h2).exp();
-            let d = x - self.points[i];
-            num += w * self.bends.get(i).map_or_else(|| self.normals[i].dot(&d), |b| b.distance(&self.normals[i], &d));
+            num += w * self.normals[i].dot(&(x - self.points[i]));
             den += w;
         }
         num / den
@@ -597,7 +536,7 @@ mod tests {
                 (0..n).map(|_| Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)).normalize()).collect();
             let origin = Point3::new(-0.01, -0.01, -0.01);
             let (bucket, k) = (0.0025 * (1 + trial % 3) as f64, 6);
-            let field = PointField::new(&points, &normals, &[], origin, bucket, 0.0025, k);
+            let field = PointField::new(&points, &normals, origin, bucket, 0.0025, k);
             let key = |p: &Point3<f64>| -> [i64; 3] { std::array::from_fn(|j| ((p[j] - origin[j]) / bucket).floor() as i64) };
             let oracle = |x: &Point3<f64>| -> f64 {
                 let c = key(x);
@@ -646,40 +585,11 @@ mod tests {
         let lift = Vector3::new(0.0, 0.0, 0.0201);
         let sphere = TriMesh::uv_sphere(0.02, 20, 40).translated(lift);
         let normals: Vec<Vector3<f64>> = sphere.vertices.iter().map(|p| (p - lift).coords.normalize()).collect();
-        let bends = vec![Bend::sphere(1.0 / 0.02); normals.len()];
-        let m = implicit_surface(&sphere.vertices, &normals, &bends, &ImplicitParams::default()).expect("closed");
+        let m = implicit_surface(&sphere.vertices, &normals, &ImplicitParams::default()).expect("closed");
         let v = m.signed_volume();
         let exact = 4.0 / 3.0 * std::f64::consts::PI * 0.02f64.powi(3);
         assert!((v - exact).abs() / exact < 0.03, "{v} vs {exact}");
         assert!(compare_radius(&m.translated(-lift), 0.02) < 0.001);
-    }
-
-    /// A sphere sampled by 40 to 200 points (Fibonacci lattice, the
-    /// spacing of a scan's 22 points over a stone's top and more): the
-    /// tangent planes' zero set bulges out of it by 2 to 8 % of the
-    /// volume; with each point's osculating sphere, the volume is within
-    /// 2 %, and a cylinder's bend across the wrong axis does not do it.
-    #[test]
-    fn sparse_spheres_keep_their_volume() {
-        let r: f64 = 0.015;
-        let centre = Point3::new(0.0, 0.0, r + 1e-4);
-        let exact = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
-        for n in [40usize, 60, 100, 200] {
-            let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
-            let points: Vec<Point3<f64>> = (0..n)
-                .map(|i| {
-                    let z = 1.0 - 2.0 * (i as f64 + 0.5) / n as f64;
-                    let (s, c) = (golden * i as f64).sin_cos();
-                    centre + Vector3::new((1.0 - z * z).sqrt() * c, (1.0 - z * z).sqrt() * s, z) * r
-                })
-                .collect();
-            let normals: Vec<Vector3<f64>> = points.iter().map(|p| (p - centre).normalize()).collect();
-            let volume = |bends: &[Bend]| implicit_surface(&points, &normals, bends, &ImplicitParams::default()).unwrap().signed_volume() / exact;
-            let plain = volume(&[]);
-            let sphere = volume(&vec![Bend::sphere(1.0 / r); n]);
-            assert!(plain > 1.015, "{n} points: tangent planes {plain}");
-            assert!((sphere - 1.0).abs() < 0.02, "{n} points: osculating spheres {sphere} (planes {plain})");
-        }
     }
 
     fn compare_radius(m: &TriMesh, r: f64) -> f64 {
@@ -716,4 +626,3 @@ mod tests {
         assert!(parts.len() >= 2);
     }
 }
-
