@@ -81,7 +81,7 @@ fn hull_volume(mesh: &TriMesh) -> Option<f64> {
 
 /// Compares `mesh` with `truth`, both in the same frame.
 pub fn compare(mesh: &TriMesh, truth: &TriMesh) -> Comparison {
-    let vt = truth.signed_volume();
+    let (v, vt) = (mesh.signed_volume(), truth.signed_volume());
     let (et, e) = (truth.extents(), mesh.extents());
     let size = et.max();
     let a = sample_surface(mesh, SURFACE_SAMPLES, 1);
@@ -89,8 +89,8 @@ pub fn compare(mesh: &TriMesh, truth: &TriMesh) -> Comparison {
     let (max_ab, mean_ab) = one_sided(&a, truth);
     let (max_ba, mean_ba) = one_sided(&b, mesh);
     Comparison {
-        volume_error: (mesh.signed_volume() - vt).abs() / vt,
-        volume_ratio: mesh.signed_volume() / vt,
+        volume_error: (v - vt).abs() / vt,
+        volume_ratio: v / vt,
         hull_error: hull_volume(mesh).zip(hull_volume(truth)).map_or(f64::NAN, |(h, ht)| (h - ht).abs() / ht),
         extents_error: (0..3).map(|i| (e[i] - et[i]).abs() / et[i]).sum::<f64>() / 3.0,
         hausdorff: max_ab.max(max_ba) / size,

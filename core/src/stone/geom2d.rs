@@ -29,6 +29,18 @@ pub fn convex_hull(points: &[Point2<f64>]) -> Vec<Point2<f64>> {
     hull
 }
 
+/// The smallest cross product (b - a) x (q - a) over the edges a -> b of
+/// a counter-clockwise convex polygon: at least 0 exactly when `q` lies
+/// inside it or on its boundary. Minus infinity for fewer than three
+/// vertices.
+pub fn convex_side(poly: &[Point2<f64>], q: &Point2<f64>) -> f64 {
+    let k = poly.len();
+    if k < 3 {
+        return f64::NEG_INFINITY;
+    }
+    (0..k).map(|i| (poly[(i + 1) % k] - poly[i]).perp(&(q - poly[i]))).fold(f64::INFINITY, f64::min)
+}
+
 /// Area of a simple polygon (positive counter-clockwise).
 pub fn polygon_area(poly: &[Point2<f64>]) -> f64 {
     let n = poly.len();

@@ -94,11 +94,8 @@ pub fn settle(mesh: &TriMesh) -> Result<TriMesh, StoneError> {
             .filter(|p| (n.dot(&p.coords) - offset).abs() <= tolerance)
             .map(|p| Point2::new(p.coords.dot(&u), p.coords.dot(&v)))
             .collect();
-        let poly = geom2d::convex_hull(&face);
         let q = Point2::new(com.coords.dot(&u), com.coords.dot(&v));
-        let k = poly.len();
-        let above = k >= 3 && (0..k).all(|i| (poly[(i + 1) % k] - poly[i]).perp(&(q - poly[i])) >= 0.0);
-        if above {
+        if geom2d::convex_side(&geom2d::convex_hull(&face), &q) >= 0.0 {
             best = Some((-n.z, n));
         }
     }
@@ -167,8 +164,7 @@ mod tests {
             assert!(m.vertices.iter().all(|p| p.z >= -1e-12));
             let c = m.mass_properties(1.0).center_of_mass;
             let poly = super::super::geom2d::convex_hull(&contact);
-            let k = poly.len();
-            assert!(k >= 3 && (0..k).all(|i| (poly[(i + 1) % k] - poly[i]).perp(&(nalgebra::Point2::new(c.x, c.y) - poly[i])) >= -1e-12));
+            assert!(super::super::geom2d::convex_side(&poly, &nalgebra::Point2::new(c.x, c.y)) >= -1e-12, "{}", f.display());
         }
     }
 
