@@ -243,6 +243,21 @@ macro_rules! param_schema {
                 /// then score). 0: the first stone with any pose, as the
                 /// paper.
                 accept_success: f64 = 0.0, Range(0.0, 1.0), "share";
+                /// Level 5's fine pass: its best poses, in its order, are
+                /// simulated again with physics steps of
+                /// `refine_time_step`, the nominal release and the same
+                /// noise samples, until this many have a success
+                /// probability above 0 (or twice as many were tried); the
+                /// plan ranks those alone, with the fine rest pose as the
+                /// predicted one. 0 (the default): off, as the paper (one
+                /// step size); docs/ALGORITHMS.md says why it is off.
+                refine_poses: u32 = 0, Count(0, 64), "poses";
+                /// The fine pass's physics step: 0.01 s, the simulated
+                /// world's. At the search's 0.09 s a third of the valid
+                /// candidates of the benchmark scenario came to rest more
+                /// than 2 cm from where the world put them
+                /// (docs/BENCHMARKS.md, "Where the plans fail").
+                refine_time_step: f64 = 0.01, Range(0.002, 1.0), "s";
             }
             /// MARS and target selection parameters. Packing density 0.6:
             /// random packings of irregular convex grains fill about
@@ -366,7 +381,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 38);
+        assert_eq!(s.len(), 40);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

@@ -1112,7 +1112,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, `filter.accept_success` {}, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         {} pose inits, {} level-5 samples, level 5's fine pass on {} poses at {} s steps, `filter.accept_success` {}, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
@@ -1123,6 +1123,8 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         search.point_stride.unwrap_or(f64::NAN) * 1e2,
         search.pose_inits.map_or("-".to_string(), |n| n.to_string()),
         filter.dyn_samples.map_or("-".to_string(), |n| n.to_string()),
+        filter.refine_poses.unwrap_or(cairn_core::params::Params::default().filter.refine_poses),
+        filter.refine_time_step.unwrap_or(cairn_core::params::Params::default().filter.refine_time_step),
         filter.accept_success.map_or("-".to_string(), |a| a.to_string()),
         search.placed_move_tolerance.map_or("0".to_string(), |t| t.to_string()),
         SCAN_MESH_SAMPLES,

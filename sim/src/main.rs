@@ -150,6 +150,11 @@ struct DemoArgs {
     /// further than that is rejected), to compare the two.
     #[arg(long, value_name = "M")]
     placed_move_tolerance: Option<f64>,
+    /// The site's `filter.refine_poses` (default: the server's, 0, off):
+    /// how many of level 5's best poses its fine pass simulates again at
+    /// 0.01 s steps (4 to turn it on), to compare the two.
+    #[arg(long, value_name = "N")]
+    refine_poses: Option<u32>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
@@ -263,6 +268,10 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(t) = a.placed_move_tolerance {
         anyhow::ensure!((0.0..=0.1).contains(&t), "--placed-move-tolerance must be in [0, 0.1] m, got {t}");
         spec.parameters.search.get_or_insert_default().placed_move_tolerance = Some(t);
+    }
+    if let Some(n) = a.refine_poses {
+        anyhow::ensure!(n <= 64, "--refine-poses must be in [0, 64], got {n}");
+        spec.parameters.filter.get_or_insert_default().refine_poses = Some(n);
     }
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));

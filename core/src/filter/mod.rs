@@ -455,6 +455,94 @@ pub fn level5_dynamics(
     })
 }
 
+/// Level 5's fine pass: the result of [`level5_fine_step`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct FinePass {
+    /// The poses kept, scored at the fine step and sorted by
+    /// [`level5_order`] (ranks not yet assigned).
+    pub poses: Vec<RankedPose>,
+    /// Poses simulated again.
+    pub tried: u32,
+    /// Simulations: each tried pose's nominal release and the noise
+    /// samples of those whose nominal release stayed valid.
+    pub simulations: u32,
+}
+
+/// Level 5's fine pass. The search and level 5 simulate at
+/// `search.sim_time_step` (0.09 s), where a third of the valid candidates
+/// of the benchmark scenario come to rest more than 2 cm from where 0.01 s
+/// steps put them (docs/BENCHMARKS.md): a prediction the robot's stone
+/// does not follow. So the best poses of level 5's `ranked` (in its order,
+/// success above 0) are simulated again on `ctx` at
+/// `fp.refine_time_step` ([`SearchContext::at_time_step`]), in batches,
+/// until `fp.refine_poses` are kept or twice as many were tried:
+/// - the nominal release, as the candidate's mesh sample: where it rests
+///   at the fine step is the pose's predicted rest (and MARS clearance);
+///   a pose whose fine rest is not valid (above u, outside the corridor,
+///   off its patch, unsettled ...) or lies in the robot's way at its stand
+///   pose is dropped;
+/// - then level 5 again ([`level5_dynamics`]: the same noise samples, the
+///   same seed), against the fine rest; a pose with no valid sample is
+///   dropped.
+///
+/// Deterministic for a seed whatever the pool's size (each batch is a
+/// parallel map in order). Call inside `pool.install`.
+#[allow(clippy::too_many_arguments)]
+pub fn level5_fine_step(
+    ctx: &SearchContext,
+    ranked: Vec<RankedPose>,
+    noise: &PlacementNoise,
+    fp: &FilterParams,
+    stand: &StandFn,
+    seed: u64,
+    cancel: &CancelToken,
+) -> Result<FinePass, Cancelled> {
+    let want = fp.refine_poses as usize;
+    let fine = ctx.at_time_step(fp.refine_time_step);
+    let mut out = FinePass { poses: Vec::new(), tried: 0, simulations: 0 };
+    let mut queue = ranked.into_iter();
+    while out.poses.len() < want && (out.tried as usize) < 2 * want {
+        let room = (want - out.poses.len()).min(2 * want - out.tried as usize);
+        let batch: Vec<ValidPose> = queue.by_ref().take(room).map(|r| r.pose).collect();
+        if batch.is_empty() {
+            break;
+        }
+        out.tried += batch.len() as u32;
+        out.simulations += batch.len() as u32;
+        let nominal: Vec<Option<ValidPose>> = batch
+            .into_par_iter()
+            .with_max_len(1)
+            .map(|v| {
+                cancel.check()?;
+                Ok(fine_rest(&fine, v, stand, cancel))
+            })
+            .collect::<Result<_, Cancelled>>()?;
+        cancel.check()?;
+        let scored = level5_dynamics(&fine, nominal.into_iter().flatten().collect(), noise, fp, stand, seed, cancel)?;
+        out.simulations += scored.simulations;
+        out.poses.extend(scored.poses.into_iter().filter(|r| r.success_probability > 0.0));
+    }
+    out.poses.sort_by(level5_order);
+    Ok(out)
+}
+
+/// `v`'s nominal release simulated on `fine`: `v` with the fine rest as its
+/// pose and MARS clearance, or `None` when that rest is not valid or in
+/// the robot's way at `v`'s stand pose.
+fn fine_rest(fine: &SearchContext, v: ValidPose, stand: &StandFn, cancel: &CancelToken) -> Option<ValidPose> {
+    let stone = fine.stones.get(v.mesh_sample as usize)?;
+    let release = isometry(v.release_position, v.release_rotation);
+    let c = release.translation.vector;
+    let patch = fine.patch(c.x, c.y, stone)?;
+    let neighbours = fine.neighbours(&patch);
+    let Outcome::Valid { pose, clearance, .. } = fine.settle_from(stone, &release, &patch, &neighbours, cancel).outcome else { return None };
+    if let Some(at) = v.stand {
+        let disc = covering_disc(stone, &[pose], (pose.translation.x, pose.translation.y));
+        stand(&at.pose, disc)?;
+    }
+    Some(ValidPose { position: pose.translation.vector, rotation: pose.rotation, mars_clearance: clearance, ..v })
+}
+
 /// Level 5's ranking: the higher success probability first, then the lower
 /// score, then the lower candidate index.
 ///

@@ -184,11 +184,17 @@ pub struct DepositionRequest {
 /// The most physics steps a plan of `stones` stones can take with
 /// `candidates` candidates each: every candidate runs `sim_iters` steps,
 /// and level 5 runs `dyn_samples` releases of `sim_iters` steps for each
-/// pose the shares of levels 1 to 4 keep of them.
+/// pose the shares of levels 1 to 4 keep of them; level 5's fine pass
+/// tries at most twice `refine_poses` of those, each with its nominal
+/// release and `dyn_samples` releases of the fine step's steps for the
+/// same simulated time.
 pub fn work_bound(params: &crate::params::Params, stones: usize, candidates: usize) -> u64 {
     let f = &params.filter;
+    let sp = &params.search;
     let kept = (candidates as f64 * f.keep_kinematics * f.keep_distance * f.keep_functionality * f.keep_mars).ceil();
-    let per_stone = (candidates as f64 + kept * f.dyn_samples as f64) * params.search.sim_iters as f64;
+    let fine_iters = crate::search::vps::fine_steps(sp.sim_iters, sp.sim_time_step / f.refine_time_step) as f64;
+    let fine = if f.refine_poses > 0 && f.dyn_samples > 0 { (2.0 * f.refine_poses as f64).min(kept) * (1.0 + f.dyn_samples as f64) * fine_iters } else { 0.0 };
+    let per_stone = (candidates as f64 + kept * f.dyn_samples as f64) * sp.sim_iters as f64 + fine;
     (per_stone * stones as f64).min(u64::MAX as f64) as u64
 }
 

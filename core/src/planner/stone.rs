@@ -89,6 +89,14 @@ pub struct FilterCounts {
     /// Level-5 samples that moved a placed stone further than
     /// `search.placed_move_tolerance` (failures).
     pub dyn_moved_stone: u32,
+    /// Level 5's fine pass: poses simulated again at
+    /// `filter.refine_time_step` ...
+    pub fine_tried: u32,
+    /// ... those kept (success above 0 at the fine step; `after_dynamics`
+    /// without the pass) ...
+    pub after_fine: u32,
+    /// ... and its simulations (nominal releases and noise samples).
+    pub fine_simulations: u32,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -109,6 +117,8 @@ pub struct PhaseTimings {
     pub functionality_ms: f64,
     pub mars_filter_ms: f64,
     pub dynamics_ms: f64,
+    /// Of `dynamics_ms`, level 5's fine pass.
+    pub fine_ms: f64,
     pub total_ms: f64,
 }
 
@@ -238,6 +248,21 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     fc.dyn_moved_stone = scored.moved_stone;
     let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(|r| r.success_probability > 0.0).collect();
     fc.after_dynamics = ranked.len() as u32;
+    fc.after_fine = fc.after_dynamics;
+    if fp.refine_poses > 0 && fp.dyn_samples > 0 {
+        let t_fine = Instant::now();
+        let fine = pool.install(|| filter::level5_fine_step(&ctx, ranked, &p.noise, fp, input.stand, input.seed, cancel))?;
+        ranked = fine.poses;
+        for r in &mut ranked {
+            let v = &mut r.pose;
+            v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
+            v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
+        }
+        fc.fine_tried = fine.tried;
+        fc.after_fine = ranked.len() as u32;
+        fc.fine_simulations = fine.simulations;
+        timings.fine_ms = ms(t_fine);
+    }
     ranked.truncate(input.max_results);
     for (i, r) in ranked.iter_mut().enumerate() {
         r.rank = i as u32 + 1;
@@ -271,6 +296,8 @@ mod tests {
         s.params.search.point_stride = 0.04;
         s.params.search.pose_inits = 2;
         s.params.filter.dyn_samples = 4;
+        // Level 5's fine pass on, so that the thread-count test covers it.
+        s.params.filter.refine_poses = 4;
         s
     }
 
@@ -305,6 +332,48 @@ mod tests {
         assert_ne!(fingerprint(&a), fingerprint(&c));
     }
 
+    /// Level 5's fine pass ranks at most `refine_poses` poses, and each
+    /// one's predicted rest is its release settled at the fine step: the
+    /// oracle is a context built from scratch with 0.01 s steps for the
+    /// same simulated time. Off, the ranking is level 5's first pass and
+    /// each rest the search's.
+    #[test]
+    fn the_fine_pass_ranks_the_rests_the_fine_step_predicts() {
+        let s = small();
+        let pool = planner_pool(2).unwrap();
+        let on = plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
+        let f = on.filter;
+        assert!(!on.poses.is_empty(), "{f:?}");
+        assert!(f.after_fine <= f.fine_tried && f.fine_tried <= 8 && f.fine_tried <= f.after_dynamics, "{f:?}");
+        assert_eq!(on.poses.len() as u32, f.after_fine.min(4));
+        // Each tried pose's nominal release, and 4 samples of each kept.
+        assert!(f.fine_simulations >= f.fine_tried + 4 * f.after_fine && f.fine_simulations <= 5 * f.fine_tried, "{f:?}");
+        let mut fine = s.params.clone();
+        (fine.search.sim_time_step, fine.search.sim_iters, fine.search.settle_steps) = (0.01, 2700, 18);
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &fine).unwrap();
+        let mut moved = 0;
+        for r in &on.poses {
+            let v = &r.pose;
+            let stone = &ctx.stones[v.mesh_sample as usize];
+            let release = crate::physics::frame::isometry(v.release_position, v.release_rotation);
+            let patch = ctx.patch(v.release_position.x, v.release_position.y, stone).unwrap();
+            let settled = ctx.settle_from(stone, &release, &patch, &[], &CancelToken::new());
+            let crate::search::vps::Outcome::Valid { pose, clearance, .. } = settled.outcome else { panic!("{:?}", settled.outcome) };
+            assert_eq!((pose.translation.vector, pose.rotation, clearance), (v.position, v.rotation, v.mars_clearance));
+            let searched = on.candidates[v.index as usize].rest_position.unwrap();
+            moved += usize::from((searched - v.position).norm() > 1e-4);
+        }
+        assert!(moved > 0, "the fine step moved no rest of {} by 0.1 mm", on.poses.len());
+        let mut s = s;
+        s.params.filter.refine_poses = 0;
+        let off = plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
+        let g = off.filter;
+        assert_eq!((g.fine_tried, g.fine_simulations, g.after_fine), (0, 0, g.after_dynamics));
+        assert_eq!(off.poses.len() as u32, g.after_dynamics.min(10));
+        assert!(off.poses.iter().all(|r| off.candidates[r.pose.index as usize].rest_position == Some(r.pose.position)));
+        assert!(off.timings.fine_ms == 0.0 && on.timings.fine_ms > 0.0);
+    }
+
     #[test]
     fn every_candidate_is_recorded_with_the_stage_the_counts_give_it() {
         let s = small();
@@ -327,7 +396,8 @@ mod tests {
         for p in &out.poses {
             let r = &c[p.pose.index as usize];
             assert_eq!(r.stage, CandidateStage::Ranked(p.rank));
-            assert_eq!(r.rest_position, Some(p.pose.position));
+            // The search's rest (the ranked pose's is the fine pass's).
+            assert!(r.rest_position.is_some());
             assert_eq!((r.sample_point.x, r.sample_point.y), p.pose.sample_point);
             assert_eq!((r.init_index, r.mesh_sample), (p.pose.init_index, p.pose.mesh_sample));
         }

@@ -25,6 +25,9 @@ fn ledge() -> SiteState {
     // A 4 cm gap is only a stone high: let the stone rise a little above
     // u, as the simulated sites do.
     params.mars.rise_tolerance = 0.012;
+    // Level 5's fine pass stays off (the default): at 0.01 s steps none of
+    // the ledge's few poses keeps a valid sample (the stone rolls off the
+    // foot of the step); stone.rs tests the pass.
     SiteState {
         site_id: "site-test".into(),
         version: 1,
@@ -172,7 +175,8 @@ fn too_much_work_is_refused_before_any_search() {
 /// the bound itself does not, and one stone fits under it.
 #[test]
 fn the_step_budget_is_the_worst_case_of_every_stone() {
-    let st = ledge();
+    let mut st = ledge();
+    st.params.filter.refine_poses = 4;
     let pool = planner_pool(1).unwrap();
     // The candidates of this site, from a plan's own count.
     let out = plan_deposition(&st, &request(vec![candidate("a")]), &pool, &CancelToken::new()).unwrap();
@@ -181,7 +185,18 @@ fn the_step_budget_is_the_worst_case_of_every_stone() {
     assert_eq!(two, 2 * work_bound(&st.params, 1, candidates));
     let f = &st.params.filter;
     let kept = (candidates as f64 * f.keep_kinematics * f.keep_distance * f.keep_functionality * f.keep_mars).ceil();
-    assert_eq!(work_bound(&st.params, 1, candidates), ((candidates as f64 + kept * f.dyn_samples as f64) * st.params.search.sim_iters as f64) as u64);
+    // Level 5's fine pass: at most twice refine_poses poses, each with its
+    // nominal release and its noise samples, in 0.01 s steps for the
+    // search's 300 x 0.09 s.
+    assert_eq!((f.refine_poses, f.refine_time_step, st.params.search.sim_time_step), (4, 0.01, 0.09));
+    let fine = 8f64.min(kept) * (1.0 + f.dyn_samples as f64) * 2700.0;
+    assert_eq!(
+        work_bound(&st.params, 1, candidates),
+        ((candidates as f64 + kept * f.dyn_samples as f64) * st.params.search.sim_iters as f64 + fine) as u64
+    );
+    let mut off = st.params.clone();
+    off.filter.refine_poses = 0;
+    assert_eq!(work_bound(&off, 1, candidates), ((candidates as f64 + kept * f.dyn_samples as f64) * st.params.search.sim_iters as f64) as u64);
     let ask = |max: u64, n: usize| {
         let stones = (0..n).map(|k| candidate(&format!("s{k}"))).collect();
         plan_deposition(&st, &DepositionRequest { max_steps: Some(max), ..request(stones) }, &pool, &CancelToken::new())

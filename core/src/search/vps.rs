@@ -110,6 +110,31 @@ impl<'a> SearchContext<'a> {
         })
     }
 
+    /// This context with physics steps of `dt` s for the same simulated
+    /// time: the most steps and the calm steps before "settled" scale by
+    /// the ratio of the steps (rounded up, at least one). Level 5's fine
+    /// pass ([`crate::filter::level5_fine_step`]) runs on it.
+    pub fn at_time_step(&self, dt: f64) -> SearchContext<'a> {
+        let mut settings = self.settings.clone();
+        let sp = &mut settings.search;
+        let ratio = sp.sim_time_step / dt;
+        sp.sim_iters = fine_steps(sp.sim_iters, ratio);
+        sp.settle_steps = fine_steps(sp.settle_steps, ratio);
+        sp.sim_time_step = dt;
+        SearchContext {
+            h: self.h,
+            u: self.u.clone(),
+            corridor: self.corridor,
+            stones: self.stones.clone(),
+            settings,
+            init_offset: self.init_offset,
+            rise_tolerance: self.rise_tolerance,
+            wrist: self.wrist,
+            placed: self.placed.clone(),
+            move_tolerance: self.move_tolerance,
+        }
+    }
+
     /// The terrain the stone is simulated on: h, or the terrain without
     /// the placed stones when they are bodies.
     pub fn ground(&self) -> &HeightMap {
@@ -238,6 +263,12 @@ impl<'a> SearchContext<'a> {
         let depth = if r.end == SimEnd::Stopped { 0.0 } else { penetration_depth(stone, &r.pose, patch) };
         Settle { outcome: self.classify(stone, release, &r.pose, r.end, depth, r.moved), pose: Some(r.pose), steps: r.steps }
     }
+}
+
+/// `steps` scaled by `ratio` (old step over new), rounded up, at least 1
+/// and at most `u32::MAX`.
+pub fn fine_steps(steps: u32, ratio: f64) -> u32 {
+    (steps as f64 * ratio).ceil().clamp(1.0, u32::MAX as f64) as u32
 }
 
 /// The highest cell centre of `h` within `r` of `(x, y)` in x and y (a

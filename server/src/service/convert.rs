@@ -189,14 +189,13 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone } =
-        *c;
-    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone }
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations } = *c;
+    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations }
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
-    let PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms } = *t;
-    pb::PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, total_ms }
+    let PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, total_ms } = *t;
+    pb::PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, total_ms }
 }
 
 fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
