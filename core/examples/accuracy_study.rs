@@ -30,11 +30,13 @@ struct Setting {
     solver: (u32, usize),
     /// `SimSettings::prediction_speed_factor` (0: a fixed prediction).
     adapt: f64,
+    /// `search.rolling_resistance`, m (`None`: the default, or `ROLLING`).
+    rolling: Option<f64>,
 }
 
 impl Setting {
     const fn fast(name: &'static str) -> Self {
-        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1), adapt: PREDICTION_SPEED_FACTOR }
+        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1), adapt: PREDICTION_SPEED_FACTOR, rolling: None }
     }
 }
 
@@ -61,11 +63,18 @@ fn main() {
         Setting { solver: (4, 4), ..f("fast, 4 x 4 solver") },
         Setting { solver: (8, 1), ..f("fast, 8 x 1 solver") },
         Setting { adapt: 0.5, ..f("fast, prediction 0.5 x the step's travel, 4 mm at least") },
+        Setting { rolling: Some(0.0), ..f("fast, no rolling resistance (the default before issue 17)") },
+        Setting { rolling: Some(0.0), dt: 0.03, calm: 0.27, ..f("dt 0.03 s, no rolling resistance") },
     ];
     // `ROWS=1,5` keeps the reference and those rows.
     let rows: Option<Vec<usize>> = std::env::var("ROWS").ok().map(|v| v.split(',').filter_map(|r| r.trim().parse().ok()).collect());
     let settings: Vec<Setting> =
         settings.into_iter().enumerate().filter(|(i, _)| *i == 0 || rows.as_ref().is_none_or(|r| r.contains(i))).map(|(_, s)| s).collect();
+    // `ROLLING=0.002` sets the rolling resistance (m) and `DAMPING=0.5` the
+    // angular damping (1/s) of every row but those that set their own, the
+    // reference's too.
+    let rolling: Option<f64> = std::env::var("ROLLING").ok().and_then(|v| v.parse().ok());
+    let damping: Option<f64> = std::env::var("DAMPING").ok().and_then(|v| v.parse().ok());
     // Per setting: the settled poses, the valid flags, the wall time (s)
     // and the steps.
     type Run = (Vec<Option<Isometry3<f64>>>, Vec<bool>, f64, u64);
@@ -77,6 +86,12 @@ fn main() {
         // The setting's calm time before "settled", in its own steps.
         params.search.settle_steps = ((st.calm / st.dt).round() as u32).max(1);
         params.search.solver_iterations = st.solver.0;
+        if let Some(d) = damping {
+            params.search.angular_damping = d;
+        }
+        if let Some(r) = st.rolling.or(rolling) {
+            params.search.rolling_resistance = r;
+        }
         let stone = scenario::stone(BENCHMARK_SEED, st.vertices);
         let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &stone, &params).expect("context");
         let mut sim = SimSettings::from(&params.search);

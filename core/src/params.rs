@@ -199,8 +199,9 @@ macro_rules! param_schema {
                 friction: f64 = 0.8, Range(0.0, 10.0), "1";
                 /// Restitution.
                 restitution: f64 = 0.0, Range(0.0, 1.0), "1";
-                /// Angular damping: stands in for rolling resistance, which
-                /// rapier lacks.
+                /// Angular damping (free rotation, in the air as on the
+                /// ground; rapier has no rolling resistance, so before
+                /// `rolling_resistance` it stood in for it).
                 angular_damping: f64 = 2.0, Range(0.0, 100.0), "1/s";
                 /// Linear damping.
                 linear_damping: f64 = 0.1, Range(0.0, 100.0), "1/s";
@@ -214,6 +215,11 @@ macro_rules! param_schema {
                 /// this is rejected; 0: they are part of the frozen map,
                 /// as in the paper.
                 placed_move_tolerance: f64 = 0.0, Range(0.0, 0.1), "m";
+                /// Rolling resistance as a lever arm: a stone on its
+                /// contacts is resisted by at most this times the normal
+                /// force, as a torque against rolling
+                /// ([`crate::physics::sim::resist_rolling`]); 0: none.
+                rolling_resistance: f64 = 0.001, Range(0.0, 0.05), "m";
             }
             /// Hierarchical filtering parameters (paper II-C). Each keep
             /// share is the fraction of the previous level's poses a level
@@ -381,7 +387,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 40);
+        assert_eq!(s.len(), 41);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

@@ -15,7 +15,11 @@
 //! `cargo run --release -p cairn-sim --example world_agreement -- [points]`
 //! (default 120 sample points x 2 inits). Rows from the environment:
 //! `ROWS="dt=0.03,ang=0.5;calm=0.3"`: key=value rows over the planner's
-//! settings (dt, ang, lin, calm s, slin m/s, iters, pred m).
+//! settings (dt, ang, lin, calm s, slin m/s, iters, pred m, roll m: the
+//! rolling resistance) and the world's (wroll m: its rolling resistance).
+//! `PLAN_TIMES=3` times whole plans of two settings (`PLAN_VS=rolling`:
+//! rolling resistance off and on; else level 5's fine pass off and on),
+//! `LEVEL5=8` scores level 5 against the world (below).
 
 use cairn_core::physics::sim::SimSettings;
 use cairn_core::planner::planner_pool;
@@ -56,11 +60,13 @@ fn main() {
         sp.linear_damping = get("lin").unwrap_or(sp.linear_damping);
         sp.settle_linear_speed = get("slin").unwrap_or(sp.settle_linear_speed);
         sp.solver_iterations = get("iters").map_or(sp.solver_iterations, |v| v as u32);
+        sp.rolling_resistance = get("roll").unwrap_or(sp.rolling_resistance);
         let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &stone, &params).expect("context");
         ctx.settings = SimSettings::from(&params.search);
         if let Some(p) = get("pred") {
             ctx.settings.prediction_distance = p;
         }
+        let world_rolling = get("wroll").unwrap_or(cairn_sim::world::ROLLING_RESISTANCE);
         let name = row.iter().map(|(k, v)| format!("{k} {v}")).collect::<Vec<_>>().join(", ");
         let t = std::time::Instant::now();
         let cancel = CancelToken::new();
@@ -78,6 +84,7 @@ fn main() {
                     let cpu = t.elapsed().as_secs_f64();
                     let Outcome::Valid { release, pose, .. } = r.outcome else { return (None, cpu) };
                     let mut world = World::new(s.h.clone());
+                    world.rolling_resistance = world_rolling;
                     let rest = world.release("stone", mesh, density, &release).rest;
                     (Some(rest.map(|q| (q.translation.vector - pose.translation.vector).norm())), cpu)
                 })
@@ -111,37 +118,52 @@ fn main() {
 }
 
 /// The whole plan of the benchmark scenario (1.25 cm stride, level 5's 8
-/// samples) on the pool, `runs` times with level 5's fine pass off
-/// (`refine_poses` 0) and on (4, the default), alternating: the median
-/// wall time of each and their ratio, with the fine pass's share.
+/// samples) on the pool, `runs` times for each of two settings,
+/// alternating: the median wall time of each and their ratio. The settings
+/// are level 5's fine pass off (`refine_poses` 0) and on (4), or with
+/// `PLAN_VS=rolling` no rolling resistance (`search.rolling_resistance` 0)
+/// and the default.
 fn plan_times(runs: usize, pool: &rayon::ThreadPool) {
     use cairn_core::search::scenario::stand_anywhere;
-    let mut s = scenario::benchmark();
+    let rolling = std::env::var("PLAN_VS").is_ok_and(|v| v == "rolling");
+    let s = scenario::benchmark();
+    let default_rolling = s.params.search.rolling_resistance;
+    let names = if rolling { ["no rolling resistance", "rolling resistance (default)"] } else { ["fine pass off", "fine pass on (4 poses)"] };
     let mut times = [Vec::new(), Vec::new()];
     let mut fine_ms = Vec::new();
     let mut counts = [String::new(), String::new()];
     for _ in 0..runs {
-        for (i, refine) in [0u32, 4].into_iter().enumerate() {
-            s.params.filter.refine_poses = refine;
+        for i in 0..2 {
+            let mut s = s.clone();
+            if rolling {
+                s.params.search.rolling_resistance = if i == 0 { 0.0 } else { default_rolling };
+            } else {
+                s.params.filter.refine_poses = 4 * i as u32;
+            }
             let t = std::time::Instant::now();
             let out = cairn_core::planner::plan(&s.input(&stand_anywhere, 10), pool, &CancelToken::new()).expect("plan");
             times[i].push(t.elapsed().as_secs_f64());
             let f = out.filter;
-            counts[i] = format!("{} valid, {} ranked by level 5, fine pass {} of {} in {} simulations", out.search.valid, f.after_dynamics, f.after_fine, f.fine_tried, f.fine_simulations);
-            if refine > 0 {
+            counts[i] = format!(
+                "{} valid, {} ranked by level 5, fine pass {} of {} in {} simulations, {} physics steps",
+                out.search.valid, f.after_dynamics, f.after_fine, f.fine_tried, f.fine_simulations, out.search.physics_steps
+            );
+            if s.params.filter.refine_poses > 0 {
                 fine_ms.push(out.timings.fine_ms);
             }
         }
     }
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        v.get(v.len() / 2).copied().unwrap_or(0.0)
     };
-    let (off, on) = (median(&mut times[0]), median(&mut times[1]));
-    let fine = median(&mut fine_ms) / 1e3;
+    let (a, b) = (median(&mut times[0]), median(&mut times[1]));
     println!();
-    println!("whole plans of the benchmark scenario, {runs} runs each, {} threads: fine pass off {off:.2} s, on {on:.2} s (ratio {:.2}); the fine pass {fine:.2} s of it", pool.current_num_threads(), on / off);
-    println!("  off: {}\n  on:  {}", counts[0], counts[1]);
+    println!("whole plans of the benchmark scenario, {runs} runs each, {} threads: {} {a:.2} s, {} {b:.2} s (ratio {:.2})", pool.current_num_threads(), names[0], names[1], b / a);
+    if !fine_ms.is_empty() {
+        println!("  the fine pass {:.2} s of it", median(&mut fine_ms) / 1e3);
+    }
+    println!("  {}: {}\n  {}: {}", names[0], counts[0], names[1], counts[1]);
 }
 
 /// Level 5 against the world: every pose a whole plan of the scenario ranks

@@ -95,6 +95,10 @@ pub struct SimConfig {
     /// check averages the wheels as the paper's suspension does); a world
     /// harsher than the planner's model is as wrong as a kinder one.
     pub physics_drive: bool,
+    /// The world's rolling resistance for the stones, as a lever arm, m
+    /// ([`world::ROLLING_RESISTANCE`]; 0: the world before issue 17, only
+    /// the angular damping).
+    pub rolling_resistance: f64,
     /// Diagnosis only, off by default: parts of the robot's knowledge
     /// replaced by the truth, to measure what not knowing them costs.
     pub ablation: Ablation,
@@ -152,6 +156,7 @@ impl Default for SimConfig {
             stand_yaw_sigma: 0.01,
             deposition_tolerance: 0.02,
             physics_drive: false,
+            rolling_resistance: world::ROLLING_RESISTANCE,
             ablation: Ablation::default(),
         }
     }
@@ -417,7 +422,8 @@ impl State {
             None => Quarry::shipped(cfg.seed)?,
         }
         .with_scale(cfg.stone_scale);
-        let world = World::new(terrain.ground.clone());
+        let mut world = World::new(terrain.ground.clone());
+        world.rolling_resistance = cfg.rolling_resistance;
         let last_known = world.ground().clone();
         let home = terrain.start;
         let rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x005E_ED0F_5100);

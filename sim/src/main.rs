@@ -155,6 +155,14 @@ struct DemoArgs {
     /// 0.01 s steps (4 to turn it on), to compare the two.
     #[arg(long, value_name = "N")]
     refine_poses: Option<u32>,
+    /// The site's `search.rolling_resistance`, m (default: the server's,
+    /// 0.001): the planner's rolling resistance, to compare settings.
+    #[arg(long, value_name = "M")]
+    rolling_resistance: Option<f64>,
+    /// The simulated world's rolling resistance, m (default 0.001, the
+    /// planner's; 0: the world before issue 17), to compare worlds.
+    #[arg(long, value_name = "M")]
+    world_rolling_resistance: Option<f64>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
@@ -272,6 +280,14 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(n) = a.refine_poses {
         anyhow::ensure!(n <= 64, "--refine-poses must be in [0, 64], got {n}");
         spec.parameters.filter.get_or_insert_default().refine_poses = Some(n);
+    }
+    if let Some(r) = a.rolling_resistance {
+        anyhow::ensure!((0.0..=0.05).contains(&r), "--rolling-resistance must be in [0, 0.05] m, got {r}");
+        spec.parameters.search.get_or_insert_default().rolling_resistance = Some(r);
+    }
+    if let Some(r) = a.world_rolling_resistance {
+        anyhow::ensure!((0.0..=0.05).contains(&r), "--world-rolling-resistance must be in [0, 0.05] m, got {r}");
+        spec.sim.rolling_resistance = r;
     }
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));

@@ -418,8 +418,7 @@ pub fn level5_dynamics(
             let v = &poses[i / n.max(1)];
             let mut s = release_sample(ctx, v, noise, seed, (i % n.max(1)) as u32, fp.dyn_tolerance, cancel);
             if let (Some(rest), Some(at)) = (s.rest, v.stand) {
-                let disc = covering_disc(&ctx.stones[s.mesh_sample as usize], &[rest], (rest.translation.x, rest.translation.y));
-                s.in_the_way = stand(&at.pose, disc).is_none();
+                s.in_the_way = in_the_way(&ctx.stones[s.mesh_sample as usize], &rest, &at.pose, stand);
                 s.valid &= !s.in_the_way;
             }
             Ok(s)
@@ -536,11 +535,16 @@ fn fine_rest(fine: &SearchContext, v: ValidPose, stand: &StandFn, cancel: &Cance
     let patch = fine.patch(c.x, c.y, stone)?;
     let neighbours = fine.neighbours(&patch);
     let Outcome::Valid { pose, clearance, .. } = fine.settle_from(stone, &release, &patch, &neighbours, cancel).outcome else { return None };
-    if let Some(at) = v.stand {
-        let disc = covering_disc(stone, &[pose], (pose.translation.x, pose.translation.y));
-        stand(&at.pose, disc)?;
+    if v.stand.is_some_and(|at| in_the_way(stone, &pose, &at.pose, stand)) {
+        return None;
     }
     Some(ValidPose { position: pose.translation.vector, rotation: pose.rotation, mars_clearance: clearance, ..v })
+}
+
+/// True when `stone` resting at `rest` lies in the robot's way at `at`: the
+/// robot cannot stand there beside the disc that covers the rest's hull.
+fn in_the_way(stone: &StoneBody, rest: &Isometry3<f64>, at: &Pose2D, stand: &StandFn) -> bool {
+    stand(at, covering_disc(stone, std::slice::from_ref(rest), (rest.translation.x, rest.translation.y))).is_none()
 }
 
 /// Level 5's ranking: the higher success probability first, then the lower

@@ -63,9 +63,8 @@ impl StoneBody {
 
 /// Engine settings for one forward simulation: the search parameters
 /// (c_sim_time as the step, c_iters as the most steps, solver iterations,
-/// the settle criterion, friction, restitution and damping; rapier has no
-/// rolling resistance, so the angular damping stands in for it) plus two
-/// engine knobs.
+/// the settle criterion, friction, restitution, damping and rolling
+/// resistance) plus engine knobs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SimSettings {
     /// The search parameters used.
@@ -86,6 +85,9 @@ pub struct SimSettings {
     /// `prediction_distance` ([`PREDICTION_SPEED_FACTOR`]; 0 for a fixed
     /// distance).
     pub prediction_speed_factor: f64,
+    /// Rolling resistance as a lever arm, m ([`resist_rolling`]; 0: none,
+    /// the angular damping alone; `search.rolling_resistance`).
+    pub rolling_resistance: f64,
 }
 
 impl From<&SearchParams> for SimSettings {
@@ -96,6 +98,7 @@ impl From<&SearchParams> for SimSettings {
             ccd: USE_CCD,
             pgs_iterations: 1,
             prediction_speed_factor: PREDICTION_SPEED_FACTOR,
+            rolling_resistance: p.rolling_resistance,
         }
     }
 }
@@ -406,6 +409,51 @@ pub fn settle_together(stones: &[(&StoneBody, Isometry3<f64>)], patch: &TerrainP
     handles.iter().map(|h| *e.bodies[*h].position()).collect()
 }
 
+/// Rolling resistance, applied after a rapier step: rapier has none, so a
+/// stone on a facet edge or a rounded side rolls on with only the angular
+/// damping (which acts in the air as much as on the ground) to stop it.
+/// A body resting on its contacts with a total normal impulse J in the step
+/// just solved receives an angular impulse of at most `lever` x J against
+/// its rotation about the axes square to the impulse-weighted contact
+/// normal (spin about the normal is rapier's twist friction); the rotation
+/// is stopped outright when that is less than its angular momentum about
+/// those axes, never reversed. `lever` is the rolling-resistance lever
+/// arm, m (the torque b N of a rolling wheel or ball on a deformable
+/// ground). Only the `stones` are resisted (the sim world's wheels are
+/// bodies too). Each body is resisted relative to the world frame, not to a
+/// moving body it rests on. Asleep and non-dynamic bodies are left alone.
+pub fn resist_rolling(bodies: &mut RigidBodySet, narrow: &NarrowPhase, stones: &[RigidBodyHandle], lever: f64) {
+    if lever <= 0.0 {
+        return;
+    }
+    for &h in stones {
+        if bodies.get(h).is_none_or(|b| !b.is_dynamic() || b.is_sleeping()) {
+            continue;
+        }
+        let (mut impulse, mut normal) = (0.0, Vector3::zeros());
+        for c in bodies[h].colliders() {
+            for pair in narrow.contact_pairs_with(*c) {
+                // The manifold normal points from collider 1 to collider 2,
+                // and the normal impulse pushes collider 1 back along it.
+                let side = if pair.collider1 == *c { -1.0 } else { 1.0 };
+                for m in &pair.manifolds {
+                    let j: f64 = m.points.iter().map(|p| p.data.impulse.max(0.0)).sum();
+                    impulse += j;
+                    normal += m.data.normal * (side * j);
+                }
+            }
+        }
+        let Some(n) = Unit::try_new(normal, 1e-12) else { continue };
+        let b = &mut bodies[h];
+        let w = *b.angvel();
+        let rolling = w - n.into_inner() * w.dot(&n);
+        let momentum = (b.mass_properties().effective_angular_inertia() * rolling).norm();
+        let budget = lever * impulse;
+        let keep = if momentum <= budget { 0.0 } else { 1.0 - budget / momentum };
+        b.set_angvel(w - rolling * (1.0 - keep), false);
+    }
+}
+
 /// A rapier world of one terrain patch and stone bodies, stepped with the
 /// search's settings.
 struct Engine<'a> {
@@ -476,6 +524,10 @@ impl<'a> Engine<'a> {
             &(),
             &(),
         );
+        if self.settings.rolling_resistance > 0.0 {
+            let stones: Vec<RigidBodyHandle> = self.bodies.iter().map(|(h, _)| h).collect();
+            resist_rolling(&mut self.bodies, &self.narrow, &stones, self.settings.rolling_resistance);
+        }
     }
 
     /// True when `h`'s colliders have an active contact with a collider of
@@ -573,21 +625,81 @@ mod tests {
         assert!((r.pose.translation.vector.z - 0.008).abs() < 1e-3, "{:?} after {} steps", r.pose, r.steps);
         assert!(stone.lowest_z(&r.pose).abs() < 1e-3);
         assert!(penetration_depth(&stone, &r.pose, &patch) < 1e-3);
-        // ... and with the default (no extra prediction) it comes to rest
-        // too, either flat or sunk into the ground (here it tunnels: the
-        // corner goes through within one 0.09 s step). It never rests half
-        // inside unnoticed: the penetration the search's fall-through check
-        // reads is exactly how deep the lowest vertex lies under the flat
-        // ground, and more than the search tolerates.
-        let d = SimSettings::from(&SearchParams::default());
+        // ... and with the default 4 mm the corner goes through the ground
+        // within one 0.09 s step (1.6 cm deep after the first), and what
+        // the solver makes of that is chaotic. Without rolling resistance
+        // it comes to rest, flat or sunk; with it (the default) the
+        // tunnelled box is thrown off the patch. Either way it never
+        // rests half inside unnoticed: the penetration the search's
+        // fall-through check reads is exactly how deep the lowest vertex
+        // lies under the flat ground, and more than the search tolerates.
+        let mut d = SimSettings::from(&SearchParams::default());
+        d.rolling_resistance = 0.0;
         let r = simulate(&stone, &pose, &patch, &d, &|| false);
         assert_eq!(r.end, SimEnd::Settled, "{:?} after {} steps", r.pose, r.steps);
-        let depth = penetration_depth(&stone, &r.pose, &patch);
-        let below_ground = -stone.lowest_z(&r.pose);
-        let flat = (r.pose.translation.vector.z - 0.008).abs() < 1e-3 && below_ground.abs() < 1e-3;
+        assert_flat_or_clearly_sunk(&stone, &r.pose, &patch);
+        let r = simulate(&stone, &pose, &patch, &SimSettings::from(&SearchParams::default()), &|| false);
+        match r.end {
+            SimEnd::Settled => assert_flat_or_clearly_sunk(&stone, &r.pose, &patch),
+            end => assert!(matches!(end, SimEnd::LeftPatch | SimEnd::FellBelow), "{end:?} at {:?}", r.pose),
+        }
+    }
+
+    /// The box of [`tilted_box_falls_flat_and_rests`] rests on its largest
+    /// face on the flat ground, or under it by more than the search
+    /// tolerates, measured as the lowest vertex's depth.
+    fn assert_flat_or_clearly_sunk(stone: &StoneBody, pose: &Isometry3<f64>, patch: &TerrainPatch) {
+        let depth = penetration_depth(stone, pose, patch);
+        let below_ground = -stone.lowest_z(pose);
+        let flat = (pose.translation.vector.z - 0.008).abs() < 1e-3 && below_ground.abs() < 1e-3;
         if !flat {
             assert!((depth - below_ground).abs() < 1e-4, "penetration {depth} m, lowest vertex {below_ground} m under the ground");
-            assert!(depth > 5e-3, "neither flat nor clearly sunk: {:?} depth {depth}", r.pose);
+            assert!(depth > 5e-3, "neither flat nor clearly sunk: {pose:?} depth {depth}");
+        }
+    }
+
+    /// Rolling resistance against the analytic case: a ball rolling
+    /// without slip on flat ground, resisted by a torque b m g about its
+    /// contact point, decelerates by b g / (1.4 r) more (its angular
+    /// momentum about the contact point is 1.4 m r^2 w). Without rolling
+    /// resistance and without damping it still slows, at a0, on the
+    /// heightfield's triangles (rapier's contacts at their edges): measured
+    /// here, so that with resistance it must stop after v0^2 / (2 (a0 +
+    /// b g / (1.4 r))).
+    #[test]
+    fn rolling_resistance_stops_a_rolling_ball_where_the_torque_says() {
+        let (r, v0) = (0.02, 0.2);
+        let h = HeightMap::flat(100, 100, 0.005, 0.0);
+        let patch = TerrainPatch::around(&h, 0.25, 0.25, 0.24).unwrap();
+        let mass_properties = MassProperties::from_ball(2300.0, r);
+        let vertices = vec![Point3::new(r, 0.0, 0.0), Point3::new(-r, 0.0, 0.0), Point3::new(0.0, 0.0, -r), Point3::new(0.0, 0.0, r)];
+        let ball = StoneBody { shape: SharedShape::ball(r), vertices, mass_properties, radius: r };
+        let dt = 0.005;
+        // How far it rolls and when it stops (under 1 mm/s), in 3 s.
+        let run = |lever: f64| {
+            let mut p = SearchParams::default();
+            (p.sim_time_step, p.angular_damping, p.linear_damping, p.rolling_resistance) = (dt, 0.0, 0.0, lever);
+            let settings = SimSettings::from(&p);
+            let mut e = Engine::new(&patch, &settings);
+            let start = Isometry3::translation(0.05, 0.25, r);
+            let h = e.add(&ball, &start, RigidBodyBuilder::dynamic().linvel(Vector3::new(v0, 0.0, 0.0)).angvel(Vector3::new(0.0, v0 / r, 0.0)));
+            let mut stopped = None;
+            for k in 1..=600 {
+                e.step();
+                if stopped.is_none() && e.bodies[h].linvel().norm() < 1e-3 {
+                    stopped = Some(k as f64 * dt);
+                }
+            }
+            (e.bodies[h].translation().x - 0.05, stopped.expect("the ball stops"))
+        };
+        let (free, _) = run(0.0);
+        let a0 = v0 * v0 / (2.0 * free);
+        assert!(a0 < 0.2, "without resistance it slows at {a0} m/s^2");
+        for lever in [0.0005, 0.001, 0.002] {
+            let a = a0 + lever * -GRAVITY / (1.4 * r);
+            let (d, t) = run(lever);
+            let d_want = v0 * v0 / (2.0 * a);
+            assert!((d - d_want).abs() < 0.1 * d_want, "lever {lever}: stopped after {d} m ({t} s), the torque says {d_want} m");
         }
     }
 }

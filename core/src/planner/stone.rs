@@ -183,6 +183,14 @@ pub fn plan(input: &PlanInput, pool: &rayon::ThreadPool, cancel: &CancelToken) -
     plan_on(input, &input_points(input), pool, cancel)
 }
 
+/// Set `v`'s distances to the input's target and centerline from its
+/// predicted rest (after the search, and again after the fine pass moves
+/// the rest).
+fn measure_to_target(v: &mut ValidPose, input: &PlanInput) {
+    v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
+    v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
+}
+
 /// [`plan`] on sample points the caller already has ([`input_points`]).
 pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPool, cancel: &CancelToken) -> Result<PlanOutput, PlanError> {
     let total = Instant::now();
@@ -207,8 +215,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
         }
     };
     for v in &mut poses {
-        v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
-        v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
+        measure_to_target(v, input);
     }
     timings.search_ms = ms(t);
 
@@ -254,9 +261,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
         let fine = pool.install(|| filter::level5_fine_step(&ctx, ranked, &p.noise, fp, input.stand, input.seed, cancel))?;
         ranked = fine.poses;
         for r in &mut ranked {
-            let v = &mut r.pose;
-            v.distance_to_target = (v.position.x - input.target.0).hypot(v.position.y - input.target.1);
-            v.distance_to_centerline = distance_to_polyline((v.position.x, v.position.y), input.centerline);
+            measure_to_target(&mut r.pose, input);
         }
         fc.fine_tried = fine.tried;
         fc.after_fine = ranked.len() as u32;

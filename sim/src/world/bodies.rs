@@ -4,6 +4,7 @@
 
 use cairn_core::geom::{HeightMap, TriMesh};
 use cairn_core::physics::frame::TerrainPatch;
+use cairn_core::physics::sim::resist_rolling;
 use nalgebra::{Isometry3, Point3, Vector3};
 use parry3d_f64::query::{self, Ray, ShapeCastOptions};
 use parry3d_f64::mass_properties::MassProperties;
@@ -27,6 +28,10 @@ pub const REST_LINEAR: f64 = 0.002;
 pub const REST_ANGULAR: f64 = 0.05;
 /// Steps.
 pub const CALM_STEPS: u32 = 10;
+/// Rolling resistance of the stones, as a lever arm, m
+/// (`cairn_core::physics::sim::resist_rolling`; 0: none, only the angular
+/// damping).
+pub const ROLLING_RESISTANCE: f64 = 0.001;
 /// A release disturbed the stones that moved more than this, m.
 pub const DISTURBED: f64 = 0.005;
 
@@ -54,6 +59,8 @@ pub struct World {
     pub(crate) params: IntegrationParameters,
     pub(crate) stones: Vec<Placed>,
     pub(crate) lost: Vec<String>,
+    /// The stones' rolling resistance, m ([`ROLLING_RESISTANCE`]).
+    pub rolling_resistance: f64,
 }
 
 impl std::fmt::Debug for World {
@@ -102,6 +109,7 @@ impl World {
             params,
             stones: Vec::new(),
             lost: Vec::new(),
+            rolling_resistance: ROLLING_RESISTANCE,
         }
     }
 
@@ -270,6 +278,10 @@ impl World {
             hooks,
             &(),
         );
+        if self.rolling_resistance > 0.0 {
+            let stones: Vec<RigidBodyHandle> = self.stones.iter().map(|p| p.body).collect();
+            resist_rolling(&mut self.bodies, &self.narrow, &stones, self.rolling_resistance);
+        }
     }
 
     /// Takes out the stones that left the map (over its edge or below its
