@@ -220,6 +220,14 @@ macro_rules! param_schema {
                 /// force, as a torque against rolling
                 /// ([`crate::physics::sim::resist_rolling`]); 0: none.
                 rolling_resistance: f64 = 0.001, Range(0.0, 0.05), "m";
+                /// The most times one simulation catches a stone that
+                /// passed through the terrain within a step, swept back
+                /// onto the first surface it crossed and stopped there
+                /// ([`crate::physics::sim::catch_tunnelling`]); 0: never,
+                /// it falls through and is rejected. Off by default:
+                /// measured in docs/BENCHMARKS.md, not yet in the
+                /// experiments.
+                tunnel_catches: u32 = 0, Count(0, 64), "catches";
             }
             /// Hierarchical filtering parameters (paper II-C). Each keep
             /// share is the fraction of the previous level's poses a level
@@ -387,7 +395,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 41);
+        assert_eq!(s.len(), 42);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

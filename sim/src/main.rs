@@ -163,6 +163,11 @@ struct DemoArgs {
     /// planner's; 0: the world before issue 17), to compare worlds.
     #[arg(long, value_name = "M")]
     world_rolling_resistance: Option<f64>,
+    /// The site's `search.tunnel_catches` (default: the server's, 0, off):
+    /// how often one simulation of the planner catches a stone that passed
+    /// through the terrain in a step (8 to turn it on), to compare.
+    #[arg(long, value_name = "N")]
+    tunnel_catches: Option<u32>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
@@ -288,6 +293,10 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(r) = a.world_rolling_resistance {
         anyhow::ensure!((0.0..=0.05).contains(&r), "--world-rolling-resistance must be in [0, 0.05] m, got {r}");
         spec.sim.rolling_resistance = r;
+    }
+    if let Some(n) = a.tunnel_catches {
+        anyhow::ensure!(n <= 64, "--tunnel-catches must be in [0, 64], got {n}");
+        spec.parameters.search.get_or_insert_default().tunnel_catches = Some(n);
     }
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));

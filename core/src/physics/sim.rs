@@ -88,6 +88,10 @@ pub struct SimSettings {
     /// Rolling resistance as a lever arm, m ([`resist_rolling`]; 0: none,
     /// the angular damping alone; `search.rolling_resistance`).
     pub rolling_resistance: f64,
+    /// The most times one simulation catches a stone that passed through
+    /// the terrain within a step ([`catch_tunnelling`]; 0: never;
+    /// `search.tunnel_catches`).
+    pub max_catches: u32,
 }
 
 impl From<&SearchParams> for SimSettings {
@@ -99,6 +103,7 @@ impl From<&SearchParams> for SimSettings {
             pgs_iterations: 1,
             prediction_speed_factor: PREDICTION_SPEED_FACTOR,
             rolling_resistance: p.rolling_resistance,
+            max_catches: p.tunnel_catches,
         }
     }
 }
@@ -214,20 +219,34 @@ pub fn cast_among(
     patch: &TerrainPatch,
     neighbours: &[Neighbour],
 ) -> Option<Isometry3<f64>> {
-    let mut first = time_to_contact(stone, start, dir, max_distance, &patch.pose, &*patch.shape);
-    for n in neighbours {
-        if let Some(t) = time_to_contact(stone, start, dir, first.unwrap_or(max_distance), &n.pose, &*n.body.shape) {
-            first = Some(first.map_or(t, |f| f.min(t)));
-        }
-    }
     let mut pose = *start;
-    pose.translation.vector += dir.into_inner() * first?;
+    pose.translation.vector += dir.into_inner() * first_hit(stone, start, dir, max_distance, patch, neighbours, true)?;
     Some(pose)
 }
 
+/// The least [`time_to_contact`] against the patch and the `neighbours`.
+fn first_hit(
+    stone: &StoneBody,
+    start: &Isometry3<f64>,
+    dir: &Unit<Vector3<f64>>,
+    max_distance: f64,
+    patch: &TerrainPatch,
+    neighbours: &[Neighbour],
+    stop_at_penetration: bool,
+) -> Option<f64> {
+    let mut first = time_to_contact(stone, start, dir, max_distance, &patch.pose, &*patch.shape, stop_at_penetration);
+    for n in neighbours {
+        if let Some(t) = time_to_contact(stone, start, dir, first.unwrap_or(max_distance), &n.pose, &*n.body.shape, stop_at_penetration) {
+            first = Some(first.map_or(t, |f| f.min(t)));
+        }
+    }
+    first
+}
+
 /// How far the stone moves from `start` along `dir` until it touches
-/// `shape` at `at`, up to `max_distance` m (0 when it already touches or
-/// penetrates it).
+/// `shape` at `at`, up to `max_distance` m. With `stop_at_penetration`, 0
+/// when it already touches or penetrates it; without, contacts it is
+/// already in and does not move deeper into are ignored.
 fn time_to_contact(
     stone: &StoneBody,
     start: &Isometry3<f64>,
@@ -235,15 +254,66 @@ fn time_to_contact(
     max_distance: f64,
     at: &Isometry3<f64>,
     shape: &dyn Shape,
+    stop_at_penetration: bool,
 ) -> Option<f64> {
     let options = ShapeCastOptions {
         max_time_of_impact: max_distance,
         target_distance: 0.0,
-        stop_at_penetration: true,
+        stop_at_penetration,
         compute_impact_geometry_on_penetration: false,
     };
     let hit = query::cast_shapes(at, &Vector3::zeros(), shape, start, &dir.into_inner(), &*stone.shape, options).ok()??;
     Some(hit.time_of_impact)
+}
+
+/// A stone that passed through the terrain in one step, caught where it
+/// first touched it. rapier computes contacts once per step, for shapes
+/// within the prediction distance, and a stone released at rest against a
+/// steep face (a stone's flank) falls 8 cm in its first 0.09 s step: the
+/// ground under it was further than the prediction distance, so it had no
+/// contact there, and the stone passes through the one-sided heightfield
+/// and falls on. rapier's CCD looks at the velocity at the start of the
+/// step (0 at a release) and changed nothing.
+///
+/// So after each step: when the centre of mass ended under the surface at
+/// its (x, y) (a vertical ray from above, the patch's triangles) and was
+/// above it before, the stone is swept from `before` along the step's
+/// motion against the patch and the `neighbours`, ignoring what it already
+/// touched there (the face it rested against). Where the sweep first hits,
+/// at the `before` orientation, is the caught pose; the caller stops the
+/// stone there (an inelastic impact, as restitution 0 is) and lets it go
+/// on. `None`: it did not tunnel, or the sweep found nothing to stop it
+/// (then it falls through as before and is rejected). A stone caught
+/// `max_catches` times is left to fall.
+pub fn catch_tunnelling(
+    stone: &StoneBody,
+    before: &Isometry3<f64>,
+    after: &Isometry3<f64>,
+    patch: &TerrainPatch,
+    neighbours: &[Neighbour],
+) -> Option<Isometry3<f64>> {
+    let (b, a) = (before.translation.vector, after.translation.vector);
+    let below = |p: &Vector3<f64>| surface_z(patch, p.x, p.y).is_some_and(|z| p.z < z);
+    if !below(&a) || below(&b) {
+        return None;
+    }
+    let motion = a - b;
+    let dir = Unit::try_new(motion, 1e-9)?;
+    let mut caught = *before;
+    caught.translation.vector += dir.into_inner() * first_hit(stone, before, &dir, motion.norm(), patch, neighbours, false)?;
+    Some(caught)
+}
+
+/// The patch's surface height at (x, y): a vertical ray from above onto
+/// its triangles; `None` off the patch.
+fn surface_z(patch: &TerrainPatch, x: f64, y: f64) -> Option<f64> {
+    if !patch.covers(x, y) {
+        return None;
+    }
+    let top = patch.pose.translation.vector.z + 1e3;
+    let ray = Ray::new(Point3::new(x, y, top), -Vector3::z());
+    let hit = patch.shape.cast_ray(&patch.pose, &ray, f64::MAX, true)?;
+    Some(top - hit)
 }
 
 /// How deep the stone at `pose` sits inside the patch's surface, m (0 when
@@ -317,6 +387,7 @@ pub fn simulate_among(
     let floor = patch.min_z - 2.0 * stone.radius;
     let mut calm = 0u32;
     let mut steps = 0u32;
+    let mut catches = 0u32;
     let end = loop {
         if steps >= sp.sim_iters {
             break SimEnd::Unsettled;
@@ -329,8 +400,20 @@ pub fn simulate_among(
             let travel = (b.linvel().norm() + b.angvel().norm() * stone.radius) * sp.sim_time_step;
             e.params.normalized_prediction_distance = settings.prediction_distance.max(settings.prediction_speed_factor * travel);
         }
+        let before = *e.bodies[handle].position();
         e.step();
         steps += 1;
+        if catches < settings.max_catches {
+            let after = *e.bodies[handle].position();
+            if let Some(caught) = catch_tunnelling(stone, &before, &after, patch, neighbours) {
+                let b = &mut e.bodies[handle];
+                b.set_position(caught, true);
+                b.set_linvel(Vector3::zeros(), true);
+                b.set_angvel(Vector3::zeros(), true);
+                catches += 1;
+                calm = 0;
+            }
+        }
         let b = &e.bodies[handle];
         let p = b.translation();
         if p.z < floor {
@@ -656,6 +739,41 @@ mod tests {
             assert!((depth - below_ground).abs() < 1e-4, "penetration {depth} m, lowest vertex {below_ground} m under the ground");
             assert!(depth > 5e-3, "neither flat nor clearly sunk: {pose:?} depth {depth}");
         }
+    }
+
+    /// A box released 3 cm above flat ground falls 8 cm in its first 0.09 s
+    /// step, with no contact predicted (4 mm): it passes through the
+    /// heightfield and falls on. Caught ([`catch_tunnelling`]), it rests on
+    /// the ground, flat, as a box dropped there does at fine steps.
+    #[test]
+    fn a_stone_that_tunnels_in_one_step_is_caught_on_the_ground() {
+        let h = HeightMap::flat(30, 30, 0.005, 0.0);
+        let patch = TerrainPatch::around(&h, 0.07, 0.07, 0.06).unwrap();
+        let stone = box_stone();
+        let start = Isometry3::translation(0.07, 0.07, 0.008 + 0.03);
+        let mut settings = SimSettings::from(&SearchParams::default());
+        settings.max_catches = 0;
+        let r = simulate(&stone, &start, &patch, &settings, &|| false);
+        assert_eq!(r.end, SimEnd::FellBelow, "without the catch: {:?} after {} steps", r.pose, r.steps);
+        settings.max_catches = 8;
+        let r = simulate(&stone, &start, &patch, &settings, &|| false);
+        assert_eq!(r.end, SimEnd::Settled, "{:?} after {} steps", r.pose, r.steps);
+        assert!(stone.lowest_z(&r.pose).abs() < 1e-3, "lowest vertex at {} m", stone.lowest_z(&r.pose));
+        assert!((r.pose.translation.vector.z - 0.008).abs() < 1e-3, "{:?}", r.pose);
+        assert!(penetration_depth(&stone, &r.pose, &patch) < 1e-3);
+        // The oracle: the same drop at 5 ms steps, where nothing tunnels.
+        let mut fine = SearchParams::default();
+        (fine.sim_time_step, fine.sim_iters, fine.settle_steps) = (0.005, 5400, 36);
+        let mut fine = SimSettings::from(&fine);
+        fine.max_catches = 0;
+        let f = simulate(&stone, &start, &patch, &fine, &|| false);
+        assert_eq!(f.end, SimEnd::Settled);
+        let d = (f.pose.translation.vector - r.pose.translation.vector).norm();
+        assert!(d < 2e-3, "caught rest {:?}, fine steps' {:?}", r.pose.translation, f.pose.translation);
+        // A stone that did not tunnel is never touched.
+        let above = Isometry3::translation(0.07, 0.07, 0.02);
+        let moved = Isometry3::translation(0.07, 0.07, 0.015);
+        assert!(catch_tunnelling(&stone, &above, &moved, &patch, &[]).is_none());
     }
 
     /// Rolling resistance against the analytic case: a ball rolling
