@@ -505,11 +505,11 @@ pub fn settle_together(stones: &[(&StoneBody, Isometry3<f64>)], patch: &TerrainP
 /// ground). Only the `stones` are resisted (the sim world's wheels are
 /// bodies too). Each body is resisted relative to the world frame, not to a
 /// moving body it rests on. Asleep and non-dynamic bodies are left alone.
-pub fn resist_rolling(bodies: &mut RigidBodySet, narrow: &NarrowPhase, stones: &[RigidBodyHandle], lever: f64) {
+pub fn resist_rolling(bodies: &mut RigidBodySet, narrow: &NarrowPhase, stones: impl IntoIterator<Item = RigidBodyHandle>, lever: f64) {
     if lever <= 0.0 {
         return;
     }
-    for &h in stones {
+    for h in stones {
         if bodies.get(h).is_none_or(|b| !b.is_dynamic() || b.is_sleeping()) {
             continue;
         }
@@ -551,6 +551,8 @@ struct Engine<'a> {
     joints: ImpulseJointSet,
     multibody: MultibodyJointSet,
     ccd: CCDSolver,
+    /// Every body added, in order (all are stones).
+    stones: Vec<RigidBodyHandle>,
 }
 
 impl<'a> Engine<'a> {
@@ -578,6 +580,7 @@ impl<'a> Engine<'a> {
             joints: ImpulseJointSet::new(),
             multibody: MultibodyJointSet::new(),
             ccd: CCDSolver::new(),
+            stones: Vec::new(),
         }
     }
 
@@ -586,6 +589,7 @@ impl<'a> Engine<'a> {
     fn add(&mut self, stone: &StoneBody, pose: &Isometry3<f64>, builder: RigidBodyBuilder) -> RigidBodyHandle {
         let sp = &self.settings.search;
         let handle = self.bodies.insert(builder.pose(*pose).angular_damping(sp.angular_damping).linear_damping(sp.linear_damping).build());
+        self.stones.push(handle);
         let collider =
             ColliderBuilder::new(stone.shape.clone()).mass_properties(stone.mass_properties).friction(sp.friction).restitution(sp.restitution).build();
         self.colliders.insert_with_parent(collider, handle, &mut self.bodies);
@@ -607,10 +611,7 @@ impl<'a> Engine<'a> {
             &(),
             &(),
         );
-        if self.settings.rolling_resistance > 0.0 {
-            let stones: Vec<RigidBodyHandle> = self.bodies.iter().map(|(h, _)| h).collect();
-            resist_rolling(&mut self.bodies, &self.narrow, &stones, self.settings.rolling_resistance);
-        }
+        resist_rolling(&mut self.bodies, &self.narrow, self.stones.iter().copied(), self.settings.rolling_resistance);
     }
 
     /// True when `h`'s colliders have an active contact with a collider of

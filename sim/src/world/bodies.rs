@@ -278,10 +278,7 @@ impl World {
             hooks,
             &(),
         );
-        if self.rolling_resistance > 0.0 {
-            let stones: Vec<RigidBodyHandle> = self.stones.iter().map(|p| p.body).collect();
-            resist_rolling(&mut self.bodies, &self.narrow, &stones, self.rolling_resistance);
-        }
+        resist_rolling(&mut self.bodies, &self.narrow, self.stones.iter().map(|p| p.body), self.rolling_resistance);
     }
 
     /// Takes out the stones that left the map (over its edge or below its
