@@ -45,32 +45,62 @@ fn pushback_ms(s: &tonic::Status) -> u64 {
     v.to_str().unwrap().parse().unwrap()
 }
 
-/// One job at a time: robot A sends a burst of 8 plans, then robot B one.
-/// B's plan runs second (round robin across clients), so it finishes
-/// before most of A's; without fair admission it would wait behind all
-/// eight.
+/// Plans heavy enough (a 1 cm stride, 8 level-5 samples) that the pool job,
+/// not the handler's own work around it, is most of a plan: admission
+/// orders pool jobs, so only then does its order show in finish times.
+fn heavy(site: &str, stone: &str, client: &str, timeout: Option<Duration>) -> tonic::Request<pb::PlanDepositionRequest> {
+    let mut r = plan(site, stone, client, timeout);
+    r.get_mut().overrides = Some(pb::Parameters {
+        search: Some(pb::SearchParameters { point_stride: Some(0.01), pose_inits: Some(2), ..Default::default() }),
+        filter: Some(pb::FilterParameters { dyn_samples: Some(8), ..Default::default() }),
+        ..Default::default()
+    });
+    r
+}
+
+/// Polls the admission queue's depth on the metrics endpoint until it is
+/// at least `depth`.
+async fn wait_for_queue(port: u16, depth: f64) {
+    let t = Instant::now();
+    loop {
+        let text = tokio::task::spawn_blocking(move || scrape(port)).await.unwrap();
+        let now = sample(&text, "cairn_admission_queue_depth", &[]).unwrap_or(0.0);
+        if now >= depth {
+            return;
+        }
+        assert!(t.elapsed() < Duration::from_secs(60), "the admission queue never reached {depth} (now {now})");
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+}
+
+/// One job at a time: robot A sends a burst of 8 plans, then robot B one,
+/// once A's plans are queued (read from the queue-depth gauge, not guessed
+/// with a sleep). B's plan runs next (round robin across clients), so it
+/// finishes before most of A's; without fair admission it would wait
+/// behind all seven queued.
 #[tokio::test(flavor = "multi_thread", worker_threads = 4)]
 async fn a_single_plan_is_not_starved_by_another_robots_burst() {
     let dir = tempfile::tempdir().unwrap();
-    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-running", "1", "--max-queued", "16"]);
+    let port = free_port();
+    let metrics = format!("127.0.0.1:{port}");
+    let server = TestServer::start_with_args(&dir.path().join("c.db"), &["--max-running", "1", "--max-queued", "16", "--metrics-listen", &metrics]);
     let mut c = server.client().await;
     let (site, stone) = site_with_stone(&mut c).await;
-    let t = Instant::now();
-    c.plan_deposition(plan(&site, &stone, "robot-a", None)).await.unwrap();
-    let single = t.elapsed();
+    c.plan_deposition(heavy(&site, &stone, "robot-a", None)).await.unwrap();
     let t0 = Instant::now();
     let mut burst = Vec::new();
     for _ in 0..8 {
-        let (mut c, r) = (c.clone(), plan(&site, &stone, "robot-a", None));
+        let (mut c, r) = (c.clone(), heavy(&site, &stone, "robot-a", None));
         burst.push(tokio::spawn(async move {
             c.plan_deposition(r).await.unwrap();
             t0.elapsed()
         }));
     }
-    // B arrives while A's first plan runs and seven wait.
-    tokio::time::sleep(single / 2).await;
+    // B arrives while A's first plan runs and the others wait (at least
+    // six, in case the first has already finished).
+    wait_for_queue(port, 6.0).await;
     let single = {
-        let (mut c, r) = (c.clone(), plan(&site, &stone, "robot-b", None));
+        let (mut c, r) = (c.clone(), heavy(&site, &stone, "robot-b", None));
         tokio::spawn(async move {
             c.plan_deposition(r).await.unwrap();
             t0.elapsed()
@@ -99,15 +129,7 @@ async fn a_full_queue_and_an_unmeetable_deadline_are_resource_exhausted() {
     // own work, is most of a plan: half of one is then far below the
     // estimated finish and far above the time a refusal takes on a loaded
     // machine, and the plans below are still running when the next comes.
-    let heavy = |client: &str, timeout| {
-        let mut r = plan(&site, &stone, client, timeout);
-        r.get_mut().overrides = Some(pb::Parameters {
-            search: Some(pb::SearchParameters { point_stride: Some(0.01), pose_inits: Some(2), ..Default::default() }),
-            filter: Some(pb::FilterParameters { dyn_samples: Some(8), ..Default::default() }),
-            ..Default::default()
-        });
-        r
-    };
+    let heavy = |client: &str, timeout| heavy(&site, &stone, client, timeout);
     let mut took = Duration::ZERO;
     for _ in 0..4 {
         let t = Instant::now();
