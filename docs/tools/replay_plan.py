@@ -34,6 +34,8 @@ from cairn.v1 import plan_pb2, planner_pb2_grpc  # noqa: E402
 
 COUNTS = ("candidates", "valid", "rejected_above_mars", "rejected_outside_corridor", "rejected_fell_through",
           "rejected_left_patch", "rejected_off_map", "physics_steps")
+FILTER = ("input", "kinematics_no_approach", "kinematics_unreachable", "kinematics_drive_over_stone",
+          "kinematics_out_of_reach", "kinematics_cut", "after_kinematics", "after_mars", "after_dynamics")
 
 
 def main() -> None:
@@ -66,6 +68,8 @@ def main() -> None:
     print(f"{'':28} {'stored':>8} {'replayed':>8}")
     for k in COUNTS:
         print(f"{k:28} {getattr(stored.search, k):>8} {getattr(new.search, k):>8}")
+    for k in FILTER:
+        print(f"{k:28} {getattr(stored.filter, k):>8} {getattr(new.filter, k):>8}")
     print(f"{'poses':28} {len(stored.poses):>8} {len(new.poses):>8}")
 
 

@@ -100,11 +100,40 @@ pub fn stand_poses(robot: &RobotModel, x: f64, y: f64, towards: f64) -> Vec<Pose
 
 /// "The robot can drive from where it is to (near) this stand pose, and
 /// no pose of that drive covers this disc (x, y, radius) of the ground":
-/// the lattice pose it would stand at and the drive there, or `None`. The
+/// the lattice pose it would stand at and the drive there, or why not. The
 /// disc is where the stone will lie: the robot must not have it under its
 /// body when it backs out the way it came. The planner answers it from one
 /// search over the navigation lattice ([`crate::nav::ReachMap`]).
-pub type StandFn<'a> = dyn Fn(&Pose2D, (f64, f64, f64)) -> Option<Stand> + Sync + 'a;
+pub type StandFn<'a> = dyn Fn(&Pose2D, (f64, f64, f64)) -> Result<Stand, NoStand> + Sync + 'a;
+
+/// Why a [`StandFn`] has no stand pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum NoStand {
+    /// The robot cannot drive to (near) the pose from where it is.
+    Unreached,
+    /// It can, but some pose of the drive has its footprint over the disc.
+    OverStone,
+}
+
+/// Why level 1 dropped poses, one reason per pose (proto `FilterCounts`'
+/// `kinematics_*`). A pose is counted under the furthest any of its stand
+/// poses got: no room for the fingers first, then no stand pose reached,
+/// then every reached one with the drive over the stone, then the arm out
+/// of reach from every stand pose left; poses beyond the level's keep share
+/// are `cut`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct KinematicsDrops {
+    /// No closing direction with room for the fingers ([`GRIPPER_CLEARANCE`]).
+    pub approach: u32,
+    /// No stand pose the robot can drive to.
+    pub unreached: u32,
+    /// Every stand pose it can drive to has the drive over the stone.
+    pub over_stone: u32,
+    /// The arm does not reach the release from any stand pose left.
+    pub arm: u32,
+    /// Beyond `filter.keep_kinematics`.
+    pub cut: u32,
+}
 
 /// The robot's footprint must stay this far from a stone it has placed,
 /// on every pose of its drive, m.
@@ -140,9 +169,11 @@ pub fn level1_kinematics(
     stand: &StandFn,
     here: Option<Pose2D>,
     share: f64,
-) -> Vec<ValidPose> {
+) -> (Vec<ValidPose>, KinematicsDrops) {
+    let mut drops = KinematicsDrops::default();
     if stone_mass > robot.arm.max_payload {
-        return Vec::new();
+        drops.cut = poses.len() as u32;
+        return (Vec::new(), drops);
     }
     let start = centerline.first().copied();
     let mut kept: Vec<ValidPose> = poses
@@ -150,20 +181,51 @@ pub fn level1_kinematics(
         .filter_map(|mut v| {
             let (x, y, z) = (v.release_position.x, v.release_position.y, v.release_position.z);
             if !approach_clear(ctx, &v) {
+                drops.approach += 1;
                 return None;
             }
             let towards = start.map_or(std::f64::consts::PI, |s| (s.1 - y).atan2(s.0 - x));
             let disc = stone_disc(ctx, &v);
-            let found = stand_poses(robot, x, y, towards)
-                .iter()
-                .chain(here.iter())
-                .find_map(|p| stand(p, disc).filter(|s| arm_reaches(ctx.h, robot, &s.pose, (x, y, z))))?;
-            v.stand = Some(found);
-            Some(v)
+            // The furthest a stand pose got: Err(NoStand) before the arm,
+            // Ok(()) when one was reached clear of the stone.
+            let mut furthest: Result<(), NoStand> = Err(NoStand::Unreached);
+            let found = stand_poses(robot, x, y, towards).iter().chain(here.iter()).find_map(|p| match stand(p, disc) {
+                Ok(s) if arm_reaches(ctx.h, robot, &s.pose, (x, y, z)) => Some(s),
+                Ok(_) => {
+                    furthest = Ok(());
+                    None
+                }
+                Err(why) => {
+                    if let Err(f) = furthest {
+                        furthest = Err(f.max(why));
+                    }
+                    None
+                }
+            });
+            match (found, furthest) {
+                (Some(found), _) => {
+                    v.stand = Some(found);
+                    Some(v)
+                }
+                (None, Ok(())) => {
+                    drops.arm += 1;
+                    None
+                }
+                (None, Err(NoStand::OverStone)) => {
+                    drops.over_stone += 1;
+                    None
+                }
+                (None, Err(NoStand::Unreached)) => {
+                    drops.unreached += 1;
+                    None
+                }
+            }
         })
         .collect();
-    kept.truncate(keep_count(kept.len(), share));
-    kept
+    let k = keep_count(kept.len(), share);
+    drops.cut = (kept.len() - k) as u32;
+    kept.truncate(k);
+    (kept, drops)
 }
 
 /// The ground the stone covers, at its release and at rest: a disc
@@ -544,7 +606,7 @@ fn fine_rest(fine: &SearchContext, v: ValidPose, stand: &StandFn, cancel: &Cance
 /// True when `stone` resting at `rest` lies in the robot's way at `at`: the
 /// robot cannot stand there beside the disc that covers the rest's hull.
 fn in_the_way(stone: &StoneBody, rest: &Isometry3<f64>, at: &Pose2D, stand: &StandFn) -> bool {
-    stand(at, covering_disc(stone, std::slice::from_ref(rest), (rest.translation.x, rest.translation.y))).is_none()
+    stand(at, covering_disc(stone, std::slice::from_ref(rest), (rest.translation.x, rest.translation.y))).is_err()
 }
 
 /// Level 5's ranking: the higher success probability first, then the lower
@@ -666,56 +728,79 @@ mod tests {
         }
         let robot = RobotModel::default();
         let line = [(0.0, 0.2), (0.4, 0.2)];
-        let all = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0);
+        let level1 = |poses: &[ValidPose], ctx: &SearchContext, mass: f64, stand: &StandFn, here: Option<Pose2D>, share: f64| {
+            let n = poses.len() as u32;
+            let (kept, d) = level1_kinematics(poses.to_vec(), ctx, &robot, mass, &line, stand, here, share);
+            // Every pose is kept or dropped for exactly one reason.
+            assert_eq!(kept.len() as u32 + d.approach + d.unreached + d.over_stone + d.arm + d.cut, n, "{d:?}");
+            (kept, d)
+        };
+        let (all, drops) = level1(&poses, &ctx, 0.031, &stand_anywhere, None, 1.0);
         assert_eq!(all.len(), 6);
+        assert_eq!(drops, KinematicsDrops::default());
         // The first stand pose tried lies towards the corridor's start (-x).
         assert!(all.iter().all(|v| v.stand.unwrap().pose.x < v.position.x));
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &|_: &Pose2D, _| None, None, 1.0).is_empty());
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.25, &line, &stand_anywhere, None, 1.0).is_empty());
+        let (kept, drops) = level1(&poses, &ctx, 0.031, &|_: &Pose2D, _| Err(NoStand::Unreached), None, 1.0);
+        assert!(kept.is_empty());
+        assert_eq!(drops.unreached, 6);
+        // Reached, but every drive passes over the stone.
+        let over = |p: &Pose2D, (cx, _, _): (f64, f64, f64)| if cx < 0.2 { Err(NoStand::OverStone) } else { stand_anywhere(p, (0.0, 0.0, 0.0)) };
+        let (kept, drops) = level1(&poses, &ctx, 0.031, &over, None, 1.0);
+        assert_eq!((kept.len(), drops.over_stone), (3, 3), "{drops:?}");
+        let (kept, drops) = level1(&poses, &ctx, 0.25, &stand_anywhere, None, 1.0);
+        assert!(kept.is_empty());
+        assert_eq!(drops.cut, 6);
         // The robot would really stand 1 m further off (the drive ends
         // at another lattice pose): out of the arm's reach, so dropped.
-        let far = |p: &Pose2D, _| Some(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
-        assert!(level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &far, None, 1.0).is_empty());
+        let far = |p: &Pose2D, _| Ok(Stand { pose: Pose2D { x: p.x - 1.0, ..*p }, drive_length: 1.0 });
+        let (kept, drops) = level1(&poses, &ctx, 0.031, &far, None, 1.0);
+        assert!(kept.is_empty());
+        assert_eq!(drops.arm, 6);
         // None of the ring's stand poses can be reached, but the robot
         // reaches the first pose from where it already is: kept, standing
         // there with no drive.
         let here = Pose2D { x: poses[0].release_position.x - 0.25, y: 0.2, yaw: 0.0 };
-        let only_here = |p: &Pose2D, _| (*p == here).then_some(Stand { pose: *p, drive_length: 0.0 });
-        let kept = level1_kinematics(poses[..1].to_vec(), &ctx, &robot, 0.031, &line, &only_here, Some(here), 1.0);
+        let only_here = |p: &Pose2D, _| if *p == here { Ok(Stand { pose: *p, drive_length: 0.0 }) } else { Err(NoStand::Unreached) };
+        let (kept, _) = level1(&poses[..1], &ctx, 0.031, &only_here, Some(here), 1.0);
         assert_eq!(kept.len(), 1);
         assert_eq!(kept[0].stand.unwrap().pose, here);
-        assert!(level1_kinematics(poses[..1].to_vec(), &ctx, &robot, 0.031, &line, &only_here, None, 1.0).is_empty());
+        assert!(level1(&poses[..1], &ctx, 0.031, &only_here, None, 1.0).0.is_empty());
         // Only stand poses with y > 0.3 allowed: found, and recorded.
-        let north = |p: &Pose2D, _| (p.y > 0.3).then_some(Stand { pose: *p, drive_length: 0.0 });
-        let kept = level1_kinematics(poses.clone(), &ctx, &robot, 0.031, &line, &north, None, 1.0);
+        let north = |p: &Pose2D, _| if p.y > 0.3 { Ok(Stand { pose: *p, drive_length: 0.0 }) } else { Err(NoStand::Unreached) };
+        let (kept, _) = level1(&poses, &ctx, 0.031, &north, None, 1.0);
         assert_eq!(kept.len(), 6);
         assert!(kept.iter().all(|v| v.stand.unwrap().pose.y > 0.3));
         // Out of the arm's height range: a deposition 0.5 m up.
         let mut high = poses.clone();
         high.iter_mut().for_each(|v| v.release_position.z = 0.5);
-        assert!(level1_kinematics(high, &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0).is_empty());
+        let (kept, drops) = level1(&high, &ctx, 0.031, &stand_anywhere, None, 1.0);
+        assert!(kept.is_empty());
+        assert_eq!(drops.arm, 6);
         // A stone at the bottom of a narrow shaft: no room for the fingers.
         let shaft = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).hypot(y - 0.2) < 0.025 { 0.0 } else { 0.1 });
         let s2 = open_ground(shaft, 0.05);
         let ctx2 = SearchContext::new(&s2.h, &s2.u, &s2.corridor, &s2.stone, &s2.params).unwrap();
         let mut deep = poses[..1].to_vec();
         deep[0].release_position = Vector3::new(0.2, 0.2, z);
-        assert!(level1_kinematics(deep.clone(), &ctx2, &robot, 0.031, &line, &stand_anywhere, None, 1.0).is_empty());
-        assert_eq!(level1_kinematics(deep.clone(), &ctx, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
+        let (kept, drops) = level1(&deep, &ctx2, 0.031, &stand_anywhere, None, 1.0);
+        assert!(kept.is_empty());
+        assert_eq!(drops.approach, 1);
+        assert_eq!(level1(&deep, &ctx, 0.031, &stand_anywhere, None, 1.0).0.len(), 1);
         // Against a ledge (higher than the stone, right beside it on +x):
         // the fingers close along the ledge, so the pose is kept.
         let ledge = HeightMap::from_fn(80, 80, 0.005, |x, _| if x > 0.222 { 0.1 } else { 0.0 });
         let s3 = open_ground(ledge, 0.05);
         let ctx3 = SearchContext::new(&s3.h, &s3.u, &s3.corridor, &s3.stone, &s3.params).unwrap();
-        assert_eq!(level1_kinematics(deep.clone(), &ctx3, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
+        assert_eq!(level1(&deep, &ctx3, 0.031, &stand_anywhere, None, 1.0).0.len(), 1);
         // In a trench as narrow as the shaft across x but long along y: the
         // fingers close along the trench.
         let slot = HeightMap::from_fn(80, 80, 0.005, |x, y| if (x - 0.2).abs() < 0.025 && (y - 0.2).abs() < 0.1 { 0.0 } else { 0.1 });
         let s4 = open_ground(slot, 0.05);
         let ctx4 = SearchContext::new(&s4.h, &s4.u, &s4.corridor, &s4.stone, &s4.params).unwrap();
-        assert_eq!(level1_kinematics(deep, &ctx4, &robot, 0.031, &line, &stand_anywhere, None, 1.0).len(), 1);
+        assert_eq!(level1(&deep, &ctx4, 0.031, &stand_anywhere, None, 1.0).0.len(), 1);
         // The share applies after the check.
-        assert_eq!(level1_kinematics(poses, &ctx, &robot, 0.031, &line, &stand_anywhere, None, 0.5).len(), 3);
+        let (kept, drops) = level1(&poses, &ctx, 0.031, &stand_anywhere, None, 0.5);
+        assert_eq!((kept.len(), drops.cut), (3, 3));
     }
 
     /// A V-shaped valley (slopes 0.4) and a ridge (a 2 cm wide crest, less
@@ -806,7 +891,7 @@ mod tests {
         v.stand = Some(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: std::f64::consts::PI }, drive_length: 0.0 });
         // The robot covers the half plane x > wall.
         let run = |wall: f64| {
-            let blocked = move |_: &Pose2D, (cx, _, r): (f64, f64, f64)| (cx + r <= wall).then_some(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: 0.0 }, drive_length: 0.0 });
+            let blocked = move |_: &Pose2D, (cx, _, r): (f64, f64, f64)| if cx + r <= wall { Ok(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: 0.0 }, drive_length: 0.0 }) } else { Err(NoStand::OverStone) };
             level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &blocked, 5, &CancelToken::new()).unwrap()
         };
         let free = run(1.0);

@@ -19,6 +19,7 @@ pub mod stone;
 use std::sync::Arc;
 use std::time::Instant;
 
+use crate::filter::NoStand;
 use crate::geom::HeightMap;
 use crate::mars::{self, TargetSelection};
 use crate::model::{PAPER_MEAN_STONE_VOLUME, Pose2D, RobotModel};
@@ -332,7 +333,10 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &st.reach_options())
         .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
     let reach_ms = ms(t_reach);
-    let stand = |p: &Pose2D, stone: (f64, f64, f64)| reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length });
+    let stand = |p: &Pose2D, stone: (f64, f64, f64)| {
+        reach.reach(p).ok_or(NoStand::Unreached)?;
+        reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length }).ok_or(NoStand::OverStone)
+    };
 
     let mut attempts = Vec::with_capacity(req.stones.len());
     let mut chosen: Option<(String, stone::PlanOutput)> = None;

@@ -97,6 +97,8 @@ pub struct FilterCounts {
     pub after_fine: u32,
     /// ... and its simulations (nominal releases and noise samples).
     pub fine_simulations: u32,
+    /// Why level 1 dropped the poses it dropped.
+    pub kinematics: filter::KinematicsDrops,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -223,8 +225,9 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let fp = &p.filter;
 
     let t = Instant::now();
-    let poses = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
+    let (poses, drops) = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
     fc.after_kinematics = poses.len() as u32;
+    fc.kinematics = drops;
     passed(&mut candidates, &poses, 1);
     timings.kinematics_ms = ms(t);
     cancel.check()?;

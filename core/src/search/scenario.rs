@@ -19,6 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::candidate::{Stand, StoneShapes};
+use crate::filter::NoStand;
 use crate::geom::heightmap::HeightMap;
 use crate::geom::mesh::TriMesh;
 use crate::model::{Pose2D, RobotModel};
@@ -65,8 +66,8 @@ pub struct Scenario {
 
 /// "The robot can drive anywhere": every stand pose is reachable as it is,
 /// with no drive, for scenarios that test the planner alone.
-pub fn stand_anywhere(p: &Pose2D, _stone: (f64, f64, f64)) -> Option<Stand> {
-    Some(Stand { pose: *p, drive_length: 0.0 })
+pub fn stand_anywhere(p: &Pose2D, _stone: (f64, f64, f64)) -> Result<Stand, NoStand> {
+    Ok(Stand { pose: *p, drive_length: 0.0 })
 }
 
 /// Open ground: the structure `h`, u = h + `headroom` m everywhere, the

@@ -189,8 +189,26 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations } = *c;
-    pb::FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations }
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, kinematics } = *c;
+    pb::FilterCounts {
+        input,
+        after_kinematics,
+        after_distance,
+        after_functionality,
+        after_mars,
+        after_dynamics,
+        dyn_simulations,
+        dyn_in_the_way,
+        dyn_moved_stone,
+        fine_tried,
+        after_fine,
+        fine_simulations,
+        kinematics_no_approach: kinematics.approach,
+        kinematics_unreachable: kinematics.unreached,
+        kinematics_drive_over_stone: kinematics.over_stone,
+        kinematics_out_of_reach: kinematics.arm,
+        kinematics_cut: kinematics.cut,
+    }
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
