@@ -488,7 +488,8 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.fine_simulations
     );
     println!(
-        "  level 1  dropped {} without room for the fingers, {} with no stand pose the robot reaches, {} with every drive over the stone, {} out of the arm's reach, {} cut by keep_kinematics",
+        "  level 1  {} lattice poses reachable; dropped {} without room for the fingers, {} with no stand pose the robot reaches, {} with every drive over the stone, {} out of the arm's reach, {} cut by keep_kinematics",
+        fc.kinematics_reachable_poses,
         fc.kinematics_no_approach, fc.kinematics_unreachable, fc.kinematics_drive_over_stone, fc.kinematics_out_of_reach, fc.kinematics_cut
     );
     let left = p.placed_not_seen + p.placed_covered + p.placed_unstable;

@@ -108,6 +108,8 @@ def test_candidates_tell_how_far_each_got_and_agree_with_the_counts(client, plan
     # ... each for one of level 1's reasons.
     reasons = (f.kinematics_no_approach, f.kinematics_unreachable, f.kinematics_drive_over_stone, f.kinematics_out_of_reach, f.kinematics_cut)
     assert sum(reasons) == f.input - f.after_kinematics, reasons
+    # The robot's own pose at least, and more on the open test site.
+    assert f.kinematics_reachable_poses > 1
     assert stages[pb.CANDIDATE_STAGE_FILTER_2] == f.after_kinematics - f.after_distance
     assert stages[pb.CANDIDATE_STAGE_FILTER_3] == f.after_distance - f.after_functionality
     assert stages[pb.CANDIDATE_STAGE_FILTER_4] == f.after_functionality - f.after_mars

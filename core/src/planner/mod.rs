@@ -363,10 +363,11 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             max_results: req.max_results,
             placed: placed.clone(),
         };
-        let out = stone::plan_on(&input, &points, run_pool, cancel).map_err(|e| match e {
+        let mut out = stone::plan_on(&input, &points, run_pool, cancel).map_err(|e| match e {
             PlanError::Invalid(why) => PlannerError::Inconsistent(format!("stone '{}': {why}", stone.id)),
             other => other.into(),
         })?;
+        out.filter.reachable_poses = reach.reached as u32;
         let found = !out.poses.is_empty();
         attempts.push(StoneAttempt { stone_id: stone.id.clone(), outcome: AttemptOutcome::Searched { search: out.search, filter: out.filter, found } });
         if !found {

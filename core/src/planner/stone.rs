@@ -99,6 +99,10 @@ pub struct FilterCounts {
     pub fine_simulations: u32,
     /// Why level 1 dropped the poses it dropped.
     pub kinematics: filter::KinematicsDrops,
+    /// Lattice poses level 1's reach search found the robot can drive to
+    /// from where it is, its own pose included (set by `planner::plan`; 0
+    /// from `plan_on` alone).
+    pub reachable_poses: u32,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's

@@ -298,6 +298,13 @@ fn every_stand_pose_is_reachable_from_the_robots_pose() {
     let above = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
     assert_reachable(&st, &above, up);
     assert!(above.plan.as_ref().unwrap().poses.iter().all(|p| p.pose.stand.unwrap().pose.x - 0.5 * st.robot.length >= 0.45));
+    // The reach search's size: at most 16 headings on every cell the robot
+    // can be on: the half of the map below the step from below (it can
+    // drive up the step nowhere), the platform from above.
+    let (n_below, n_above) = (below.plan.as_ref().unwrap().filter.reachable_poses, above.plan.as_ref().unwrap().filter.reachable_poses);
+    let platform_cells = (0..st.map.len()).filter(|&k| st.map.cell_center(st.map.coords(k).0, st.map.coords(k).1).0 >= 0.45).count() as u32;
+    assert!(n_above > 1 && n_above <= 16 * platform_cells, "{n_above} of {platform_cells} cells");
+    assert!(n_below > 1 && n_below <= 16 * (st.map.len() as u32 - platform_cells), "{n_below}");
     // A robot off the map: no plan, and why.
     req.robot_pose = Some(Pose2D { x: 2.0, y: 0.15, yaw: 0.0 });
     let e = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap_err();

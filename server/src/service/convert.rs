@@ -189,7 +189,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, kinematics } = *c;
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, kinematics, reachable_poses } = *c;
     pb::FilterCounts {
         input,
         after_kinematics,
@@ -208,6 +208,7 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
         kinematics_drive_over_stone: kinematics.over_stone,
         kinematics_out_of_reach: kinematics.arm,
         kinematics_cut: kinematics.cut,
+        kinematics_reachable_poses: reachable_poses,
     }
 }
 
