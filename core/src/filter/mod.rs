@@ -106,14 +106,7 @@ pub fn stand_poses(robot: &RobotModel, x: f64, y: f64, towards: f64) -> Vec<Pose
 /// search over the navigation lattice ([`crate::nav::ReachMap`]).
 pub type StandFn<'a> = dyn Fn(&Pose2D, (f64, f64, f64)) -> Result<Stand, NoStand> + Sync + 'a;
 
-/// Why a [`StandFn`] has no stand pose.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
-pub enum NoStand {
-    /// The robot cannot drive to (near) the pose from where it is.
-    Unreached,
-    /// It can, but some pose of the drive has its footprint over the disc.
-    OverStone,
-}
+pub use crate::search::candidate::NoStand;
 
 /// Why level 1 dropped poses, one reason per pose (proto `FilterCounts`'
 /// `kinematics_*`). A pose is counted under the furthest any of its stand

@@ -19,7 +19,6 @@ pub mod stone;
 use std::sync::Arc;
 use std::time::Instant;
 
-use crate::filter::NoStand;
 use crate::geom::HeightMap;
 use crate::mars::{self, TargetSelection};
 use crate::model::{PAPER_MEAN_STONE_VOLUME, Pose2D, RobotModel};
@@ -27,7 +26,7 @@ use crate::nav::{NavOptions, ReachMap, nav_surface};
 use crate::params::Params;
 use crate::physics::sim::SimSettings;
 use crate::search::placed::{KnownStone, PlacedWorld};
-use crate::search::candidate::{SearchCounts, Stand, StoneShapes};
+use crate::search::candidate::{NoStand, SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
 pub use stone::{FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, plan, plan_on, planner_pool};

@@ -63,6 +63,15 @@ pub struct Stand {
     pub drive_length: f64,
 }
 
+/// Why a `filter::StandFn` has no stand pose.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum NoStand {
+    /// The robot cannot drive to (near) the pose from where it is.
+    Unreached,
+    /// It can, but some pose of the drive has its footprint over the disc.
+    OverStone,
+}
+
 impl ValidPose {
     /// A settled pose from candidate `index` = (point, init, mesh sample),
     /// with its sample point, release pose, rest pose and clearance under

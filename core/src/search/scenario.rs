@@ -18,8 +18,7 @@ use nalgebra::{Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use super::candidate::{Stand, StoneShapes};
-use crate::filter::NoStand;
+use super::candidate::{NoStand, Stand, StoneShapes};
 use crate::geom::heightmap::HeightMap;
 use crate::geom::mesh::TriMesh;
 use crate::model::{Pose2D, RobotModel};
