@@ -189,30 +189,22 @@ pub fn level1_kinematics(
                     None
                 }
                 Err(why) => {
-                    if let Err(f) = furthest {
-                        furthest = Err(f.max(why));
+                    if let Err(f) = &mut furthest {
+                        *f = (*f).max(why);
                     }
                     None
                 }
             });
-            match (found, furthest) {
-                (Some(found), _) => {
-                    v.stand = Some(found);
-                    Some(v)
-                }
-                (None, Ok(())) => {
-                    drops.arm += 1;
-                    None
-                }
-                (None, Err(NoStand::OverStone)) => {
-                    drops.over_stone += 1;
-                    None
-                }
-                (None, Err(NoStand::Unreached)) => {
-                    drops.unreached += 1;
-                    None
-                }
-            }
+            let Some(found) = found else {
+                *match furthest {
+                    Ok(()) => &mut drops.arm,
+                    Err(NoStand::OverStone) => &mut drops.over_stone,
+                    Err(NoStand::Unreached) => &mut drops.unreached,
+                } += 1;
+                return None;
+            };
+            v.stand = Some(found);
+            Some(v)
         })
         .collect();
     let k = keep_count(kept.len(), share);

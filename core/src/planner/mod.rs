@@ -332,9 +332,9 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     let reach = ReachMap::new(&surface, &st.robot, &robot_pose, &st.reach_options())
         .map_err(|why| PlannerError::Unplannable(format!("robot_pose: {why}")))?;
     let reach_ms = ms(t_reach);
+    // Why not is asked only of a pose that fails.
     let stand = |p: &Pose2D, stone: (f64, f64, f64)| {
-        reach.reach(p).ok_or(NoStand::Unreached)?;
-        reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length }).ok_or(NoStand::OverStone)
+        reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length }).ok_or_else(|| if reach.reach(p).is_some() { NoStand::OverStone } else { NoStand::Unreached })
     };
 
     let mut attempts = Vec::with_capacity(req.stones.len());
