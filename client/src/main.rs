@@ -487,6 +487,9 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.fine_tried,
         fc.fine_simulations
     );
+    if fc.cut_off_reach > 0 {
+        println!("  reach    {} ranked poses dropped: their stone would put more than max_reach_loss of the gap out of the arm's reach", fc.cut_off_reach);
+    }
     println!(
         "  level 1  {} lattice poses reachable; dropped {} without room for the fingers, {} with no stand pose the robot reaches, {} with every drive over the stone, {} out of the arm's reach, {} cut by keep_kinematics",
         fc.kinematics_reachable_poses,

@@ -272,6 +272,13 @@ macro_rules! param_schema {
                 /// than 2 cm from where the world put them
                 /// (docs/BENCHMARKS.md, "Where the plans fail").
                 refine_time_step: f64 = 0.01, Range(0.002, 1.0), "s";
+                /// The most of the gap within the arm's reach (its volume,
+                /// from the poses the robot can drive to) a placement may
+                /// cut off: a ranked pose whose stone at rest would leave
+                /// more of it out of reach of every pose the robot could
+                /// still drive to is dropped ([`crate::planner::access`]).
+                /// 1: off, as the paper.
+                max_reach_loss: f64 = 0.1, Range(0.0, 1.0), "share";
             }
             /// MARS and target selection parameters. Packing density 0.6:
             /// random packings of irregular convex grains fill about
@@ -395,7 +402,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 42);
+        assert_eq!(s.len(), 43);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

@@ -198,6 +198,7 @@ const GOOD: u8 = 1;
 const BAD: u8 = 2;
 
 /// The (x, y, yaw) lattice with its pose cache.
+#[derive(Clone)]
 pub(crate) struct Lattice<'a> {
     h: &'a HeightMap,
     checker: PoseChecker,

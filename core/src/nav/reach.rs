@@ -34,6 +34,7 @@ pub struct Reached {
 pub struct ReachMap<'a> {
     lat: Lattice<'a>,
     robot: RobotModel,
+    opts: NavOptions,
     /// Cost (metres plus turn cost) per node; infinity where not reached.
     cost: Vec<f64>,
     /// Metres driven per node.
@@ -70,6 +71,22 @@ impl<'a> ReachMap<'a> {
             let p = lat.pose(start);
             return Err(format!("the robot cannot stand at ({:.3}, {:.3}, yaw {:.0} deg): {why}", p.x, p.y, p.yaw.to_degrees()));
         }
+        Ok(Self::search(lat, robot.clone(), start, opts.clone(), None))
+    }
+
+    /// The same search from the same pose on the same lattice, with the
+    /// robot's footprint kept off the disc `(x, y, radius)` on every pose
+    /// after the start: where the robot could still drive if a stone lay
+    /// there. The lattice's pose checks are reused, so it costs less than
+    /// the first search.
+    pub fn avoiding(&self, disc: (f64, f64, f64)) -> ReachMap<'a> {
+        Self::search(self.lat.clone(), self.robot.clone(), self.start, self.opts.clone(), Some(disc))
+    }
+
+    /// One Dijkstra search over `lat` from node `start`, the footprint of
+    /// every node after the start kept off `avoid`, if given.
+    fn search(mut lat: Lattice<'a>, robot: RobotModel, start: usize, opts: NavOptions, avoid: Option<(f64, f64, f64)>) -> Self {
+        let (hl, hw) = (0.5 * robot.length, 0.5 * robot.width);
         let n = lat.len();
         let mut cost = vec![f64::INFINITY; n];
         let mut length = vec![f64::INFINITY; n];
@@ -92,7 +109,7 @@ impl<'a> ReachMap<'a> {
             for (k, (nb, step)) in lat.moves(id, opts.turn_cost).into_iter().enumerate() {
                 let Some(nb) = nb else { continue };
                 let tentative = cost[id] + step;
-                if closed[nb] || tentative >= cost[nb] || !lat.can_move(id, nb, robot) {
+                if closed[nb] || tentative >= cost[nb] || avoid.is_some_and(|d| covers(&lat.pose(nb), hl, hw, d)) || !lat.can_move(id, nb, &robot) {
                     continue;
                 }
                 cost[nb] = tentative;
@@ -108,7 +125,12 @@ impl<'a> ReachMap<'a> {
                 cost[i] = f64::INFINITY;
             }
         }
-        Ok(Self { lat, robot: robot.clone(), cost, length, parent, start, reached })
+        Self { lat, robot, opts, cost, length, parent, start, reached }
+    }
+
+    /// Every lattice pose the robot can drive to, its own included.
+    pub fn reached_poses(&self) -> impl Iterator<Item = Pose2D> + '_ {
+        self.cost.iter().enumerate().filter(|(_, c)| c.is_finite()).map(|(i, _)| self.lat.pose(i))
     }
 
     /// The lattice pose the robot starts from.
@@ -147,12 +169,7 @@ impl<'a> ReachMap<'a> {
         let (hl, hw) = (0.5 * self.robot.length, 0.5 * self.robot.width);
         let mut id = end;
         loop {
-            let q = self.lat.pose(id);
-            let (s, c) = q.yaw.sin_cos();
-            let (dx, dy) = (cx - q.x, cy - q.y);
-            let (fx, fy) = ((c * dx + s * dy).abs(), (-s * dx + c * dy).abs());
-            // Distance from the disc's centre to the rectangle.
-            if (fx - hl).max(0.0).hypot((fy - hw).max(0.0)) <= r {
+            if covers(&self.lat.pose(id), hl, hw, (cx, cy, r)) {
                 return None;
             }
             match self.parent[id] {
@@ -167,4 +184,14 @@ impl<'a> ReachMap<'a> {
     pub fn robot(&self) -> &RobotModel {
         &self.robot
     }
+}
+
+/// Whether the robot's footprint at `q` (half-length `hl`, half-width
+/// `hw`) covers any of the disc `(cx, cy, r)`: the distance from the disc's
+/// centre to the rectangle is at most `r`.
+fn covers(q: &Pose2D, hl: f64, hw: f64, (cx, cy, r): (f64, f64, f64)) -> bool {
+    let (s, c) = q.yaw.sin_cos();
+    let (dx, dy) = (cx - q.x, cy - q.y);
+    let (fx, fy) = ((c * dx + s * dy).abs(), (-s * dx + c * dy).abs());
+    (fx - hl).max(0.0).hypot((fy - hw).max(0.0)) <= r
 }

@@ -13,6 +13,7 @@
 //! [`CancelToken`] before every stone, every candidate and every few
 //! physics steps.
 
+pub mod access;
 pub mod corridor;
 pub mod stone;
 
@@ -29,6 +30,7 @@ use crate::search::placed::{KnownStone, PlacedWorld};
 use crate::search::candidate::{NoStand, SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
+use rayon::prelude::*;
 pub use stone::{FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, plan, plan_on, planner_pool};
 
 /// Most stone candidates in one request.
@@ -337,6 +339,9 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
         reach.reach_clear_of(p, stone).map(|r| Stand { pose: r.pose, drive_length: r.length }).ok_or_else(|| if reach.reach(p).is_some() { NoStand::OverStone } else { NoStand::Unreached })
     };
 
+    // The gap the arm reaches now, for `filter.max_reach_loss`: made on
+    // the first stone with poses.
+    let mut in_reach: Option<access::GapInReach> = None;
     let mut attempts = Vec::with_capacity(req.stones.len());
     let mut chosen: Option<(String, stone::PlanOutput)> = None;
     let mut last = None;
@@ -367,6 +372,28 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             other => other.into(),
         })?;
         out.filter.reachable_poses = reach.reached as u32;
+        let max_loss = st.params.filter.max_reach_loss;
+        if !out.poses.is_empty() && max_loss < 1.0 {
+            let t_access = Instant::now();
+            let gap_in_reach = in_reach.get_or_insert_with(|| access::GapInReach::new(&reach, &st.map, &sel.u, &search_corridor, &st.robot, st.params.mars.gap_tolerance));
+            let keep: Vec<bool> = run_pool.install(|| {
+                out.poses
+                    .par_iter()
+                    .map(|r| {
+                        let disc = rest_disc(&stone.shapes, &r.pose);
+                        gap_in_reach.loss(&reach.avoiding(disc), &st.map, &st.robot, disc) <= max_loss
+                    })
+                    .collect()
+            });
+            let before = out.poses.len();
+            let mut k = keep.iter();
+            out.poses.retain(|_| *k.next().unwrap_or(&true));
+            for (i, r) in out.poses.iter_mut().enumerate() {
+                r.rank = i as u32 + 1;
+            }
+            out.filter.cut_off_reach = (before - out.poses.len()) as u32;
+            out.timings.access_ms = ms(t_access);
+        }
         let found = !out.poses.is_empty();
         attempts.push(StoneAttempt { stone_id: stone.id.clone(), outcome: AttemptOutcome::Searched { search: out.search, filter: out.filter, found } });
         if !found {
@@ -399,6 +426,18 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     timings.placed_ms = placed_ms;
     timings.total_ms = ms(t0);
     Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start(), placed })
+}
+
+/// The ground a stone covers at its rest `v` (its body frame), as level 1
+/// sees a stone it sets down: a disc about the rest position holding every
+/// vertex of its mesh sample, grown by [`crate::filter::STONE_CLEARANCE`].
+fn rest_disc(stone: &StoneShapes, v: &crate::search::candidate::ValidPose) -> (f64, f64, f64) {
+    let r = stone
+        .samples
+        .get(v.mesh_sample as usize)
+        .or(stone.samples.first())
+        .map_or(0.0, |m| m.vertices.iter().map(|p| v.rotation * p.coords).map(|w| w.x.hypot(w.y)).fold(0.0, f64::max));
+    (v.position.x, v.position.y, r + crate::filter::STONE_CLEARANCE)
 }
 
 #[cfg(test)]

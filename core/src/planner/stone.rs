@@ -103,6 +103,11 @@ pub struct FilterCounts {
     /// from where it is, its own pose included (set by `planner::plan`; 0
     /// from `plan_on` alone).
     pub reachable_poses: u32,
+    /// Ranked poses the deposition plan dropped because the stone at rest
+    /// there would cut the robot off from more than
+    /// `filter.max_reach_loss` of the gap its arm reaches
+    /// ([`super::access`]; 0 from `plan_on` alone).
+    pub cut_off_reach: u32,
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -125,6 +130,9 @@ pub struct PhaseTimings {
     pub dynamics_ms: f64,
     /// Of `dynamics_ms`, level 5's fine pass.
     pub fine_ms: f64,
+    /// The deposition plan's check of the ranked poses against
+    /// `filter.max_reach_loss` ([`super::access`]).
+    pub access_ms: f64,
     pub total_ms: f64,
 }
 

@@ -348,3 +348,118 @@ fn placed_stones_are_bodies_and_the_plan_is_deterministic() {
     assert_eq!(f.search.rejected_moved_stone, 0);
     assert_ne!(format!("{:?}", a.search), format!("{:?}", f.search), "the bodies change the search");
 }
+
+/// A 0.9 m site whose ledge is out of the arm's reach (0.25 m here) from
+/// the start, with a pit `pit` deep on the way there (x 0.42 to 0.5 m),
+/// and searches that keep every pose past level 1.
+fn far_ledge(pit: f64) -> SiteState {
+    let mut st = ledge();
+    st.map = HeightMap::from_fn(90, 30, 0.01, |x, _| match x {
+        x if x >= 0.75 => 0.04,
+        x if (0.42..0.50).contains(&x) => -pit,
+        _ => 0.0,
+    });
+    st.targets = (0..st.map.len())
+        .filter(|&k| {
+            let (x, y) = st.map.cell_center(st.map.coords(k).0, st.map.coords(k).1);
+            (0.8..=0.85).contains(&x) && (0.12..=0.18).contains(&y)
+        })
+        .collect();
+    st.robot.arm.max_reach = 0.25;
+    st.params.mars.stand_footprint_margin = 0.01;
+    st.params.search.point_stride = 0.02;
+    st.params.filter.keep_distance = 1.0;
+    st.params.filter.keep_functionality = 1.0;
+    st.params.filter.keep_mars = 1.0;
+    st
+}
+
+/// The share of the gap the arm reaches from `st`'s start that it no
+/// longer reaches with the ground under `disc` a wall the robot cannot
+/// pass over (an independent oracle for [`access::GapInReach::loss`]: the
+/// wall goes into the height map, every cell's reach is brute force over
+/// the mounts of every pose one reach search finds).
+fn oracle_loss(st: &SiteState, disc: (f64, f64, f64)) -> f64 {
+    let g = gap(st).unwrap();
+    let corridor = corridor::search_corridor(&g.selection.corridor.mask, &st.map, &st.robot, &st.start, &st.targets);
+    let arm = &st.robot.arm;
+    let centre = |k: usize| st.map.cell_center(st.map.coords(k).0, st.map.coords(k).1);
+    let in_reach = |map: &HeightMap| -> Vec<bool> {
+        let surface = nav_surface(map, &st.robot);
+        let Ok(reach) = ReachMap::new(&surface, &st.robot, &st.start, &st.reach_options()) else { return vec![false; map.len()] };
+        let mounts: Vec<(f64, f64)> = reach
+            .reached_poses()
+            .filter_map(|p| {
+                let (x, y) = PoseChecker::to_world(&p, arm.mount[0], arm.mount[1]);
+                map.cell_of(x, y).map(|(i, j)| map.cell_center(i, j))
+            })
+            .collect();
+        (0..map.len())
+            .map(|k| {
+                let (x, y) = centre(k);
+                mounts.iter().any(|&(mx, my)| (arm.min_reach - 1e-9..=arm.max_reach + 1e-9).contains(&(x - mx).hypot(y - my)))
+            })
+            .collect()
+    };
+    let inside = |k: usize| {
+        let (x, y) = centre(k);
+        (x - disc.0).hypot(y - disc.1) <= disc.2
+    };
+    let mut walled = st.map.clone();
+    for k in (0..walled.len()).filter(|&k| inside(k)) {
+        walled.heights[k] += 1.0;
+    }
+    let (before, after) = (in_reach(&st.map), in_reach(&walled));
+    let (mut lost, mut total) = (0.0, 0.0);
+    for k in (0..st.map.len()).filter(|&k| corridor[k] && !inside(k) && before[k]) {
+        let depth = g.selection.u[k] - st.map.heights[k];
+        if depth > st.params.mars.gap_tolerance {
+            total += depth;
+            lost += if after[k] { 0.0 } else { depth };
+        }
+    }
+    if total > 0.0 { lost / total } else { 0.0 }
+}
+
+/// `filter.max_reach_loss`: with it off (1) the plan ranks every pose;
+/// below that it keeps exactly those of them whose stone at rest cuts the
+/// arm off from no more than that share of the gap it reaches
+/// ([`oracle_loss`]), in the same order, ranks closed up, and counts the
+/// rest. On the far ledge with a shallow pit the poses are at the ledge
+/// and cut nothing off; with a deep pit (the robot cannot cross) they are
+/// in the pit, and each pushes the robot's nearest stand pose back.
+#[test]
+fn poses_that_cut_the_robot_off_from_the_gap_are_dropped() {
+    let pool = planner_pool(2).unwrap();
+    let mut req = request(vec![candidate("stone-a")]);
+    req.max_results = 64;
+    let (mut kept_any, mut dropped_any) = (false, false);
+    for pit in [0.015, 0.03] {
+        let mut st = far_ledge(pit);
+        st.params.filter.max_reach_loss = 1.0;
+        let off = plan_deposition(&st, &req, &pool, &CancelToken::new()).unwrap();
+        let all = off.plan.as_ref().unwrap().poses.clone();
+        assert_eq!(off.plan.as_ref().unwrap().filter.cut_off_reach, 0);
+        let shares: Vec<f64> = all.iter().map(|p| oracle_loss(&st, rest_disc(&candidate("x").shapes, &p.pose))).collect();
+        for max in [0.0, 0.05, 0.1] {
+            // No share within 1 % of the threshold: the oracle's walled
+            // cells and the lattice's disc test may differ by a cell.
+            assert!(shares.iter().all(|s| (s - max).abs() > 0.01 || *s < 1e-9), "pit {pit}: {shares:?} too near {max}");
+            st.params.filter.max_reach_loss = max;
+            let on = plan_deposition(&st, &req, &pool, &CancelToken::new()).unwrap();
+            let kept = on.plan.as_ref().map(|p| p.poses.clone()).unwrap_or_default();
+            let counted = on.attempts.iter().find_map(|a| match &a.outcome {
+                AttemptOutcome::Searched { filter, .. } => Some(filter.cut_off_reach),
+                AttemptOutcome::OverPayload { .. } => None,
+            });
+            let want: Vec<String> = all.iter().zip(&shares).filter(|(_, s)| **s <= max + 1e-9).map(|(p, _)| format!("{:?}", p.pose.position)).collect();
+            let got: Vec<String> = kept.iter().map(|p| format!("{:?}", p.pose.position)).collect();
+            assert_eq!(got, want, "pit {pit}, max {max}: shares {shares:?}");
+            assert_eq!(counted, Some((all.len() - kept.len()) as u32));
+            assert!(kept.iter().enumerate().all(|(i, p)| p.rank == i as u32 + 1));
+            kept_any |= !kept.is_empty();
+            dropped_any |= kept.len() < all.len();
+        }
+    }
+    assert!(kept_any && dropped_any, "the sites must have poses of both kinds");
+}

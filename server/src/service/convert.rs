@@ -189,7 +189,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, kinematics, reachable_poses } = *c;
+    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, kinematics, reachable_poses, cut_off_reach } = *c;
     pb::FilterCounts {
         input,
         after_kinematics,
@@ -209,12 +209,13 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
         kinematics_out_of_reach: kinematics.arm,
         kinematics_cut: kinematics.cut,
         kinematics_reachable_poses: reachable_poses,
+        cut_off_reach,
     }
 }
 
 fn timings_to_pb(t: &PhaseTimings) -> pb::PhaseTimings {
-    let PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, total_ms } = *t;
-    pb::PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, total_ms }
+    let PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, access_ms, total_ms } = *t;
+    pb::PhaseTimings { mars_ms, placed_ms, reach_ms, search_ms, kinematics_ms, distance_ms, functionality_ms, mars_filter_ms, dynamics_ms, fine_ms, access_ms, total_ms }
 }
 
 fn attempt_to_pb(a: &StoneAttempt) -> pb::StoneAttempt {
