@@ -377,6 +377,7 @@ pub fn stage_class(stage: pb::CandidateStage) -> Option<(&'static str, [u8; 3])>
         S::Filter4 => ("dropped at level 4 (MARS)", [40, 210, 170]),
         S::Filter5 => ("dropped at level 5 (dynamics)", [60, 200, 110]),
         S::Ranked => ("ranked", [30, 230, 30]),
+        S::CutOffReach => ("ranked, then dropped: would cut off the arm's reach", [150, 150, 40]),
     })
 }
 
@@ -893,9 +894,9 @@ mod tests {
         assert_eq!(rank_colour(1, 1, 255), [40, 220, 40, 255]);
         assert_eq!(rank_colour(3, 5, 10), [140, 130, 40, 10]);
         let all = stages();
-        assert_eq!(all.len(), 15);
+        assert_eq!(all.len(), 16);
         assert_eq!(all.first(), Some(&pb::CandidateStage::Unspecified));
-        assert_eq!(all.last(), Some(&pb::CandidateStage::MovedStone));
+        assert_eq!(all.last(), Some(&pb::CandidateStage::CutOffReach));
         assert!(stage_class(pb::CandidateStage::Unspecified).is_none());
         assert!(all[1..].iter().all(|&s| stage_class(s).is_some()));
         assert_eq!(stage_class(pb::CandidateStage::Ranked), Some(("ranked", [30, 230, 30])));

@@ -78,6 +78,7 @@ STAGE_CLASSES: dict[int, tuple[str, tuple[int, int, int]]] = {
     pb.CANDIDATE_STAGE_FILTER_4: ("dropped at level 4 (MARS)", (40, 210, 170)),
     pb.CANDIDATE_STAGE_FILTER_5: ("dropped at level 5 (dynamics)", (60, 200, 110)),
     pb.CANDIDATE_STAGE_RANKED: ("ranked", (30, 230, 30)),
+    pb.CANDIDATE_STAGE_CUT_OFF_REACH: ("ranked, then dropped: would cut off the arm's reach", (150, 150, 40)),
 }
 
 

@@ -254,7 +254,7 @@ impl<'a> Lattice<'a> {
         let at = |v: &[f64]| (0..lx * ly).map(|c| v[h.index(c % lx * stride, c / lx * stride)]).collect::<Vec<f64>>();
         Self {
             h,
-            checker: PoseChecker::new(robot, h.cell),
+            checker: PoseChecker::new(robot, h.cell).with_edge_slack(opts.footprint_margin),
             stride,
             k,
             lx,

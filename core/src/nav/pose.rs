@@ -106,6 +106,9 @@ pub struct PoseChecker {
     /// Border sample points in the robot frame, for a given cell size.
     border: Vec<(f64, f64)>,
     cell: f64,
+    /// How far the footprint may reach past the map's edge
+    /// ([`Self::with_edge_slack`]), m.
+    edge_slack: f64,
 }
 
 impl PoseChecker {
@@ -147,7 +150,20 @@ impl PoseChecker {
             border.push((-hl, py));
             border.push((hl, py));
         }
-        Self { robot: robot.clone(), fit, border, cell }
+        Self { robot: robot.clone(), fit, border, cell, edge_slack: 0.0 }
+    }
+
+    /// The same checker with the footprint allowed `slack` metres past the
+    /// map's edge on every side (the wheels never): for a footprint grown
+    /// by a margin ([`RobotModel::with_footprint_margin`]), whose margin
+    /// keeps the body from things on the map that may shift towards it.
+    /// Past the edge nothing is mapped to shift, so the margin may hang
+    /// over it while the robot's own footprint stays on the map. Under the
+    /// overhang the clearance is checked against the edge's heights (the
+    /// map's samples clamp there). A negative or NaN slack counts as none.
+    pub fn with_edge_slack(mut self, slack: f64) -> Self {
+        self.edge_slack = if slack > 0.0 { slack } else { 0.0 };
+        self
     }
 
     /// The robot this checker was built for.
@@ -185,10 +201,11 @@ impl PoseChecker {
         PoseCheck { navigable: reason.is_none(), z: a, pitch, roll, min_clearance, reason }
     }
 
-    /// True when the footprint's corners and the wheels lie on the map.
+    /// True when the footprint's corners (less the edge slack,
+    /// [`Self::with_edge_slack`]) and the wheels lie on the map.
     pub fn on_map(&self, h: &HeightMap, pose: &Pose2D) -> bool {
         let r = &self.robot;
-        let (hl, hw) = (r.length * 0.5, r.width * 0.5);
+        let (hl, hw) = ((r.length * 0.5 - self.edge_slack).max(0.0), (r.width * 0.5 - self.edge_slack).max(0.0));
         let (bx0, by0, bx1, by1) = h.bounds();
         let on = |(px, py): (f64, f64)| {
             let (x, y) = Self::to_world(pose, px, py);

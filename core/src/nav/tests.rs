@@ -438,3 +438,47 @@ fn a_footprint_margin_keeps_the_body_that_far_from_what_it_cannot_pass_over() {
     assert!(reach.reach(&Pose2D { x: 0.8, y: 0.2, yaw: 0.0 }).is_none());
     assert!(reach.reach(&Pose2D { x: 0.2, y: 0.2, yaw: 0.0 }).is_some());
 }
+
+/// The footprint margin may hang over the map's edge, the robot's own
+/// footprint may not: with the default rover (24 x 16 cm) 3 cm from the
+/// left edge, a 2 cm margin's corners are off the map at a quarter turn
+/// (the half-diagonal 14.4 cm plus 2 cm is more than 15 cm), yet the robot
+/// can turn in place there. Analytic: a pose is on the map exactly when the
+/// real footprint's corners and the wheels are.
+#[test]
+fn the_footprint_margin_may_hang_over_the_edge_of_the_map() {
+    let h = HeightMap::flat(60, 40, CELL, 0.0);
+    let robot = RobotModel::default();
+    let margin = 0.02;
+    let grown = robot.with_footprint_margin(margin);
+    let strict = PoseChecker::new(&grown, CELL);
+    let slack = PoseChecker::new(&grown, CELL).with_edge_slack(margin);
+    let own = PoseChecker::new(&robot, CELL);
+    // The map's cell centres run from 0 to 0.59 m in x.
+    for (x, yaw) in [(0.15, 0.0), (0.15, 0.4), (0.15, 0.8), (0.13, 0.0), (0.125, 0.0), (0.11, 0.0), (0.145, 0.6)] {
+        let p = Pose2D { x, y: 0.2, yaw };
+        assert_eq!(slack.check(&h, &p).navigable, own.check(&h, &p).navigable, "{p:?}");
+    }
+    let turned = Pose2D { x: 0.15, y: 0.2, yaw: 0.6 };
+    assert!(!strict.check(&h, &turned).navigable && slack.check(&h, &turned).navigable);
+    assert!(!slack.check(&h, &Pose2D { x: 0.11, y: 0.2, yaw: 0.0 }).navigable);
+    // The reach search with that margin: every heading at the start.
+    let opts = NavOptions { footprint_margin: margin, ..Default::default() };
+    let reach = ReachMap::new(&h, &robot, &Pose2D { x: 0.15, y: 0.2, yaw: 0.0 }, &opts).unwrap();
+    for k in 0..16 {
+        let p = Pose2D { x: 0.15, y: 0.2, yaw: std::f64::consts::TAU * k as f64 / 16.0 };
+        assert!(reach.reach(&p).is_some(), "heading {k}");
+    }
+    // But the margin still keeps the body off a wall on the map: a 5 cm
+    // wall 1 cm behind the robot's back blocks the turn.
+    let mut walled = h.clone();
+    for k in 0..walled.len() {
+        if walled.cell_center(walled.coords(k).0, 0).0 <= 0.02 + 1e-9 {
+            walled.heights[k] = 0.05;
+        }
+    }
+    let p = Pose2D { x: 0.15, y: 0.2, yaw: 0.0 };
+    assert!(own.check(&walled, &p).navigable);
+    let reach = ReachMap::new(&walled, &robot, &p, &opts).unwrap();
+    assert!(reach.reach(&Pose2D { yaw: std::f64::consts::FRAC_PI_2, ..p }).is_none());
+}

@@ -27,7 +27,7 @@ use crate::nav::{NavOptions, ReachMap, nav_surface};
 use crate::params::Params;
 use crate::physics::sim::SimSettings;
 use crate::search::placed::{KnownStone, PlacedWorld};
-use crate::search::candidate::{NoStand, SearchCounts, Stand, StoneShapes};
+use crate::search::candidate::{CandidateStage, NoStand, RankedPose, SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
 use rayon::prelude::*;
@@ -386,10 +386,18 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
                     .collect()
             });
             let before = out.poses.len();
-            let mut k = keep.iter();
-            out.poses.retain(|_| *k.next().unwrap_or(&true));
-            for (i, r) in out.poses.iter_mut().enumerate() {
-                r.rank = i as u32 + 1;
+            let poses = std::mem::take(&mut out.poses);
+            for (r, keep) in poses.into_iter().zip(keep) {
+                let record = out.candidates.get_mut(r.pose.index as usize);
+                if keep {
+                    let rank = out.poses.len() as u32 + 1;
+                    if let Some(c) = record {
+                        c.stage = CandidateStage::Ranked(rank);
+                    }
+                    out.poses.push(RankedPose { rank, ..r });
+                } else if let Some(c) = record {
+                    c.stage = CandidateStage::CutOffReach;
+                }
             }
             out.filter.cut_off_reach = (before - out.poses.len()) as u32;
             out.timings.access_ms = ms(t_access);

@@ -422,7 +422,7 @@ mod tests {
             assert_eq!((r.init_index, r.mesh_sample), (p.pose.init_index, p.pose.mesh_sample));
         }
         assert_eq!(c.iter().map(|r| r.steps as u64).sum::<u64>(), out.search.physics_steps);
-        assert!(c.iter().all(|r| r.rest_position.is_some() == matches!(r.stage, CandidateStage::Filtered(_) | CandidateStage::Ranked(_))));
+        assert!(c.iter().all(|r| r.rest_position.is_some() == matches!(r.stage, CandidateStage::Filtered(_) | CandidateStage::Ranked(_) | CandidateStage::CutOffReach)));
     }
 
     #[test]

@@ -457,6 +457,12 @@ fn poses_that_cut_the_robot_off_from_the_gap_are_dropped() {
             assert_eq!(got, want, "pit {pit}, max {max}: shares {shares:?}");
             assert_eq!(counted, Some((all.len() - kept.len()) as u32));
             assert!(kept.iter().enumerate().all(|(i, p)| p.rank == i as u32 + 1));
+            // The candidate records say the same.
+            if let Some(plan) = &on.plan {
+                let cut = plan.candidates.iter().filter(|c| c.stage == crate::search::candidate::CandidateStage::CutOffReach).count();
+                assert_eq!(cut, all.len() - kept.len());
+                assert!(kept.iter().all(|p| plan.candidates[p.pose.index as usize].stage == crate::search::candidate::CandidateStage::Ranked(p.rank)));
+            }
             kept_any |= !kept.is_empty();
             dropped_any |= kept.len() < all.len();
         }

@@ -142,6 +142,10 @@ pub enum CandidateStage {
     Filtered(u8),
     /// Valid and returned with this rank.
     Ranked(u32),
+    /// Ranked, then dropped by the deposition plan: its stone at rest
+    /// would cut the arm off from more than `filter.max_reach_loss` of the
+    /// gap (`planner::access`).
+    CutOffReach,
 }
 
 /// One candidate of a plan, for looking at the search (proto `Candidate`).

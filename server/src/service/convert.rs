@@ -248,6 +248,7 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
         CandidateStage::OutsideCorridor => (S::OutsideCorridor, 0),
         CandidateStage::AboveMars => (S::AboveMars, 0),
         CandidateStage::MovedStone => (S::MovedStone, 0),
+        CandidateStage::CutOffReach => (S::CutOffReach, 0),
         CandidateStage::Filtered(1) => (S::Filter1, 0),
         CandidateStage::Filtered(2) => (S::Filter2, 0),
         CandidateStage::Filtered(3) => (S::Filter3, 0),
