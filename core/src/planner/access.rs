@@ -24,9 +24,55 @@
 //! reach ring; the arm's height range is not checked, so the count is an
 //! upper bound on what the arm reaches.
 
+use rayon::prelude::*;
+
+use super::stone::PlanOutput;
 use crate::geom::HeightMap;
 use crate::model::RobotModel;
 use crate::nav::{PoseChecker, ReachMap};
+use crate::search::candidate::{CandidateStage, RankedPose, StoneShapes, ValidPose};
+
+/// Drops the ranked poses of `out` whose stone at rest would cut the arm
+/// off from more than `max_loss` of `gap` ([`GapInReach::loss`], each pose
+/// checked on the current rayon pool), closes up the ranks of the rest,
+/// marks the candidate records (`CutOffReach`, or the new rank) and counts
+/// the dropped ones in `out.filter.cut_off_reach`.
+pub fn drop_cutting_poses(out: &mut PlanOutput, gap: &GapInReach, reach: &ReachMap<'_>, h: &HeightMap, robot: &RobotModel, stone: &StoneShapes, max_loss: f64) {
+    let keep: Vec<bool> = out
+        .poses
+        .par_iter()
+        .map(|r| {
+            let disc = rest_disc(stone, &r.pose);
+            gap.loss(&reach.avoiding(disc), h, robot, disc) <= max_loss
+        })
+        .collect();
+    let before = out.poses.len();
+    for (r, keep) in std::mem::take(&mut out.poses).into_iter().zip(keep) {
+        let record = out.candidates.get_mut(r.pose.index as usize);
+        if keep {
+            let rank = out.poses.len() as u32 + 1;
+            if let Some(c) = record {
+                c.stage = CandidateStage::Ranked(rank);
+            }
+            out.poses.push(RankedPose { rank, ..r });
+        } else if let Some(c) = record {
+            c.stage = CandidateStage::CutOffReach;
+        }
+    }
+    out.filter.cut_off_reach = (before - out.poses.len()) as u32;
+}
+
+/// The ground a stone covers at its rest `v` (its body frame), as level 1
+/// sees a stone it sets down: a disc about the rest position holding every
+/// vertex of its mesh sample, grown by [`crate::filter::STONE_CLEARANCE`].
+pub fn rest_disc(stone: &StoneShapes, v: &ValidPose) -> (f64, f64, f64) {
+    let r = stone
+        .samples
+        .get(v.mesh_sample as usize)
+        .or(stone.samples.first())
+        .map_or(0.0, |m| m.vertices.iter().map(|p| v.rotation * p.coords).map(|w| w.x.hypot(w.y)).fold(0.0, f64::max));
+    (v.position.x, v.position.y, r + crate::filter::STONE_CLEARANCE)
+}
 
 /// The gap the arm reaches from the poses of one reach search.
 #[derive(Debug, Clone)]

@@ -27,10 +27,9 @@ use crate::nav::{NavOptions, ReachMap, nav_surface};
 use crate::params::Params;
 use crate::physics::sim::SimSettings;
 use crate::search::placed::{KnownStone, PlacedWorld};
-use crate::search::candidate::{CandidateStage, NoStand, RankedPose, SearchCounts, Stand, StoneShapes};
+use crate::search::candidate::{NoStand, SearchCounts, Stand, StoneShapes};
 use crate::search::vps::sample_points;
 use crate::search::{CancelToken, Cancelled};
-use rayon::prelude::*;
 pub use stone::{FilterCounts, PhaseTimings, PlanError, PlanInput, PlanOutput, plan, plan_on, planner_pool};
 
 /// Most stone candidates in one request.
@@ -376,30 +375,7 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
         if !out.poses.is_empty() && max_loss < 1.0 {
             let t_access = Instant::now();
             let gap_in_reach = in_reach.get_or_insert_with(|| access::GapInReach::new(&reach, &st.map, &sel.u, &search_corridor, &st.robot, st.params.mars.gap_tolerance));
-            let keep: Vec<bool> = run_pool.install(|| {
-                out.poses
-                    .par_iter()
-                    .map(|r| {
-                        let disc = rest_disc(&stone.shapes, &r.pose);
-                        gap_in_reach.loss(&reach.avoiding(disc), &st.map, &st.robot, disc) <= max_loss
-                    })
-                    .collect()
-            });
-            let before = out.poses.len();
-            let poses = std::mem::take(&mut out.poses);
-            for (r, keep) in poses.into_iter().zip(keep) {
-                let record = out.candidates.get_mut(r.pose.index as usize);
-                if keep {
-                    let rank = out.poses.len() as u32 + 1;
-                    if let Some(c) = record {
-                        c.stage = CandidateStage::Ranked(rank);
-                    }
-                    out.poses.push(RankedPose { rank, ..r });
-                } else if let Some(c) = record {
-                    c.stage = CandidateStage::CutOffReach;
-                }
-            }
-            out.filter.cut_off_reach = (before - out.poses.len()) as u32;
+            run_pool.install(|| access::drop_cutting_poses(&mut out, gap_in_reach, &reach, &st.map, &st.robot, &stone.shapes, max_loss));
             out.timings.access_ms = ms(t_access);
         }
         let found = !out.poses.is_empty();
@@ -434,18 +410,6 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     timings.placed_ms = placed_ms;
     timings.total_ms = ms(t0);
     Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start(), placed })
-}
-
-/// The ground a stone covers at its rest `v` (its body frame), as level 1
-/// sees a stone it sets down: a disc about the rest position holding every
-/// vertex of its mesh sample, grown by [`crate::filter::STONE_CLEARANCE`].
-fn rest_disc(stone: &StoneShapes, v: &crate::search::candidate::ValidPose) -> (f64, f64, f64) {
-    let r = stone
-        .samples
-        .get(v.mesh_sample as usize)
-        .or(stone.samples.first())
-        .map_or(0.0, |m| m.vertices.iter().map(|p| v.rotation * p.coords).map(|w| w.x.hypot(w.y)).fold(0.0, f64::max));
-    (v.position.x, v.position.y, r + crate::filter::STONE_CLEARANCE)
 }
 
 #[cfg(test)]

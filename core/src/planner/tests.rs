@@ -440,7 +440,7 @@ fn poses_that_cut_the_robot_off_from_the_gap_are_dropped() {
         let off = plan_deposition(&st, &req, &pool, &CancelToken::new()).unwrap();
         let all = off.plan.as_ref().unwrap().poses.clone();
         assert_eq!(off.plan.as_ref().unwrap().filter.cut_off_reach, 0);
-        let shares: Vec<f64> = all.iter().map(|p| oracle_loss(&st, rest_disc(&candidate("x").shapes, &p.pose))).collect();
+        let shares: Vec<f64> = all.iter().map(|p| oracle_loss(&st, access::rest_disc(&candidate("x").shapes, &p.pose))).collect();
         for max in [0.0, 0.05, 0.1] {
             // No share within 1 % of the threshold: the oracle's walled
             // cells and the lattice's disc test may differ by a cell.
