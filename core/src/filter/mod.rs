@@ -19,7 +19,7 @@ pub mod learn;
 
 use std::cmp::Ordering;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
@@ -218,14 +218,22 @@ pub fn level1_kinematics(
 /// of both, grown by [`STONE_CLEARANCE`].
 fn stone_disc(ctx: &SearchContext, v: &ValidPose) -> (f64, f64, f64) {
     let centre = (0.5 * (v.release_position.x + v.position.x), 0.5 * (v.release_position.y + v.position.y));
-    covering_disc(&ctx.stones[v.mesh_sample as usize], &[isometry(v.release_position, v.release_rotation), isometry(v.position, v.rotation)], centre)
+    covering_disc(&ctx.stones[v.mesh_sample as usize].vertices, &[isometry(v.release_position, v.release_rotation), isometry(v.position, v.rotation)], centre)
 }
 
-/// A disc around `(cx, cy)` that holds every hull vertex of `stone` at
-/// each of `poses`, grown by [`STONE_CLEARANCE`].
-fn covering_disc(stone: &StoneBody, poses: &[Isometry3<f64>], (cx, cy): (f64, f64)) -> (f64, f64, f64) {
-    let r = poses.iter().flat_map(|pose| stone.world_vertices(pose)).map(|w| (w.x - cx).hypot(w.y - cy)).fold(0.0, f64::max);
+/// A disc around `(cx, cy)` that holds every one of a stone's `vertices`
+/// (body frame) at each of `poses`, grown by [`STONE_CLEARANCE`].
+fn covering_disc(vertices: &[Point3<f64>], poses: &[Isometry3<f64>], (cx, cy): (f64, f64)) -> (f64, f64, f64) {
+    let r = poses.iter().flat_map(|pose| vertices.iter().map(move |p| pose * p)).map(|w| (w.x - cx).hypot(w.y - cy)).fold(0.0, f64::max);
     (cx, cy, r + STONE_CLEARANCE)
+}
+
+/// The ground a stone with `vertices` (body frame) covers resting at
+/// `rest`: the disc about the rest position that holds every vertex, grown
+/// by [`STONE_CLEARANCE`]. What level 5 keeps out of the robot's way, and
+/// what `planner::access` treats as an obstacle.
+pub fn rest_disc(vertices: &[Point3<f64>], rest: &Isometry3<f64>) -> (f64, f64, f64) {
+    covering_disc(vertices, std::slice::from_ref(rest), (rest.translation.x, rest.translation.y))
 }
 
 /// Top-down approach of the two-finger pinch gripper (paper III-C): for
@@ -591,7 +599,7 @@ fn fine_rest(fine: &SearchContext, v: ValidPose, stand: &StandFn, cancel: &Cance
 /// True when `stone` resting at `rest` lies in the robot's way at `at`: the
 /// robot cannot stand there beside the disc that covers the rest's hull.
 fn in_the_way(stone: &StoneBody, rest: &Isometry3<f64>, at: &Pose2D, stand: &StandFn) -> bool {
-    stand(at, covering_disc(stone, std::slice::from_ref(rest), (rest.translation.x, rest.translation.y))).is_err()
+    stand(at, rest_disc(&stone.vertices, rest)).is_err()
 }
 
 /// Level 5's ranking: the higher success probability first, then the lower

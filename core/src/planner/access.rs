@@ -30,6 +30,7 @@ use super::stone::PlanOutput;
 use crate::geom::HeightMap;
 use crate::model::RobotModel;
 use crate::nav::{PoseChecker, ReachMap};
+use crate::physics::frame::isometry;
 use crate::search::candidate::{CandidateStage, RankedPose, StoneShapes, ValidPose};
 
 /// Drops the ranked poses of `out` whose stone at rest would cut the arm
@@ -62,16 +63,11 @@ pub fn drop_cutting_poses(out: &mut PlanOutput, gap: &GapInReach, reach: &ReachM
     out.filter.cut_off_reach = (before - out.poses.len()) as u32;
 }
 
-/// The ground a stone covers at its rest `v` (its body frame), as level 1
-/// sees a stone it sets down: a disc about the rest position holding every
-/// vertex of its mesh sample, grown by [`crate::filter::STONE_CLEARANCE`].
+/// The ground a stone covers at its rest `v` (its body frame): the
+/// [`crate::filter::rest_disc`] of its mesh sample's vertices.
 pub fn rest_disc(stone: &StoneShapes, v: &ValidPose) -> (f64, f64, f64) {
-    let r = stone
-        .samples
-        .get(v.mesh_sample as usize)
-        .or(stone.samples.first())
-        .map_or(0.0, |m| m.vertices.iter().map(|p| v.rotation * p.coords).map(|w| w.x.hypot(w.y)).fold(0.0, f64::max));
-    (v.position.x, v.position.y, r + crate::filter::STONE_CLEARANCE)
+    let vertices = stone.samples.get(v.mesh_sample as usize).or(stone.samples.first()).map_or(&[][..], |m| &m.vertices[..]);
+    crate::filter::rest_disc(vertices, &isometry(v.position, v.rotation))
 }
 
 /// The gap the arm reaches from the poses of one reach search.
