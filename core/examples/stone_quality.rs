@@ -12,7 +12,9 @@
 //! lowest vertex), or with `--settle` as it would come to rest from there
 //! (`real::settle`: on its stable hull face, as the simulated quarry's
 //! stones lie). Prints one row per stone, then the medians and 90th
-//! percentiles.
+//! percentiles, how many were registered as concave (the planner
+//! simulates those as convex parts with `search.compound_parts` >= 2), and
+//! what their first sample's decomposition costs.
 
 use cairn_core::stone::{compare, real};
 use std::path::PathBuf;
@@ -58,6 +60,9 @@ fn main() {
     let mut base: Vec<compare::Comparison> = Vec::new();
     let (mut lengths, mut points, mut times) = (Vec::new(), Vec::new(), Vec::new());
     let mut fallbacks = 0;
+    let mut concavities = Vec::new();
+    let mut decomposed = 0;
+    let (mut decompose_ms, mut part_counts) = (Vec::new(), Vec::new());
     let mut failures = Vec::new();
     for (i, f) in files.iter().enumerate() {
         let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -88,6 +93,16 @@ fn main() {
                     if ev.hull_fallback { ev.model.notes.join("; ") } else { String::new() }
                 );
                 fallbacks += ev.hull_fallback as usize;
+                concavities.push(ev.model.concavity);
+                if ev.model.collision == cairn_core::stone::CollisionKind::ConvexDecomposition {
+                    decomposed += 1;
+                    // What the planner's first plan of this stone pays for
+                    // its sample (uncached), and the parts it simulates.
+                    let t = std::time::Instant::now();
+                    let parts = cairn_core::physics::compound::decompose(&ev.model.samples[0], 8);
+                    decompose_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                    part_counts.push(parts.map_or(1, |p| p.len()) as f64);
+                }
                 lengths.push(truth.extents().x);
                 points.push(ev.points as f64);
                 times.push(ev.seconds * 1e3);
@@ -105,6 +120,19 @@ fn main() {
     }
     let mean_len = lengths.iter().sum::<f64>() / lengths.len().max(1) as f64;
     println!("mean longest extent {:.3} cm; points per scan median {:.0}, p90 {:.0}, max {:.0}", mean_len * 100.0, quantile(&points, 0.5), quantile(&points, 0.9), quantile(&points, 1.0));
+    println!(
+        "registered as concave (concavity > {}: convex parts with search.compound_parts >= 2): {decomposed} of {n}; seed concavity median {:.3}, p90 {:.3}",
+        cairn_core::stone::reconstruct::CONCAVITY_THRESHOLD,
+        quantile(&concavities, 0.5),
+        quantile(&concavities, 0.9)
+    );
+    println!(
+        "their first sample's decomposition (search.compound_parts 8): median {:.0} ms, p90 {:.0} ms; parts median {:.0}, max {:.0}",
+        quantile(&decompose_ms, 0.5),
+        quantile(&decompose_ms, 0.9),
+        quantile(&part_counts, 0.5),
+        quantile(&part_counts, 1.0)
+    );
     println!("from_scan time per stone (1 sample): median {:.0} ms, p90 {:.0} ms", quantile(&times, 0.5), quantile(&times, 0.9));
     println!();
     println!("{:<28} {:>10} {:>10} {:>10} {:>10}", "metric", "full p50", "full p90", "naive p50", "naive p90");

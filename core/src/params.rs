@@ -228,6 +228,18 @@ macro_rules! param_schema {
                 /// measured in docs/BENCHMARKS.md, not yet in the
                 /// experiments.
                 tunnel_catches: u32 = 0, Count(0, 64), "catches";
+                /// A stone registered as concave
+                /// (`COLLISION_KIND_CONVEX_DECOMPOSITION`: its hull adds
+                /// more than 15 % to its volume) is simulated as a compound
+                /// of the convex parts of a VHACD decomposition asked for
+                /// this many parts (parry gives up to twice as many;
+                /// [`crate::physics::compound`]), computed once per mesh
+                /// sample and kept; 0 or 1: as its convex hull, like every
+                /// convex stone. Off (0) by default: in the demo's loop it
+                /// doubled the plan time without fewer failed depositions,
+                /// since the reconstruction makes most stones concave
+                /// (docs/BENCHMARKS.md, "Concave stones as convex parts").
+                compound_parts: u32 = 0, Count(0, 64), "parts";
             }
             /// Hierarchical filtering parameters (paper II-C). Each keep
             /// share is the fraction of the previous level's poses a level
@@ -402,7 +414,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 43);
+        assert_eq!(s.len(), 44);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

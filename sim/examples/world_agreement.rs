@@ -4,8 +4,13 @@
 //! `settle`, with the settings of a row) and, from the planner's release
 //! pose, dropped into the sim crate's [`World`] (10 ms steps, its own
 //! damping and rest test), the stand-in for the real world that the
-//! experiments judge depositions in. The stone is convex, so both simulate
-//! the same shape; only the physics settings differ.
+//! experiments judge depositions in. The stone is the benchmark's convex
+//! one, so both simulate the same shape and only the physics settings
+//! differ; or with `STONE=stone_012` a shipped stone (`data/stones`), its
+//! true mesh on both sides: the world collides with its convex parts, and
+//! the planner with its parts too when the mesh's concavity makes it a
+//! concave stone (`CollisionKind::ConvexDecomposition`) and `parts` (the
+//! row key below) is at least 2, else with its hull.
 //!
 //! Per row, over the candidates the planner found valid: how far the
 //! world's rest is from the planner's predicted rest (median, p90), and the
@@ -16,7 +21,8 @@
 //! (default 120 sample points x 2 inits). Rows from the environment:
 //! `ROWS="dt=0.03,ang=0.5;calm=0.3"`: key=value rows over the planner's
 //! settings (dt, ang, lin, calm s, slin m/s, iters, pred m, roll m: the
-//! rolling resistance) and the world's (wroll m: its rolling resistance).
+//! rolling resistance, parts: `search.compound_parts`) and the world's
+//! (wroll m: its rolling resistance).
 //! `PLAN_TIMES=3` times whole plans of two settings (`PLAN_VS=rolling`:
 //! rolling resistance off and on; else level 5's fine pass off and on),
 //! `LEVEL5=8` scores level 5 against the world (below).
@@ -44,9 +50,11 @@ fn main() {
     let step = (all.len() / n_points.max(1)).max(1);
     let points: Vec<_> = all.iter().step_by(step).take(n_points).copied().collect();
     let inits = 2u32;
-    let stone = scenario::stone(BENCHMARK_SEED, 80);
+    let stone = std::env::var("STONE").map_or_else(|_| scenario::stone(BENCHMARK_SEED, 80), |name| shipped_stone(&name));
     let mesh = &stone.samples[0];
     let density = stone.mass / mesh.mass_properties(1.0).mass;
+    let concavity = cairn_core::stone::reconstruct::concavity(mesh);
+    println!("stone: {} vertices, {:.1} g, concavity {concavity:.3}, simulated by the planner as {:?}", mesh.vertices.len(), stone.mass * 1e3, stone.collision);
     println!("world agreement: {} initial poses ({} points x {inits} inits), world at 10 ms steps", points.len() * inits as usize, points.len());
     println!("| planner setting | valid | world rest off the map | median (mm) | p90 (mm) | within 1 cm | within 2 cm | planner CPU per candidate (ms) | wall (s) |");
     println!("|---|---|---|---|---|---|---|---|---|");
@@ -61,6 +69,7 @@ fn main() {
         sp.settle_linear_speed = get("slin").unwrap_or(sp.settle_linear_speed);
         sp.solver_iterations = get("iters").map_or(sp.solver_iterations, |v| v as u32);
         sp.rolling_resistance = get("roll").unwrap_or(sp.rolling_resistance);
+        sp.compound_parts = get("parts").map_or(sp.compound_parts, |v| v as u32);
         let mut ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &stone, &params).expect("context");
         ctx.settings = SimSettings::from(&params.search);
         if let Some(p) = get("pred") {
@@ -245,4 +254,18 @@ fn level5_against_the_world(n: u32, pool: &rayon::ThreadPool) {
             observed.first().map_or("-".to_string(), |o| format!("{:.3}", 1.0 - o)),
         );
     }
+}
+
+/// The shipped stone `name` (`data/stones/<name>.obj`) in the body frame
+/// (centre of mass at the origin), at the dataset's scale and the default
+/// density, with the collision kind its registration would give it.
+fn shipped_stone(name: &str) -> cairn_core::search::StoneShapes {
+    use cairn_core::model::DEFAULT_DENSITY;
+    use cairn_core::stone::{real, reconstruct};
+    let path = real::shipped_dir().join(format!("{name}.obj"));
+    let mesh = real::load_rested(&path, real::DATASET_UNIT_M).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mp = mesh.mass_properties(DEFAULT_DENSITY);
+    let mesh = mesh.translated(-mp.center_of_mass.coords);
+    let collision = reconstruct::collision_kind(reconstruct::concavity(&mesh));
+    cairn_core::search::StoneShapes { samples: vec![mesh], mass: mp.mass, inertia: mp.inertia, collision }
 }

@@ -168,6 +168,12 @@ struct DemoArgs {
     /// through the terrain in a step (8 to turn it on), to compare.
     #[arg(long, value_name = "N")]
     tunnel_catches: Option<u32>,
+    /// The site's `search.compound_parts` (default: the server's, 0, off):
+    /// the convex parts the planner asks of a concave stone's
+    /// decomposition (8 to turn it on; 0: every stone simulated as its
+    /// hull), to compare.
+    #[arg(long, value_name = "N")]
+    compound_parts: Option<u32>,
     /// Write a Rerun recording of the build to this file (.rrd): the site
     /// and its terrain at every structure version, every MARS gap, plan
     /// (with its candidates), stone and placement (docs/VISUALIZE.md).
@@ -297,6 +303,10 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(n) = a.tunnel_catches {
         anyhow::ensure!(n <= 64, "--tunnel-catches must be in [0, 64], got {n}");
         spec.parameters.search.get_or_insert_default().tunnel_catches = Some(n);
+    }
+    if let Some(n) = a.compound_parts {
+        anyhow::ensure!(n <= 64, "--compound-parts must be in [0, 64], got {n}");
+        spec.parameters.search.get_or_insert_default().compound_parts = Some(n);
     }
     if a.fresh {
         let _ = std::fs::remove_file(a.out.join("robot-state.json"));

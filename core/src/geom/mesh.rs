@@ -204,6 +204,26 @@ impl TriMesh {
         Self { vertices: self.vertices.iter().map(|p| Point3::from(p.coords * s)).collect(), triangles: self.triangles.clone() }
     }
 
+    /// A U (a concave test shape): a `3a` x `2a` block in x and z with an
+    /// `a` x `a` notch in the middle of its top, `depth` long along y; its
+    /// lowest face on z = 0, its corner at the origin, outward winding.
+    pub fn notched_block(a: f64, depth: f64) -> Self {
+        let outline = [(0.0, 0.0), (3.0, 0.0), (3.0, 2.0), (2.0, 2.0), (2.0, 1.0), (1.0, 1.0), (1.0, 2.0), (0.0, 2.0)];
+        let n = outline.len() as u32;
+        let mut vertices: Vec<Point3<f64>> = outline.iter().map(|&(x, z)| Point3::new(a * x, 0.0, a * z)).collect();
+        vertices.extend(outline.iter().map(|&(x, z)| Point3::new(a * x, depth, a * z)));
+        // The cap, counter-clockwise in (x, z): its normal is -y.
+        let cap = [[0, 1, 4], [0, 4, 5], [1, 2, 3], [1, 3, 4], [0, 5, 6], [0, 6, 7]];
+        let mut triangles: Vec<[u32; 3]> = cap.to_vec();
+        triangles.extend(cap.iter().map(|t| [t[0] + n, t[2] + n, t[1] + n]));
+        for i in 0..n {
+            let j = (i + 1) % n;
+            triangles.push([i, i + n, j + n]);
+            triangles.push([i, j + n, j]);
+        }
+        Self { vertices, triangles }
+    }
+
     /// An axis-aligned box centred on the origin, outward winding.
     pub fn cuboid(hx: f64, hy: f64, hz: f64) -> Self {
         let vertices = (0..8)

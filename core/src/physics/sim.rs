@@ -25,9 +25,10 @@ pub const GRAVITY: f64 = -9.81;
 /// at the centre of mass) and its mass properties.
 #[derive(Clone)]
 pub struct StoneBody {
-    /// The convex-hull collider shape.
+    /// The collider shape: the convex hull, or a compound of convex parts
+    /// for a concave stone ([`Self::compound`]).
     pub shape: SharedShape,
-    /// The hull's vertices, body frame, m.
+    /// The hull's vertices (a compound's: every part's), body frame, m.
     pub vertices: Vec<Point3<f64>>,
     /// Mass (kg) and inertia (kg m^2) about the body origin.
     pub mass_properties: MassProperties,
@@ -48,6 +49,24 @@ impl StoneBody {
         let radius = vertices.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
         let mass_properties = MassProperties::with_inertia_matrix(Point3::origin(), mass, inertia);
         Some(Self { shape, vertices, mass_properties, radius })
+    }
+
+    /// `mesh` as a compound of convex parts (`max_parts` asked for
+    /// [`super::compound::convex_parts`], cached per mesh), for a concave
+    /// stone; its hull ([`Self::from_mesh`]) when the decomposition gives
+    /// fewer than two parts or `max_parts` < 2. `vertices` are then every
+    /// part's hull vertices, and `radius` the farthest of them.
+    pub fn compound(mesh: &TriMesh, max_parts: u32, mass: f64, inertia: Matrix3<f64>) -> Option<Self> {
+        let hull = Self::from_mesh(mesh, mass, inertia)?;
+        let Some(parts) = super::compound::convex_parts(mesh, max_parts) else { return Some(hull) };
+        let vertices = super::compound::vertices(&parts);
+        let radius = vertices.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
+        Some(Self { shape: super::compound::compound(&parts), vertices, mass_properties: hull.mass_properties, radius })
+    }
+
+    /// Whether it is simulated as a compound of convex parts.
+    pub fn is_compound(&self) -> bool {
+        self.shape.as_compound().is_some()
     }
 
     /// The lowest world z of the hull at `pose`, m.

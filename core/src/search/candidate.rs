@@ -1,23 +1,49 @@
 //! The candidate types Valid Pose Search produces and the filters refine:
 //! the stone as simulated, a valid pose, a ranked pose, and the search's
-//! counts (mirroring `proto/cairn/v1/plan.proto`). A leaf module, so that
-//! the search, the filters and the plan all import it and not each other.
+//! counts (mirroring `proto/cairn/v1/plan.proto`). A leaf of the search
+//! (it imports only geometry, physics and the stone model), so that the
+//! search, the filters and the plan all import it and not each other.
 
 use nalgebra::{Isometry3, Matrix3, UnitQuaternion, Vector3};
 
 use crate::geom::mesh::TriMesh;
+use crate::physics::sim::StoneBody;
+use crate::stone::model::CollisionKind;
 use crate::model::Pose2D;
 
 /// A stone as the planner simulates it.
 #[derive(Debug, Clone)]
 pub struct StoneShapes {
     /// Mesh samples M_o of psi_obj_shape, body frame, centre of mass at the
-    /// origin; at least one. Each is simulated as its convex hull.
+    /// origin; at least one.
     pub samples: Vec<TriMesh>,
     /// kg.
     pub mass: f64,
     /// Inertia about the centre of mass, body frame, kg m^2.
     pub inertia: Matrix3<f64>,
+    /// How each sample is simulated: its convex hull, or (a concave stone)
+    /// a compound of convex parts ([`Self::body`]).
+    pub collision: CollisionKind,
+}
+
+impl StoneShapes {
+    /// Sample `sample` as the planner simulates it: a compound of convex
+    /// parts (`compound_parts` asked for) when the stone is registered as
+    /// concave (`search.compound_parts`; [`StoneBody::compound`]), its
+    /// convex hull otherwise. `None` for a missing sample or a degenerate
+    /// hull.
+    pub fn body(&self, sample: usize, compound_parts: u32) -> Option<StoneBody> {
+        let mesh = self.samples.get(sample)?;
+        match self.collision {
+            CollisionKind::ConvexDecomposition => StoneBody::compound(mesh, compound_parts, self.mass, self.inertia),
+            CollisionKind::ConvexHull => StoneBody::from_mesh(mesh, self.mass, self.inertia),
+        }
+    }
+
+    /// Every sample's [`Self::body`].
+    pub fn bodies(&self, compound_parts: u32) -> Option<Vec<StoneBody>> {
+        (0..self.samples.len()).map(|s| self.body(s, compound_parts)).collect()
+    }
 }
 
 /// A valid pose found by the search, with what the filters add to it.

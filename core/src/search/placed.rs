@@ -51,7 +51,7 @@
 use std::sync::Arc;
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use parry3d_f64::query::{Ray, RayCast};
+use parry3d_f64::query::Ray;
 
 use crate::geom::heightmap::HeightMap;
 use crate::physics::frame::TerrainPatch;
@@ -147,7 +147,7 @@ fn footprint(h: &HeightMap, body: &StoneBody, pose: &Isometry3<f64>) -> Footprin
     let (x0, y0) = (h.origin_x, h.origin_y);
     let first = |v: f64, o: f64| ((v - o) / h.cell).ceil().max(0.0) as usize;
     let last = |v: f64, o: f64, n: usize| ((v - o) / h.cell).floor().min(n as f64 - 1.0).max(-1.0) as isize;
-    let shape = body.shape.as_convex_polyhedron().expect("a stone body is a convex hull");
+    let shape = &*body.shape;
     let (top, bottom) = (pose.translation.vector.z + body.radius + 1.0, pose.translation.vector.z - body.radius - 1.0);
     let mut out = Vec::new();
     let (ix0, iy0) = (first(lo.x, x0), first(lo.y, y0));

@@ -19,6 +19,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::candidate::{NoStand, Stand, StoneShapes};
+use crate::stone::model::CollisionKind;
 use crate::geom::heightmap::HeightMap;
 use crate::geom::mesh::TriMesh;
 use crate::model::{Pose2D, RobotModel};
@@ -193,5 +194,5 @@ pub fn stone(seed: u64, vertices: usize) -> StoneShapes {
     let mp = mesh.mass_properties(1.0);
     let mesh = mesh.translated(-mp.center_of_mass.coords);
     let inertia = mp.inertia * (STONE_MASS / mp.mass);
-    StoneShapes { samples: vec![mesh], mass: STONE_MASS, inertia }
+    StoneShapes { samples: vec![mesh], mass: STONE_MASS, inertia, collision: CollisionKind::ConvexHull }
 }

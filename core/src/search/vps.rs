@@ -86,14 +86,14 @@ pub struct SearchContext<'a> {
 }
 
 impl<'a> SearchContext<'a> {
-    /// Build the context: the hull of every mesh sample, and u as a map.
+    /// Build the context: every mesh sample as simulated
+    /// ([`StoneShapes::body`]), and u as a map.
     /// `None` when a mesh sample has no valid hull or the grids disagree.
     pub fn new(h: &'a HeightMap, u: &[f64], corridor: &'a [bool], stone: &StoneShapes, params: &Params) -> Option<Self> {
         if u.len() != h.len() || corridor.len() != h.len() || stone.samples.is_empty() {
             return None;
         }
-        let stones =
-            stone.samples.iter().map(|m| StoneBody::from_mesh(m, stone.mass, stone.inertia)).collect::<Option<Vec<_>>>()?;
+        let stones = stone.bodies(params.search.compound_parts)?;
         let mut umap = h.clone();
         umap.heights.copy_from_slice(u);
         Some(Self {
@@ -603,6 +603,45 @@ mod tests {
         assert!(penetration_depth(stone, &pose, &patch) < PENETRATION_TOLERANCE);
         let low = stone.lowest_z(&pose);
         assert!(low.abs() < 2e-3 || (low - 0.1).abs() < 2e-3, "rests with its lowest point at {low}");
+    }
+
+    /// A stone registered as concave is simulated as its convex parts: an
+    /// arch (the test U upside down, a 2 cm notch between 2 cm legs) let
+    /// down over a 1 cm ridge that fits in its notch stands on its legs on
+    /// the ground; as its hull (a convex stone, or `compound_parts` 0) it
+    /// lies on the ridge's top. Analytic: the lowest point at 0 against
+    /// the ridge's 1 cm.
+    #[test]
+    fn a_concave_stone_straddles_a_ridge_its_hull_lies_on() {
+        use crate::geom::mesh::TriMesh;
+        use crate::stone::model::CollisionKind;
+        let (ridge_x, ridge) = (0.12, 0.01);
+        let h = HeightMap::from_fn(60, 60, 0.004, |x, _| if (x - ridge_x).abs() < 0.0025 { ridge } else { 0.0 });
+        let mut s = open_ground(h, 0.2);
+        let u = TriMesh::notched_block(0.02, 0.04);
+        // Turned half a turn about x: (x, y, z) -> (x, -y, -z).
+        let arch = TriMesh { vertices: u.vertices.iter().map(|p| Point3::new(p.x, -p.y, -p.z)).collect(), triangles: u.triangles };
+        let mp = arch.mass_properties(2300.0);
+        let arch = arch.translated(-mp.center_of_mass.coords);
+        let mut rest = |collision: CollisionKind, parts: u32| {
+            s.stone = StoneShapes { samples: vec![arch.clone()], mass: mp.mass, inertia: mp.inertia, collision };
+            s.params.search.compound_parts = parts;
+            let ctx = ctx_of(&s);
+            let stone = &ctx.stones[0];
+            let compound = stone.is_compound();
+            // The notch's middle (x = 1.5 a in the U's frame) over the ridge.
+            let start = Isometry3::translation(ridge_x - (0.03 - mp.center_of_mass.x), 0.12, 0.08);
+            let r = ctx.settle(stone, &start, &-Vector3::z_axis(), 0.2, 0.0, (ridge_x, 0.12), &CancelToken::new());
+            let pose = r.pose.expect("contact");
+            assert!(matches!(r.outcome, Outcome::Valid { .. }), "{:?} at {pose:?}", r.outcome);
+            (compound, stone.lowest_z(&pose))
+        };
+        let (compound, low) = rest(CollisionKind::ConvexDecomposition, 8);
+        assert!(compound && low.abs() < 2e-3, "as parts: lowest point at {low}");
+        let (compound, low) = rest(CollisionKind::ConvexDecomposition, 0);
+        assert!(!compound && (low - ridge).abs() < 2e-3, "as its hull: lowest point at {low}");
+        let (compound, low) = rest(CollisionKind::ConvexHull, 8);
+        assert!(!compound && (low - ridge).abs() < 2e-3, "a convex stone: lowest point at {low}");
     }
 
     /// A 55 deg plane is steeper than any friction cone of the default

@@ -20,10 +20,9 @@ pub struct Scan {
     pub noise_sigma: f64,
 }
 
-/// The collision shape a stone's concavity calls for. The planner does
-/// not follow it yet: Valid Pose Search and level 5 simulate each mesh
-/// sample's convex hull; the simulated world (`cairn-sim`) decomposes the
-/// concave true stones.
+/// The collision shape a stone's concavity calls for. The planner
+/// simulates each mesh sample as it when `search.compound_parts` >= 2
+/// (`search::StoneShapes::body`, `physics::compound`), else as its hull.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CollisionKind {
     /// One convex hull.

@@ -153,17 +153,6 @@ pub fn from_scan(scan: &Scan, density: f64, mesh_samples: usize, max_faces: usiz
     Ok(assemble(&seed_mesh, samples, density, &frame, fell_back, notes))
 }
 
-impl StoneModel {
-    /// Convex parts of each sample for the physics engine, body frame:
-    /// one hull, or the VHACD parts when `collision` says so. Computed on
-    /// demand, not at registration: the decomposition was half of a
-    /// registration's time (docs/BENCHMARKS.md), and the planner simulates
-    /// each sample's hull.
-    pub fn collision_parts(&self) -> Vec<Vec<TriMesh>> {
-        self.samples.iter().map(|s| reconstruct::collision_parts(s, self.collision)).collect()
-    }
-}
-
 /// The seed of sample `s` from the request seed (SplitMix64 of both), so
 /// that samples are independent streams and the same for the same seed.
 fn sample_seed(seed: u64, s: u64) -> u64 {

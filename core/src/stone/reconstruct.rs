@@ -489,30 +489,6 @@ pub fn collision_kind(concavity: f64) -> CollisionKind {
     if concavity > CONCAVITY_THRESHOLD { CollisionKind::ConvexDecomposition } else { CollisionKind::ConvexHull }
 }
 
-/// The convex parts to simulate a mesh with: its hull, or the parts of a
-/// VHACD decomposition (parry, voxel resolution 32, concavity 0.01),
-/// falling back to the hull if the decomposition yields nothing. Each
-/// part is the hull of the mesh clipped to the part's voxels, made with
-/// the fallible hull: parry 0.25's own exact part hulls unwrap its convex
-/// hull, which panics on degenerate parts (seen once in 750
-/// registrations). A part whose points span no volume is left out.
-pub fn collision_parts(mesh: &TriMesh, kind: CollisionKind) -> Vec<TriMesh> {
-    if kind == CollisionKind::ConvexDecomposition {
-        use parry3d_f64::transformation::vhacd::{VHACD, VHACDParameters};
-        let params = VHACDParameters { resolution: 32, concavity: 0.01, ..Default::default() };
-        let vhacd = VHACD::decompose(&params, &mesh.vertices, &mesh.triangles, true);
-        let parts: Vec<TriMesh> = vhacd
-            .compute_primitive_intersections(&mesh.vertices, &mesh.triangles)
-            .iter()
-            .filter_map(|points| convex_hull(points))
-            .collect();
-        if !parts.is_empty() {
-            return parts;
-        }
-    }
-    convex_hull(&mesh.vertices).into_iter().collect()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -622,7 +598,6 @@ mod tests {
         l.vertices.extend(arm.vertices);
         l.triangles.extend(arm.triangles.iter().map(|t| t.map(|i| i + base)));
         assert!(concavity(&l) > CONCAVITY_THRESHOLD);
-        let parts = collision_parts(&l, CollisionKind::ConvexDecomposition);
-        assert!(parts.len() >= 2);
+        assert_eq!(collision_kind(concavity(&l)), CollisionKind::ConvexDecomposition);
     }
 }

@@ -14,7 +14,7 @@ use cairn_core::planner::{SiteState, StoneCandidate};
 use cairn_core::search::StoneShapes;
 use cairn_proto::v1 as pb;
 use cairn_core::geom::HeightMap;
-use cairn_core::physics::sim::StoneBody;
+use cairn_core::stone::CollisionKind;
 use cairn_core::search::placed::KnownStone;
 use nalgebra::{Isometry3, Matrix3, Translation3};
 use std::collections::HashMap;
@@ -61,7 +61,16 @@ fn stone_shapes(stone: &pb::Stone) -> Result<StoneShapes, ServiceError> {
     if samples.is_empty() || stone.inertia.len() != 9 {
         return Err(ServiceError::Internal(format!("stored stone '{}' has no mesh samples or no inertia", stone.id)));
     }
-    Ok(StoneShapes { samples, mass: stone.mass, inertia: Matrix3::from_row_slice(&stone.inertia) })
+    Ok(StoneShapes { samples, mass: stone.mass, inertia: Matrix3::from_row_slice(&stone.inertia), collision: collision_kind(stone.collision()) })
+}
+
+/// How the planner simulates a stored stone's samples; a stone stored
+/// before the kind was recorded is simulated as its hull.
+fn collision_kind(kind: pb::CollisionKind) -> CollisionKind {
+    match kind {
+        pb::CollisionKind::ConvexDecomposition => CollisionKind::ConvexDecomposition,
+        pb::CollisionKind::ConvexHull | pb::CollisionKind::Unspecified => CollisionKind::ConvexHull,
+    }
 }
 
 /// FAILED_PRECONDITION unless the site is at `expected` (when given).
@@ -159,7 +168,13 @@ pub async fn known_stones(store: &Store, st: &mut SiteState) -> Result<(), Servi
         let pose = stored_pose("placement.observed", observed)?;
         let stone = store.get_stone(&r.stone_id).await?;
         let shapes = stone_shapes(&stone)?;
-        let Some(body) = StoneBody::from_mesh(&shapes.samples[0], shapes.mass, shapes.inertia) else {
+        // A concave stone's first decomposition takes up to 0.3 s: off
+        // the async threads.
+        let parts = st.params.search.compound_parts;
+        let body = tokio::task::spawn_blocking(move || shapes.body(0, parts))
+            .await
+            .map_err(|e| ServiceError::Internal(format!("stone body of '{}': {e}", stone.id)))?;
+        let Some(body) = body else {
             return Err(ServiceError::Internal(format!("stored stone '{}' has no valid hull", stone.id)));
         };
         let (produced_by, seen) = cached_structure(store, &st.site_id, r.structure_version, &mut structures).await?;
