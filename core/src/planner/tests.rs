@@ -469,3 +469,46 @@ fn poses_that_cut_the_robot_off_from_the_gap_are_dropped() {
     }
     assert!(kept_any && dropped_any, "the sites must have poses of both kinds");
 }
+
+/// `search.compound_parts`: a concave stone (a small U, registered as
+/// such) is planned as its convex parts through every level, among a
+/// placed concave stone as a body, and the plan is the same on 1 and 2
+/// threads; as its hull (`compound_parts` 0) the search differs.
+#[test]
+fn a_concave_stone_is_planned_as_its_parts_among_placed_parts() {
+    use crate::geom::mesh::TriMesh;
+    use crate::search::placed::KnownStone;
+    use crate::stone::model::CollisionKind;
+    let mut st = ledge();
+    let u = TriMesh::notched_block(0.01, 0.02);
+    let mp = u.mass_properties(2300.0);
+    let u = u.translated(-mp.center_of_mass.coords);
+    let shapes = StoneShapes { samples: vec![u], mass: mp.mass, inertia: mp.inertia, collision: CollisionKind::ConvexDecomposition };
+    st.params.search.compound_parts = 8;
+    // One U already placed at the ledge's foot, as a body.
+    let before = std::sync::Arc::new(st.map.clone());
+    let (x, y) = (0.405, 0.15);
+    for i in 0..st.map.len() {
+        let (cx, cy) = st.map.cell_center(st.map.coords(i).0, st.map.coords(i).1);
+        if (cx - x).abs() < 0.015 && (cy - y).abs() < 0.01 {
+            // Its notch (the middle centimetre) is 1 cm deep.
+            st.map.heights[i] = if (cx - x).abs() < 0.005 { 0.01 } else { 0.02 };
+        }
+    }
+    let body = shapes.body(0, 8).unwrap();
+    assert!(body.is_compound());
+    let lift = -body.lowest_z(&nalgebra::Isometry3::identity());
+    st.known_stones.push(KnownStone { id: "u0".into(), body, pose: nalgebra::Isometry3::translation(x, y, lift), before });
+    st.params.search.placed_move_tolerance = 0.01;
+    let req = request(vec![StoneCandidate { id: "u".into(), shapes }]);
+    let one = plan_deposition(&st, &req, &planner_pool(1).unwrap(), &CancelToken::new()).unwrap();
+    let two = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    let w = one.placed.as_ref().expect("placed stones as bodies");
+    assert_eq!((w.stones.len(), w.left_in_map.len()), (1, 0), "{w:?}");
+    let (a, b) = (one.plan.as_ref().expect("a plan"), two.plan.as_ref().unwrap());
+    assert!(!a.poses.is_empty(), "{:?} {:?}", a.search, a.filter);
+    assert_eq!(format!("{:?}{:?}{:?}", a.poses, a.search, a.filter), format!("{:?}{:?}{:?}", b.poses, b.search, b.filter));
+    st.params.search.compound_parts = 0;
+    let hull = plan_deposition(&st, &req, &planner_pool(2).unwrap(), &CancelToken::new()).unwrap();
+    assert_ne!(format!("{:?}", a.search), format!("{:?}", hull.plan.as_ref().map(|p| p.search)), "the parts change the search");
+}
