@@ -51,7 +51,7 @@ impl StoneBody {
         Some(Self { shape, vertices, mass_properties, radius })
     }
 
-    /// `mesh` as a compound of convex parts (`max_parts` asked for
+    /// `mesh` as a compound of convex parts (`max_parts` asked for;
     /// [`super::compound::convex_parts`], cached per mesh), for a concave
     /// stone; its hull ([`Self::from_mesh`]) when the decomposition gives
     /// fewer than two parts or `max_parts` < 2. `vertices` are then every
