@@ -264,8 +264,6 @@ fn shipped_stone(name: &str) -> cairn_core::search::StoneShapes {
     use cairn_core::stone::{real, reconstruct};
     let path = real::shipped_dir().join(format!("{name}.obj"));
     let mesh = real::load_rested(&path, real::DATASET_UNIT_M).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-    let mp = mesh.mass_properties(DEFAULT_DENSITY);
-    let mesh = mesh.translated(-mp.center_of_mass.coords);
     let collision = reconstruct::collision_kind(reconstruct::concavity(&mesh));
-    cairn_core::search::StoneShapes { samples: vec![mesh], mass: mp.mass, inertia: mp.inertia, collision }
+    cairn_core::search::StoneShapes::solid(&mesh, DEFAULT_DENSITY, collision)
 }

@@ -10,10 +10,10 @@
 //!
 //! - a voxel resolution of 24 over the stone's longest side (about 1.5 mm
 //!   for a paper stone), concavity 0.002 (relative to the stone's size),
-//!   `max_parts` parts asked for (`search.compound_parts`; 0 by default,
-//!   off, and 8 in the simulated world): parry's VHACD splits to the depth that count calls for plus one
-//!   and does not merge the parts back, so it gives up to twice as many
-//!   (8 to 15 for the shipped stones at 8);
+//!   `max_parts` parts asked for (`search.compound_parts`, 0 by default,
+//!   off; 8 in the simulated world): parry's VHACD splits to the depth
+//!   that count calls for plus one and does not merge the parts back, so
+//!   it gives up to twice as many (8 to 15 for the shipped stones at 8);
 //! - each part the exact hull of the mesh in the part's voxels (parry's
 //!   `compute_exact_convex_hulls`: a triangle wholly inside one part whole,
 //!   one that crosses parts clipped to the voxels), a part whose points
@@ -24,9 +24,10 @@
 //! - `None` when VHACD gives fewer than two parts or panics (seen on some
 //!   meshes in this project: it is caught); the caller then uses the hull.
 //!
-//! A decomposition costs 0.06-0.29 s for a shipped stone, far more than a
-//! plan's search of it, so each one is computed once per mesh content and
-//! kept ([`convex_parts`]): a plan asks for the same stored stone's samples
+//! A decomposition costs 0.06-0.29 s for a shipped stone's true mesh and
+//! 37 ms (median) for a registered 250-face sample, about a registration's
+//! time, so each one is computed once per mesh content and kept
+//! ([`convex_parts`]): a plan asks for the same stored stone's samples
 //! every time it is a candidate.
 
 use nalgebra::{Isometry3, Point3};
@@ -43,9 +44,6 @@ use crate::geom::mesh::TriMesh;
 pub fn params(max_parts: u32) -> VHACDParameters {
     VHACDParameters { resolution: 24, concavity: 0.002, max_convex_hulls: max_parts, ..VHACDParameters::default() }
 }
-
-/// [`params`], for the docs.
-pub const PARAMS: &str = "resolution 24, concavity 0.002, search.compound_parts parts asked for (up to twice as many given), flood fill, hull approximation";
 
 /// The convex parts of `mesh`, body frame; `None` when it has fewer than
 /// two or VHACD failed. Uncached: see [`convex_parts`].

@@ -1,6 +1,6 @@
 //! Rigid-body physics for the planner: one small rapier world per candidate,
-//! holding a stone (its convex hull, or convex parts where it is concave) and the heightfield patch of the structure
-//! near it.
+//! holding a stone (its convex hull, or convex parts where it is concave)
+//! and the heightfield patch of the structure near it.
 //!
 //! - [`frame`] is the one module where Cairn's world frame (z up, height
 //!   maps row-major over x then y) meets parry's heightfield frame (y up,

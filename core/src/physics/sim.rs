@@ -57,11 +57,14 @@ impl StoneBody {
     /// fewer than two parts or `max_parts` < 2. `vertices` are then every
     /// part's hull vertices, and `radius` the farthest of them.
     pub fn compound(mesh: &TriMesh, max_parts: u32, mass: f64, inertia: Matrix3<f64>) -> Option<Self> {
-        let hull = Self::from_mesh(mesh, mass, inertia)?;
-        let Some(parts) = super::compound::convex_parts(mesh, max_parts) else { return Some(hull) };
+        let parts = match super::compound::convex_parts(mesh, max_parts) {
+            Some(parts) if mass > 0.0 => parts,
+            _ => return Self::from_mesh(mesh, mass, inertia),
+        };
         let vertices = super::compound::vertices(&parts);
         let radius = vertices.iter().map(|p| p.coords.norm()).fold(0.0, f64::max);
-        Some(Self { shape: super::compound::compound(&parts), vertices, mass_properties: hull.mass_properties, radius })
+        let mass_properties = MassProperties::with_inertia_matrix(Point3::origin(), mass, inertia);
+        Some(Self { shape: super::compound::compound(&parts), vertices, mass_properties, radius })
     }
 
     /// Whether it is simulated as a compound of convex parts.

@@ -480,10 +480,7 @@ fn a_concave_stone_is_planned_as_its_parts_among_placed_parts() {
     use crate::search::placed::KnownStone;
     use crate::stone::model::CollisionKind;
     let mut st = ledge();
-    let u = TriMesh::notched_block(0.01, 0.02);
-    let mp = u.mass_properties(2300.0);
-    let u = u.translated(-mp.center_of_mass.coords);
-    let shapes = StoneShapes { samples: vec![u], mass: mp.mass, inertia: mp.inertia, collision: CollisionKind::ConvexDecomposition };
+    let shapes = StoneShapes::solid(&TriMesh::notched_block(0.01, 0.02), 2300.0, CollisionKind::ConvexDecomposition);
     st.params.search.compound_parts = 8;
     // One U already placed at the ledge's foot, as a body.
     let before = std::sync::Arc::new(st.map.clone());

@@ -27,6 +27,14 @@ pub struct StoneShapes {
 }
 
 impl StoneShapes {
+    /// A stone of one mesh sample, `mesh` of uniform `density` (kg/m^3)
+    /// moved into its body frame (centre of mass at the origin), simulated
+    /// as `collision` says.
+    pub fn solid(mesh: &TriMesh, density: f64, collision: CollisionKind) -> Self {
+        let mp = mesh.mass_properties(density);
+        Self { samples: vec![mesh.translated(-mp.center_of_mass.coords)], mass: mp.mass, inertia: mp.inertia, collision }
+    }
+
     /// Sample `sample` as the planner simulates it: a compound of convex
     /// parts (`compound_parts` asked for) when the stone is registered as
     /// concave (`search.compound_parts`; [`StoneBody::compound`]), its

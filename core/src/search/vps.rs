@@ -621,16 +621,15 @@ mod tests {
         let u = TriMesh::notched_block(0.02, 0.04);
         // Turned half a turn about x: (x, y, z) -> (x, -y, -z).
         let arch = TriMesh { vertices: u.vertices.iter().map(|p| Point3::new(p.x, -p.y, -p.z)).collect(), triangles: u.triangles };
-        let mp = arch.mass_properties(2300.0);
-        let arch = arch.translated(-mp.center_of_mass.coords);
+        let com = arch.mass_properties(1.0).center_of_mass;
         let mut rest = |collision: CollisionKind, parts: u32| {
-            s.stone = StoneShapes { samples: vec![arch.clone()], mass: mp.mass, inertia: mp.inertia, collision };
+            s.stone = StoneShapes::solid(&arch, 2300.0, collision);
             s.params.search.compound_parts = parts;
             let ctx = ctx_of(&s);
             let stone = &ctx.stones[0];
             let compound = stone.is_compound();
             // The notch's middle (x = 1.5 a in the U's frame) over the ridge.
-            let start = Isometry3::translation(ridge_x - (0.03 - mp.center_of_mass.x), 0.12, 0.08);
+            let start = Isometry3::translation(ridge_x - (0.03 - com.x), 0.12, 0.08);
             let r = ctx.settle(stone, &start, &-Vector3::z_axis(), 0.2, 0.0, (ridge_x, 0.12), &CancelToken::new());
             let pose = r.pose.expect("contact");
             assert!(matches!(r.outcome, Outcome::Valid { .. }), "{:?} at {pose:?}", r.outcome);

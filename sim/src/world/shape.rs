@@ -12,8 +12,9 @@
 //!   the release noise.
 //! - Otherwise the planner's own decomposition
 //!   ([`cairn_core::physics::compound`]: VHACD at a voxel resolution of 24
-//!   over the stone's longest side, concavity 0.002, [`MAX_PARTS`] parts at
-//!   most, each the hull of the mesh's points in its voxels), so that a
+//!   over the stone's longest side, concavity 0.002, [`MAX_PARTS`] parts
+//!   asked for and up to twice as many given, each the exact hull of the
+//!   mesh in its voxels), so that a
 //!   concave stone the planner simulates as a compound meets the same
 //!   parts here. The parts may overlap a little and reach a few voxels
 //!   into a notch (a 2 cm notch in a 6 cm test U is about 5 mm shallower
