@@ -508,7 +508,7 @@ fn show_plan(p: &pb::DepositionPlan) {
         let rel = r.release_pose.as_ref().and_then(|q| q.position).unwrap_or_default();
         let stand = r.stand_pose.unwrap_or_default();
         println!(
-            "  #{:<2} rest ({:.3}, {:.3}, {:.3})  release ({:.3}, {:.3}, {:.3})  score {:.2} mm  success {:.0}%  clearance {:.1} mm  to t* {:.3} m",
+            "  #{:<2} rest ({:.3}, {:.3}, {:.3})  release ({:.3}, {:.3}, {:.3})  score {:.2} mm  success {:.0}% ({} of {} valid)  clearance {:.1} mm  to t* {:.3} m",
             r.rank,
             pos.x,
             pos.y,
@@ -518,6 +518,8 @@ fn show_plan(p: &pb::DepositionPlan) {
             rel.z,
             r.score * 1e3,
             r.success_probability * 100.0,
+            r.valid_samples,
+            r.samples,
             r.mars_clearance * 1e3,
             r.distance_to_target
         );

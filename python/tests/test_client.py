@@ -364,7 +364,9 @@ def test_plan_deposition_and_get_plan(client, make_site) -> None:
         assert math.hypot(r.x, r.y) < 1e-9
         assert p.drive_path.poses[-1] == p.stand_pose
         assert p.drive_length == p.drive_path.length
-        assert 0.0 <= p.success_probability <= 1.0
+        # Level 5's estimate from its two samples: (valid + 1) / (samples + 2).
+        assert p.samples == 2 and 1 <= p.valid_samples <= 2
+        assert p.success_probability == pytest.approx((p.valid_samples + 1) / 4)
         assert math.isfinite(p.score) and p.score >= 0
     assert plan.parameters.search.point_stride == 0.02
     assert plan.parameters.search.pose_inits == 1

@@ -183,7 +183,7 @@ fn plan_times(runs: usize, pool: &rayon::ThreadPool) {
 /// robot does), and a release counted a success when the stone rests within
 /// 2 cm of the plan's predicted rest. Prints, per pass, the poses, their
 /// mean predicted and observed success, the share of failures among the
-/// poses at or above 0.75 (the sim sites' `accept_success`) and among each
+/// poses at or above the sim sites' `accept_success` and among each
 /// plan's rank 1, and the expected calibration error over 0.25-wide bins.
 fn level5_against_the_world(n: u32, pool: &rayon::ThreadPool) {
     use cairn_core::filter::noisy_stand_and_release;
@@ -197,7 +197,7 @@ fn level5_against_the_world(n: u32, pool: &rayon::ThreadPool) {
     let density = stone.mass / mesh.mass_properties(1.0).mass;
     println!();
     println!("level 5 against the world: {n} noisy releases per ranked pose, success within 2 cm of the predicted rest");
-    println!("| level 5 | ranked poses | mean predicted | mean observed | failed releases at p >= 0.75 | failed releases of rank 1 | expected calibration error | plan wall (s) |");
+    println!("| level 5 | ranked poses | mean predicted | mean observed | failed releases at p >= accept_success | failed releases of rank 1 | expected calibration error | plan wall (s) |");
     println!("|---|---|---|---|---|---|---|---|");
     for (refine, tolerance) in [(0u32, 0.01), (64, 0.01), (0, 0.02), (64, 0.02)] {
         s.params.filter.refine_poses = refine;
@@ -232,7 +232,7 @@ fn level5_against_the_world(n: u32, pool: &rayon::ThreadPool) {
         let m = out.poses.len().max(1) as f64;
         let predicted: Vec<f64> = out.poses.iter().map(|r| r.success_probability).collect();
         let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
-        let high: Vec<f64> = predicted.iter().zip(&observed).filter(|(p, _)| **p >= 0.75).map(|(_, o)| 1.0 - o).collect();
+        let high: Vec<f64> = predicted.iter().zip(&observed).filter(|(p, _)| **p >= cairn_sim::experiment::ACCEPT_SUCCESS).map(|(_, o)| 1.0 - o).collect();
         let mut ece = 0.0;
         for b in 0..4 {
             let (lo, hi) = (b as f64 * 0.25, (b + 1) as f64 * 0.25);

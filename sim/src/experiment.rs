@@ -83,10 +83,14 @@ pub const PLACED_MOVE_TOLERANCE: f64 = 0.0;
 
 /// The level-5 success probability the sim sites accept a stone's best
 /// pose at (`filter.accept_success`): below it the plan searches the
-/// request's next stones too and takes the best. In the demo at c377f22
-/// (46 depositions), the chosen poses succeeded 10 of 10 times at 1.0, 8
-/// of 10 at 0.75, 7 of 12 at 0.5 and 5 of 14 at 0.25.
-pub const ACCEPT_SUCCESS: f64 = 0.75;
+/// request's next stones too and takes the best. With the sites' 4
+/// level-5 samples the probability is (k + 1) / 6 for k valid samples, so
+/// 0.65 accepts 3 of 4 (0.667) and 4 of 4 (0.833): the rule the sites
+/// used when the probability was the raw share and this was 0.75. In the
+/// demo at c377f22 (46 depositions), the chosen poses succeeded 10 of 10
+/// times at 4 of 4, 8 of 10 at 3 of 4, 7 of 12 at 2 of 4 and 5 of 14 at 1
+/// of 4.
+pub const ACCEPT_SUCCESS: f64 = 0.65;
 
 /// Mesh samples the sim robot registers each scanned stone with: four
 /// ways its unseen side may look, which the search draws from for each
@@ -1238,7 +1242,8 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         s,
         "Every deposition of the runs, binned by the level-5 success probability of its chosen pose, against the share that \
          came to rest within {:.0} cm (level 5 counts a sample valid within `filter.dyn_tolerance`, {:.0} cm by default). \
-         The reliability diagram is [images/reliability.png](images/reliability.png).\n",
+         The probability is (k + 1) / (n + 2) for k of the n level-5 samples valid (docs/ALGORITHMS.md, \"Level 5's success \
+         probability\"). The reliability diagram is [images/reliability.png](images/reliability.png).\n",
         sim.deposition_tolerance * 1e2,
         filter.dyn_tolerance.unwrap_or(0.01) * 1e2
     );

@@ -44,7 +44,9 @@ async fn plans_are_ranked_under_mars_stored_and_deterministic() {
     assert!(!plan.poses.is_empty(), "{:?}", plan.attempts);
     for (i, p) in plan.poses.iter().enumerate() {
         assert_eq!(p.rank, i as u32 + 1);
-        assert!(p.success_probability >= 0.0 && p.success_probability <= 1.0);
+        // Level 5's estimate from its samples, (valid + 1) / (samples + 2).
+        assert!(p.samples > 0 && p.valid_samples > 0 && p.valid_samples <= p.samples, "pose {i}: {} of {}", p.valid_samples, p.samples);
+        assert!((p.success_probability - (p.valid_samples + 1) as f64 / (p.samples + 2) as f64).abs() < 1e-12);
         assert!(p.mars_clearance >= -1e-3, "pose {i} rises above u by {}", -p.mars_clearance);
         // The centre of mass sits on the terrain side of the gap: inside
         // the corridor, in a cell the gap covers.

@@ -30,7 +30,7 @@ use crate::params::{FilterParams, PlacementNoise};
 use crate::physics::frame::isometry;
 use crate::search::cancel::{CancelToken, Cancelled};
 use crate::physics::sim::{StoneBody, cast_among};
-use crate::search::candidate::{RankedPose, Stand, ValidPose};
+use crate::search::candidate::{RankedPose, Stand, ValidPose, success_estimate};
 use crate::rng::{rng_for, stream};
 use crate::search::vps::{Outcome, SearchContext};
 
@@ -447,13 +447,14 @@ pub fn noisy_stand_and_release(
 /// Level 5, system dynamics: `dyn_samples` noisy releases per pose
 /// ([`release_sample`]), all run in parallel on the current pool (call
 /// inside `pool.install`). score = |mean error| over the samples that found
-/// contact (infinity if none did); success = valid samples / dyn_samples.
+/// contact (infinity if none did); success probability =
+/// [`success_estimate`]`(valid samples, dyn_samples)`, (k + 1) / (n + 2).
 /// A sample is not valid when its stone came to rest in the robot's way
 /// ([`ReleaseSample::in_the_way`]: `stand` asked of the pose's stand pose
 /// with the rest's disc): the planner's world has no robot in it, so such
 /// a stone would have been stopped by a wheel, or be under the robot when
 /// it backs out. Sorted by [`level5_order`]. With `dyn_samples = 0` level 5 is off:
-/// score 0, success 1 for all.
+/// score 0, success probability 1 and no samples for all.
 #[allow(clippy::too_many_arguments)]
 pub fn level5_dynamics(
     ctx: &SearchContext,
@@ -485,7 +486,7 @@ pub fn level5_dynamics(
         .enumerate()
         .map(|(i, pose)| {
             if n == 0 {
-                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
+                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, valid_samples: 0, samples: 0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
             }
             let mine = &samples[i * n..(i + 1) * n];
             let hit: Vec<&ReleaseSample> = mine.iter().filter(|s| s.error.is_some()).collect();
@@ -496,8 +497,9 @@ pub fn level5_dynamics(
                 let r = hit.iter().map(|s| s.rotation_error).sum::<f64>() / hit.len() as f64;
                 (m, r, m.norm())
             };
-            let success = mine.iter().filter(|s| s.valid).count() as f64 / n as f64;
-            RankedPose { rank: 0, pose, score, success_probability: success, mean_error, mean_rotation_error: mean_rot, drive_path: Vec::new() }
+            let valid = mine.iter().filter(|s| s.valid).count() as u32;
+            let success_probability = success_estimate(valid, n as u32);
+            RankedPose { rank: 0, pose, score, success_probability, valid_samples: valid, samples: n as u32, mean_error, mean_rotation_error: mean_rot, drive_path: Vec::new() }
         })
         .collect();
     out.sort_by(level5_order);
@@ -574,7 +576,7 @@ pub fn level5_fine_step(
         cancel.check()?;
         let scored = level5_dynamics(&fine, nominal.into_iter().flatten().collect(), noise, fp, stand, seed, cancel)?;
         out.simulations += scored.simulations;
-        out.poses.extend(scored.poses.into_iter().filter(|r| r.success_probability > 0.0));
+        out.poses.extend(scored.poses.into_iter().filter(RankedPose::has_valid_sample));
     }
     out.poses.sort_by(level5_order);
     Ok(out)
@@ -834,7 +836,7 @@ mod tests {
     /// success the lower score wins, and at equal both the lower index.
     #[test]
     fn level_five_ranks_success_then_score_then_index() {
-        let base = RankedPose { rank: 0, pose: synthetic(1).remove(0), score: 0.0, success_probability: 0.0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
+        let base = RankedPose { rank: 0, pose: synthetic(1).remove(0), score: 0.0, success_probability: 0.0, valid_samples: 0, samples: 8, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
         let mk = |index: u32, success: f64, score: f64| {
             let mut p = base.clone();
             p.pose.index = index;
@@ -891,9 +893,11 @@ mod tests {
         let anywhere = level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &stand_anywhere, 5, &CancelToken::new()).unwrap();
         assert_eq!(free.in_the_way, 0);
         assert_eq!(free.poses[0].success_probability, anywhere.poses[0].success_probability);
-        assert!(free.poses[0].success_probability > 0.0, "{:?}", free.poses[0]);
+        assert!(free.poses[0].valid_samples > 0, "{:?}", free.poses[0]);
         let near = run(pose.translation.x + 0.02);
-        assert_eq!((near.in_the_way, near.poses[0].success_probability), (16, 0.0));
+        assert_eq!((near.in_the_way, near.poses[0].valid_samples, near.poses[0].samples), (16, 0, 16));
+        assert!(!near.poses[0].has_valid_sample());
+        assert_eq!(near.poses[0].success_probability, 1.0 / 18.0);
         // In between: the oracle from each sample's own rest.
         let draws: Vec<ReleaseSample> = (0..16).map(|k| release_sample(&ctx, &v, &s.params.noise, 5, k, s.params.filter.dyn_tolerance, &CancelToken::new())).collect();
         let reach: Vec<f64> = draws
@@ -909,7 +913,50 @@ mod tests {
         assert_eq!(mid.in_the_way as usize, reach.iter().filter(|&&x| x > wall).count());
         assert!(mid.in_the_way > 0 && mid.in_the_way < 16);
         let valid_clear = draws.iter().zip(&reach).filter(|(d, x)| d.valid && **x <= wall).count();
-        assert_eq!(mid.poses[0].success_probability, valid_clear as f64 / 16.0);
+        assert_eq!(mid.poses[0].valid_samples as usize, valid_clear);
+        assert_eq!(mid.poses[0].success_probability, (valid_clear as f64 + 1.0) / 18.0);
+    }
+
+    /// The success estimate is calibrated where the raw share is not. An
+    /// independent oracle: poses whose true success rates are uniform on
+    /// [0, 1], each released n = 4 times (Bernoulli draws). Among the poses
+    /// with k valid samples, the mean true rate is what
+    /// [`success_estimate`] says, (k + 1) / (n + 2), and not k / n (4 of 4
+    /// valid is 5/6, not certain). And the best of a plan's 20 poses,
+    /// chosen by its count, succeeds less often than its raw share says,
+    /// about as often as the estimate says.
+    #[test]
+    fn the_success_estimate_is_the_mean_true_rate_of_poses_with_that_count() {
+        use rand::SeedableRng;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let n = 4u32;
+        let (mut sum, mut count) = ([0.0f64; 5], [0u32; 5]);
+        let (mut chosen_true, mut chosen_raw, mut chosen_est) = (0.0, 0.0, 0.0);
+        let plans = 4000;
+        for _ in 0..plans {
+            let mut best = (0u32, 0.0f64);
+            for _ in 0..20 {
+                let p: f64 = rng.random();
+                let k = (0..n).filter(|_| rng.random::<f64>() < p).count() as u32;
+                sum[k as usize] += p;
+                count[k as usize] += 1;
+                if k > best.0 {
+                    best = (k, p);
+                }
+            }
+            chosen_true += best.1;
+            chosen_raw += f64::from(best.0) / f64::from(n);
+            chosen_est += success_estimate(best.0, n);
+        }
+        for k in 0..=n {
+            let mean = sum[k as usize] / f64::from(count[k as usize]);
+            assert!((mean - success_estimate(k, n)).abs() < 0.01, "k {k}: mean true rate {mean}, estimate {}", success_estimate(k, n));
+        }
+        let (t, raw, est) = (chosen_true / plans as f64, chosen_raw / plans as f64, chosen_est / plans as f64);
+        assert!(raw - t > 0.08, "raw {raw} true {t}");
+        assert!((est - t).abs() < 0.03, "estimate {est} true {t}");
+        assert_eq!(success_estimate(0, 0), 1.0);
+        assert_eq!(success_estimate(9, 8), success_estimate(8, 8));
     }
 
     /// Level 5 simulates the stone as a random one of its mesh samples,

@@ -268,7 +268,7 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     fc.dyn_simulations = scored.simulations;
     fc.dyn_in_the_way = scored.in_the_way;
     fc.dyn_moved_stone = scored.moved_stone;
-    let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(|r| r.success_probability > 0.0).collect();
+    let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(RankedPose::has_valid_sample).collect();
     fc.after_dynamics = ranked.len() as u32;
     fc.after_fine = fc.after_dynamics;
     if fp.refine_poses > 0 && fp.dyn_samples > 0 {

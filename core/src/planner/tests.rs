@@ -121,7 +121,8 @@ fn a_stone_below_the_accepted_success_lets_the_next_stones_compete() {
     let mut st = ledge();
     st.params.filter.dyn_samples = 4;
     let pool = planner_pool(2).unwrap();
-    let stones: Vec<StoneCandidate> = (80..84)
+    let stones: Vec<StoneCandidate> = [81, 82, 80, 83]
+        .into_iter()
         .map(|k| StoneCandidate { id: format!("stone-{k}"), shapes: scenario::stone(scenario::BENCHMARK_SEED, k) })
         .collect();
     let alone: Vec<RankedPose> = stones
@@ -129,9 +130,14 @@ fn a_stone_below_the_accepted_success_lets_the_next_stones_compete() {
         .map(|s| plan_deposition(&st, &request(vec![s.clone()]), &pool, &CancelToken::new()).unwrap().plan.unwrap().poses[0].clone())
         .collect();
     let best_of = |upto: usize| (0..upto).min_by(|&a, &b| crate::filter::level5_order(&alone[a], &alone[b]).then(a.cmp(&b))).unwrap();
-    // The first three stones alone reach no 1.0 here, so with 1.0 the best
-    // of them wins on its score among equal success probabilities.
-    for (accept, n) in [(0.0, 4), (0.5, 4), (0.75, 4), (1.0, 4), (1.0, 3)] {
+    // With 4 samples the success probability is (k + 1) / 6. Alone, the
+    // stones reach 3, 2, 4 and 4 of 4 valid here: 0.6 takes the first;
+    // 0.7 searches on to the third; 0.9 is reached by none, so all are
+    // searched and the best wins on its score among equal success
+    // probabilities (the fourth of four, the third of three).
+    let valid: Vec<u32> = alone.iter().map(|p| p.valid_samples).collect();
+    assert_eq!(valid, [3, 2, 4, 4]);
+    for (accept, n) in [(0.0, 4), (0.6, 4), (0.7, 4), (0.9, 4), (0.9, 3)] {
         st.params.filter.accept_success = accept;
         let d = plan_deposition(&st, &request(stones[..n].to_vec()), &pool, &CancelToken::new()).unwrap();
         // Searched up to the first stone good enough (all when none is),

@@ -145,8 +145,15 @@ pub struct RankedPose {
     pub pose: ValidPose,
     /// L2 norm of the mean level-5 placement error, m.
     pub score: f64,
-    /// Share of the level-5 samples that stayed valid.
+    /// Level 5's estimate of the chance that the release succeeds:
+    /// [`success_estimate`] of `valid_samples` of `samples` (1 when level 5
+    /// is off).
     pub success_probability: f64,
+    /// Level-5 samples that stayed valid.
+    pub valid_samples: u32,
+    /// Level-5 samples simulated (`filter.dyn_samples`; 0 when level 5 is
+    /// off).
+    pub samples: u32,
     /// Mean level-5 placement error (settled noisy minus nominal), m.
     pub mean_error: Vector3<f64>,
     /// Mean level-5 rotation error, rad.
@@ -154,6 +161,29 @@ pub struct RankedPose {
     /// The lattice poses of the drive from the robot's pose to the stand
     /// pose (filled by the deposition plan; empty otherwise).
     pub drive_path: Vec<Pose2D>,
+}
+
+impl RankedPose {
+    /// False when level 5 simulated this pose and no sample stayed valid:
+    /// such a pose is dropped.
+    pub fn has_valid_sample(&self) -> bool {
+        self.samples == 0 || self.valid_samples > 0
+    }
+}
+
+/// The success probability of a pose of which `valid` of `samples` noisy
+/// releases stayed valid: the posterior mean (valid + 1) / (samples + 2)
+/// under a uniform prior on the pose's true success rate (Laplace's rule
+/// of succession). The raw share valid / samples claims certainty from a
+/// handful of samples: 4 of 4 is not a sure success, and the pose a plan
+/// chooses is the best of many such shares, so the raw share of the
+/// chosen pose is biased upwards (docs/ALGORITHMS.md, "Level 5's success
+/// probability"). 1 when nothing was simulated (level 5 off).
+pub fn success_estimate(valid: u32, samples: u32) -> f64 {
+    if samples == 0 {
+        return 1.0;
+    }
+    (f64::from(valid.min(samples)) + 1.0) / (f64::from(samples) + 2.0)
 }
 
 /// How far one candidate of a plan got (proto `CandidateStage`): the

@@ -119,7 +119,7 @@ pub fn navigability_to_pb(st: &SiteState, r: &NavResult, elapsed_ms: f64) -> pb:
 }
 
 fn ranked_pose_to_pb(p: &RankedPose) -> pb::RankedPose {
-    let RankedPose { rank, pose, score, success_probability, mean_error, mean_rotation_error, drive_path } = p;
+    let RankedPose { rank, pose, score, success_probability, valid_samples, samples, mean_error, mean_rotation_error, drive_path } = p;
     let ValidPose {
         index: _,
         sample_point,
@@ -152,6 +152,8 @@ fn ranked_pose_to_pb(p: &RankedPose) -> pb::RankedPose {
         release_pose: Some(pose_to_pb(release_position, release_rotation)),
         drive_length: stand.map_or(0.0, |s| s.drive_length),
         drive_path: Some(pb::Path { poses: drive_path.iter().map(pb::Pose2D::from).collect(), length: stand.map_or(0.0, |s| s.drive_length) }),
+        valid_samples: *valid_samples,
+        samples: *samples,
     }
 }
 
