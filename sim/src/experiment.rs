@@ -877,6 +877,8 @@ pub struct KindSummary {
     pub plan_s: Spread,
     /// Failed drives.
     pub failed_drives: Spread,
+    /// Placements that moved an earlier stone (more than 5 mm).
+    pub moved_earlier: Spread,
     /// Stones moved under the final drive.
     pub moved_by_final_drive: Spread,
     /// Median distance from the intended to the resting pose over all the
@@ -909,6 +911,7 @@ pub fn kind_summaries(outcomes: &[Outcome]) -> Vec<KindSummary> {
                 failed_pickups: over(&|o| o.failed_pickups as f64),
                 plan_s: over(&|o| o.plan_ms_median / 1e3),
                 failed_drives: over(&|o| o.failed_drives as f64),
+                moved_earlier: over(&|o| o.stats.disturbing_placements as f64),
                 moved_by_final_drive: over(&|o| o.moved_by_final_drive as f64),
                 deviation_median: median(&deviations),
                 deviation_p90: percentile(&deviations, 90.0),
@@ -1032,6 +1035,23 @@ pub fn goals(outcomes: &[Outcome]) -> Vec<Verdict> {
         },
         met: !compared.is_empty() && within >= need,
     });
+
+    // Issue 17's: the plans' predictions.
+    out.push(Verdict {
+        goal: "failed depositions at most 6 % over all runs (the paper's rate: how well the plans predict)".to_string(),
+        measured: if all.depositions > 0 {
+            format!("{} of {} = {:.1} %", all.failed_depositions, all.depositions, all.failed_percent())
+        } else {
+            "no depositions".to_string()
+        },
+        met: all.depositions > 0 && 100 * all.failed_depositions <= 6 * all.depositions,
+    });
+    let cal = calibration(outcomes.iter().flat_map(|o| &o.steps));
+    out.push(Verdict {
+        goal: "expected calibration error of level 5's success probability at most 0.1".to_string(),
+        measured: if cal.n > 0 { format!("{} over {} depositions", num(cal.ece, 3), cal.n) } else { "no depositions".to_string() },
+        met: cal.n > 0 && cal.ece <= 0.1,
+    });
     out
 }
 
@@ -1144,15 +1164,15 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
     let _ = writeln!(
         s,
         "| exp | seed | depositions | total weight (kg) | kg per stone | failed pickups | failed depositions | failed drives | \
-         moved by final drive | rest deviation, median (mm) | rest deviation, p90 (mm) | target height (cm) | goal reached | \
+         moved an earlier stone | moved by final drive | rest deviation, median (mm) | rest deviation, p90 (mm) | target height (cm) | goal reached | \
          plan time per step, median (s) | mean deposited stone (cm^3) | MARS lower bound (stones) | depositions / bound | \
          wall clock (s) | stop |"
     );
-    let _ = writeln!(s, "|{}", "---|".repeat(19));
+    let _ = writeln!(s, "|{}", "---|".repeat(20));
     for o in &rows {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {:.0} | {} |",
+            "| {} | {} | {} | {:.3} | {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {} | {} | {} | {} | {} | {:.0} | {} |",
             o.experiment,
             o.seed,
             o.depositions,
@@ -1161,6 +1181,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
             o.failed_pickups,
             o.failed_depositions,
             o.failed_drives,
+            o.stats.disturbing_placements,
             o.moved_by_final_drive,
             num(median(&o.stats.deviations) * 1e3, 1),
             num(percentile(&o.stats.deviations, 90.0) * 1e3, 1),
@@ -1179,15 +1200,16 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
     let _ = writeln!(
         s,
         "| exp | runs | depositions | total weight (kg) | kg per stone | failed depositions | failed pickups | goal reached | \
-         plan time per step (s) | failed drives | moved by final drive | rest deviation, median (mm) | rest deviation, p90 (mm) |"
+         plan time per step (s) | failed drives | moved an earlier stone | moved by final drive | rest deviation, median (mm) | \
+         rest deviation, p90 (mm) |"
     );
-    let _ = writeln!(s, "|{}", "---|".repeat(13));
+    let _ = writeln!(s, "|{}", "---|".repeat(14));
     let kg = |x: f64| num(x, 3);
     let secs = |x: f64| num(x, 2);
     for k in &kinds {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} of {} | {} | {} | {} | {} | {} | {} |",
             k.experiment,
             k.runs,
             spread(k.depositions, &count),
@@ -1199,6 +1221,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
             k.runs,
             spread(k.plan_s, &secs),
             spread(k.failed_drives, &count),
+            spread(k.moved_earlier, &count),
             spread(k.moved_by_final_drive, &count),
             num(k.deviation_median * 1e3, 1),
             num(k.deviation_p90 * 1e3, 1)
@@ -1276,7 +1299,8 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          - **Failed drives**: drives that did not arrive on the true surface (to a stand pose, after which the stone went \
          back to the quarry, or to the target), after each of which the robot went back to building. **Moved by final \
          drive**: stones the final drive moved, counted only when it runs in physics (`--physics-drive`, off for these \
-         runs: the rigid rover has no suspension; `SimConfig::physics_drive`), so 0 here.\n\
+         runs: the rigid rover has no suspension; `SimConfig::physics_drive`), so 0 here. **Moved an earlier \
+         stone**: placements after which a stone placed before had moved more than 5 mm in the true physics.\n\
          - **MARS lower bound** is the server's `stone_lower_bound` for the initial structure in the stones this run \
          deposited: the gap volume over (the mean volume of the deposited stones x packing {}). The target can become \
          reachable before the gap is filled to u, so a ratio under 1 is no contradiction: the bound estimates the material \
@@ -1336,7 +1360,7 @@ mod tests {
             initial_gap_litres: 1.2,
             plan_ms_median: 1000.0 * seed as f64,
             wall_s: 60.0,
-            stats: SimStats { deviations: (1..=10).map(|i| i as f64 * 1e-3).collect(), ..SimStats::default() },
+            stats: SimStats { deviations: (1..=10).map(|i| i as f64 * 1e-3).collect(), disturbing_placements: seed as u32 + 2, ..SimStats::default() },
             steps: Vec::new(),
             record_noise: None,
         }
@@ -1415,7 +1439,7 @@ mod tests {
     #[test]
     fn goals_give_verdicts() {
         let g = goals(&fifteen());
-        assert_eq!(g.len(), 3);
+        assert_eq!(g.len(), 5);
         // Kind 2 reached its goal in 1 of 3.
         assert!(!g[0].met, "{:?}", g[0]);
         assert!(g[0].measured.contains("2: 1 of 3"), "{}", g[0].measured);
@@ -1439,8 +1463,17 @@ mod tests {
         let failed: u32 = v.iter().map(|o| o.failed_depositions).sum();
         assert!(10 * failed <= total);
         let g = goals(&v);
-        assert!(g.iter().all(|g| g.met), "{g:?}");
+        assert!(g[..3].iter().all(|g| g.met), "{g:?}");
         assert!(g[2].measured.starts_with("3 of 5 kinds"), "{}", g[2].measured);
+        // 10 % is over the paper's 6 %; no deposition has a probability.
+        assert!(!g[3].met && g[3].goal.contains("6 %"), "{:?}", g[3]);
+        assert!(!g[4].met && g[4].measured == "no depositions", "{:?}", g[4]);
+        // 1 of 20 failed (5 %), and a calibrated record (7 of 10 at 0.7).
+        let mut o = outcome(1, 1, 20, 1, true);
+        o.steps = (0..10).map(|i| row(if i < 7 { "placed" } else { "failed deposition" }, 0.7)).collect();
+        let g = goals(&[o]);
+        assert!(g[3].met && g[3].measured == "1 of 20 = 5.0 %", "{:?}", g[3]);
+        assert!(g[4].met && g[4].measured == "0.000 over 10 depositions", "{:?}", g[4]);
 
         // Over 10 % fails.
         let g = goals(&[outcome(1, 1, 10, 2, true)]);
@@ -1467,16 +1500,16 @@ mod tests {
         let runs = section("## Runs");
         assert_eq!(runs.len(), 15);
         // Sorted by kind, then seed; kind 1 seed 1: 50 depositions, 2.5 kg.
-        assert!(runs[0].starts_with("| 1 | 1 | 50 | 2.500 | 0.050 | 1 | 2 | 0 | 0 | 5.5 | 9.0 | 13 | Yes | 1.00 | 20.0 | 100.0 | 0.50 | 60 | GoalReached |"), "{}", runs[0]);
+        assert!(runs[0].starts_with("| 1 | 1 | 50 | 2.500 | 0.050 | 1 | 2 | 0 | 3 | 0 | 5.5 | 9.0 | 13 | Yes | 1.00 | 20.0 | 100.0 | 0.50 | 60 | GoalReached |"), "{}", runs[0]);
         assert!(runs[1].starts_with("| 1 | 2 | 60 |"), "{}", runs[1]);
         assert!(runs[14].starts_with("| 5 | 3 | 80 |"), "{}", runs[14]);
         for r in &runs {
-            assert_eq!(r.matches('|').count(), 20, "{r}");
+            assert_eq!(r.matches('|').count(), 21, "{r}");
         }
 
         let kinds = section("## Per kind");
         assert_eq!(kinds.len(), 5);
-        assert!(kinds[0].starts_with("| 1 | 3 | 60 (50-70) | 3.000 (2.500-3.500) | 0.050 | 2 | 2 (1-3) | 3 of 3 | 2.00 (1.00-3.00) | 0 | 0 | 5.5 | 9.0 |"), "{}", kinds[0]);
+        assert!(kinds[0].starts_with("| 1 | 3 | 60 (50-70) | 3.000 (2.500-3.500) | 0.050 | 2 | 2 (1-3) | 3 of 3 | 2.00 (1.00-3.00) | 0 | 4 (3-5) | 0 | 5.5 | 9.0 |"), "{}", kinds[0]);
         assert!(kinds[1].starts_with("| 2 | 3 | 45 (40-50) |"), "{}", kinds[1]);
         assert!(kinds[1].contains("| 1 of 3 |"), "{}", kinds[1]);
 
@@ -1486,8 +1519,10 @@ mod tests {
         assert!(paper[2].starts_with("| 3 | 18 | 74 | 80 |"), "{}", paper[2]);
 
         let goals = section("## Against the goals");
-        assert_eq!(goals.len(), 3);
+        assert_eq!(goals.len(), 5);
         assert!(goals[0].ends_with("| not met |") && goals[1].ends_with("| met |") && goals[2].ends_with("| not met |"), "{goals:?}");
+        // 2.9 % failed is within the paper's 6 %; no probabilities recorded.
+        assert!(goals[3].ends_with("| met |") && goals[4].ends_with("| no depositions | not met |"), "{goals:?}");
 
         assert_eq!(doc.matches("Overall:").count(), 1);
         let overall = doc.lines().find(|l| l.starts_with("Overall:")).unwrap_or_default();

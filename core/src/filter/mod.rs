@@ -529,7 +529,7 @@ pub struct FinePass {
 /// of the benchmark scenario come to rest more than 2 cm from where 0.01 s
 /// steps put them (docs/BENCHMARKS.md): a prediction the robot's stone
 /// does not follow. So the best poses of level 5's `ranked` (in its order,
-/// success above 0) are simulated again on `ctx` at
+/// a valid sample) are simulated again on `ctx` at
 /// `fp.refine_time_step` ([`SearchContext::at_time_step`]), in batches,
 /// until `fp.refine_poses` are kept or twice as many were tried:
 /// - the nominal release, as the candidate's mesh sample: where it rests

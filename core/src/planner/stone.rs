@@ -92,7 +92,7 @@ pub struct FilterCounts {
     /// Level 5's fine pass: poses simulated again at
     /// `filter.refine_time_step` ...
     pub fine_tried: u32,
-    /// ... those kept (success above 0 at the fine step; `after_dynamics`
+    /// ... those kept (a valid sample at the fine step; `after_dynamics`
     /// without the pass) ...
     pub after_fine: u32,
     /// ... and its simulations (nominal releases and noise samples).
