@@ -473,7 +473,7 @@ fn show_plan(p: &pb::DepositionPlan) {
         sc.rejected_moved_stone
     );
     println!(
-        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {} ({} level-5 samples, {} in the robot's way, {} moved a placed stone) -> fine step {} of {} ({} simulations)",
+        "  filters  {} -> L1 {} -> L2 {} -> L3 {} -> L4 {} -> L5 {} ({} level-5 samples, {} in the robot's way, {} moved a placed stone, {} poses raced out) -> fine step {} of {} ({} simulations)",
         fc.input,
         fc.after_kinematics,
         fc.after_distance,
@@ -483,6 +483,7 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.dyn_simulations,
         fc.dyn_in_the_way,
         fc.dyn_moved_stone,
+        fc.dyn_raced_out,
         fc.after_fine,
         fc.fine_tried,
         fc.fine_simulations

@@ -307,6 +307,10 @@ pub struct Level5 {
     /// Samples that moved a placed stone ([`ReleaseSample::moved_stone`]),
     /// counted as failures.
     pub moved_stone: u32,
+    /// Poses not sampled to the end and left out of `poses`: part way,
+    /// at least `keep` others already had more valid samples than they
+    /// could still reach ([`level5_dynamics`]).
+    pub raced_out: u32,
 }
 
 /// One noisy release of a pose, simulated to rest.
@@ -455,6 +459,19 @@ pub fn noisy_stand_and_release(
 /// a stone would have been stopped by a wheel, or be under the robot when
 /// it backs out. Sorted by [`level5_order`]. With `dyn_samples = 0` level 5 is off:
 /// score 0, success probability 1 and no samples for all.
+///
+/// Only the first `keep` poses of the order are wanted (the plan's
+/// `max_results`), so level 5 races: the samples run in rounds, sample k
+/// of every pose still in the race in round k, and after each round a pose
+/// whose valid samples so far plus those still to run are fewer than the
+/// `keep`-th most valid samples so far leaves the race
+/// ([`Level5::raced_out`]). At least `keep` poses then end with more valid
+/// samples than it can, and the order ranks the success probability, which
+/// grows with the valid count, first: it could not have been among the
+/// first `keep`. So the first `keep` poses, their samples and scores are
+/// exactly those of sampling every pose to the end; `usize::MAX` samples
+/// every pose to the end. Each sample has its own seeded streams, so the
+/// result is the same on any pool.
 #[allow(clippy::too_many_arguments)]
 pub fn level5_dynamics(
     ctx: &SearchContext,
@@ -463,32 +480,61 @@ pub fn level5_dynamics(
     fp: &FilterParams,
     stand: &StandFn,
     seed: u64,
+    keep: usize,
     cancel: &CancelToken,
 ) -> Result<Level5, Cancelled> {
     let n = fp.dyn_samples as usize;
-    let samples: Vec<ReleaseSample> = (0..poses.len() * n)
-        .into_par_iter()
-        .with_max_len(1)
-        .map(|i| {
-            cancel.check()?;
-            let v = &poses[i / n.max(1)];
-            let mut s = release_sample(ctx, v, noise, seed, (i % n.max(1)) as u32, fp.dyn_tolerance, cancel);
-            if let (Some(rest), Some(at)) = (s.rest, v.stand) {
-                s.in_the_way = in_the_way(&ctx.stones[s.mesh_sample as usize], &rest, &at.pose, stand);
-                s.valid &= !s.in_the_way;
-            }
-            Ok(s)
-        })
-        .collect::<Result<_, Cancelled>>()?;
+    if n == 0 {
+        let poses = poses
+            .into_iter()
+            .map(|pose| RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, valid_samples: 0, samples: 0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() })
+            .collect();
+        return Ok(Level5 { poses, simulations: 0, in_the_way: 0, moved_stone: 0, raced_out: 0 });
+    }
+    let keep = keep.max(1);
+    let mut runs: Vec<Vec<ReleaseSample>> = vec![Vec::with_capacity(n); poses.len()];
+    let mut live: Vec<usize> = (0..poses.len()).collect();
+    let valid = |r: &[ReleaseSample]| r.iter().filter(|s| s.valid).count();
+    for k in 0..n {
+        let round: Vec<ReleaseSample> = live
+            .par_iter()
+            .with_max_len(1)
+            .map(|&i| {
+                cancel.check()?;
+                let v = &poses[i];
+                let mut s = release_sample(ctx, v, noise, seed, k as u32, fp.dyn_tolerance, cancel);
+                if let (Some(rest), Some(at)) = (s.rest, v.stand) {
+                    s.in_the_way = in_the_way(&ctx.stones[s.mesh_sample as usize], &rest, &at.pose, stand);
+                    s.valid &= !s.in_the_way;
+                }
+                Ok(s)
+            })
+            .collect::<Result<_, Cancelled>>()?;
+        for (&i, s) in live.iter().zip(round) {
+            runs[i].push(s);
+        }
+        // Racing: a pose that cannot end with as many valid samples as the
+        // keep-th best has already can no longer be among the first keep
+        // (success first in the order), so it is not sampled on.
+        let left = n - k - 1;
+        if left > 0 && live.len() > keep {
+            let mut lows: Vec<usize> = live.iter().map(|&i| valid(&runs[i])).collect();
+            lows.sort_unstable_by(|a, b| b.cmp(a));
+            let bar = lows[keep - 1];
+            live.retain(|&i| valid(&runs[i]) + left >= bar);
+        }
+    }
     cancel.check()?;
-    let mut out: Vec<RankedPose> = poses
-        .into_iter()
-        .enumerate()
-        .map(|(i, pose)| {
-            if n == 0 {
-                return RankedPose { rank: 0, pose, score: 0.0, success_probability: 1.0, valid_samples: 0, samples: 0, mean_error: Vector3::zeros(), mean_rotation_error: 0.0, drive_path: Vec::new() };
-            }
-            let mine = &samples[i * n..(i + 1) * n];
+    let raced_out = (poses.len() - live.len()) as u32;
+    let all = || runs.iter().flatten();
+    let (simulations, in_the_way, moved_stone) =
+        (all().count() as u32, all().filter(|s| s.in_the_way).count() as u32, all().filter(|s| s.moved_stone).count() as u32);
+    let mut poses: Vec<Option<ValidPose>> = poses.into_iter().map(Some).collect();
+    let mut out: Vec<RankedPose> = live
+        .iter()
+        .map(|&i| {
+            let pose = poses[i].take().expect("each live pose once");
+            let mine = &runs[i];
             let hit: Vec<&ReleaseSample> = mine.iter().filter(|s| s.error.is_some()).collect();
             let (mean_error, mean_rot, score) = if hit.is_empty() {
                 (Vector3::zeros(), 0.0, f64::INFINITY)
@@ -497,18 +543,13 @@ pub fn level5_dynamics(
                 let r = hit.iter().map(|s| s.rotation_error).sum::<f64>() / hit.len() as f64;
                 (m, r, m.norm())
             };
-            let valid = mine.iter().filter(|s| s.valid).count() as u32;
+            let valid = valid(mine) as u32;
             let success_probability = success_estimate(valid, n as u32);
             RankedPose { rank: 0, pose, score, success_probability, valid_samples: valid, samples: n as u32, mean_error, mean_rotation_error: mean_rot, drive_path: Vec::new() }
         })
         .collect();
     out.sort_by(level5_order);
-    Ok(Level5 {
-        poses: out,
-        simulations: samples.len() as u32,
-        in_the_way: samples.iter().filter(|s| s.in_the_way).count() as u32,
-        moved_stone: samples.iter().filter(|s| s.moved_stone).count() as u32,
-    })
+    Ok(Level5 { poses: out, simulations, in_the_way, moved_stone, raced_out })
 }
 
 /// Level 5's fine pass: the result of [`level5_fine_step`].
@@ -574,7 +615,7 @@ pub fn level5_fine_step(
             })
             .collect::<Result<_, Cancelled>>()?;
         cancel.check()?;
-        let scored = level5_dynamics(&fine, nominal.into_iter().flatten().collect(), noise, fp, stand, seed, cancel)?;
+        let scored = level5_dynamics(&fine, nominal.into_iter().flatten().collect(), noise, fp, stand, seed, usize::MAX, cancel)?;
         out.simulations += scored.simulations;
         out.poses.extend(scored.poses.into_iter().filter(RankedPose::has_valid_sample));
     }
@@ -823,7 +864,7 @@ mod tests {
         };
         // The ridge pose first, so that the index tie-break cannot help the valley.
         let poses = vec![settle_at(xr, 0), settle_at(xv, 1)];
-        let out = level5_dynamics(&ctx, poses, &s.params.noise, &s.params.filter, &stand_anywhere, 11, &CancelToken::new()).unwrap();
+        let out = level5_dynamics(&ctx, poses, &s.params.noise, &s.params.filter, &stand_anywhere, 11, usize::MAX, &CancelToken::new()).unwrap();
         assert_eq!(out.simulations, 32);
         let (best, worst) = (&out.poses[0], &out.poses[1]);
         assert_eq!(best.pose.index, 1, "valley {best:?} ridge {worst:?}");
@@ -887,10 +928,10 @@ mod tests {
         // The robot covers the half plane x > wall.
         let run = |wall: f64| {
             let blocked = move |_: &Pose2D, (cx, _, r): (f64, f64, f64)| if cx + r <= wall { Ok(Stand { pose: Pose2D { x: 0.4, y: 0.1, yaw: 0.0 }, drive_length: 0.0 }) } else { Err(NoStand::OverStone) };
-            level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &blocked, 5, &CancelToken::new()).unwrap()
+            level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &blocked, 5, usize::MAX, &CancelToken::new()).unwrap()
         };
         let free = run(1.0);
-        let anywhere = level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &stand_anywhere, 5, &CancelToken::new()).unwrap();
+        let anywhere = level5_dynamics(&ctx, vec![v.clone()], &s.params.noise, &s.params.filter, &stand_anywhere, 5, usize::MAX, &CancelToken::new()).unwrap();
         assert_eq!(free.in_the_way, 0);
         assert_eq!(free.poses[0].success_probability, anywhere.poses[0].success_probability);
         assert!(free.poses[0].valid_samples > 0, "{:?}", free.poses[0]);
@@ -917,6 +958,44 @@ mod tests {
         assert_eq!(mid.poses[0].success_probability, (valid_clear as f64 + 1.0) / 18.0);
     }
 
+    /// Racing gives the first `keep` poses exactly as sampling every pose
+    /// to the end does (the oracle: `keep` = usize::MAX), with fewer
+    /// simulations, on the benchmark scenario's valid poses with a noisy
+    /// gripper; on one thread as on two.
+    #[test]
+    fn level_five_races_to_the_same_first_poses() {
+        use crate::search::vps::{collect_valid, run_search, sample_points};
+        let mut s = crate::search::scenario::benchmark();
+        s.params.search.point_stride = 0.04;
+        s.params.filter.dyn_samples = 8;
+        s.params.noise.position_sigma = 0.008;
+        let p = &s.params;
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, p).unwrap();
+        let pts = sample_points(&s.h, &s.u, &s.corridor, p.search.point_stride, p.mars.gap_tolerance);
+        let cancel = CancelToken::new();
+        let (valid, _) = collect_valid(&run_search(&ctx, &pts, p.search.pose_inits, p.search.mesh_samples, s.seed, &cancel).unwrap(), &pts);
+        assert!(valid.len() >= 20, "{}", valid.len());
+        let run = |keep: usize, threads: usize| {
+            let pool = crate::planner::planner_pool(threads).unwrap();
+            pool.install(|| level5_dynamics(&ctx, valid.clone(), &p.noise, &p.filter, &stand_anywhere, 3, keep, &cancel)).unwrap()
+        };
+        let full = run(usize::MAX, 2);
+        assert_eq!((full.raced_out, full.simulations as usize, full.poses.len()), (0, 8 * valid.len(), valid.len()));
+        let counts: Vec<u32> = full.poses.iter().map(|r| r.valid_samples).collect();
+        assert!(counts.first() > counts.last(), "no spread of valid counts to race on: {counts:?}");
+        let mut saved = 0;
+        for keep in [1, 3, 10] {
+            for threads in [1, 2] {
+                let raced = run(keep, threads);
+                assert_eq!(format!("{:?}", &raced.poses[..keep]), format!("{:?}", &full.poses[..keep]), "keep {keep}, {threads} thread(s)");
+                assert_eq!(raced.poses.len() + raced.raced_out as usize, valid.len());
+                assert!(raced.simulations <= full.simulations);
+                saved += full.simulations - raced.simulations;
+            }
+        }
+        assert!(saved > 0, "nothing was raced out: {counts:?}");
+    }
+
     /// The success estimate is calibrated where the raw share is not. An
     /// independent oracle: poses whose true success rates are uniform on
     /// [0, 1], each released n = 4 times (Bernoulli draws). Among the poses
@@ -927,8 +1006,7 @@ mod tests {
     /// about as often as the estimate says.
     #[test]
     fn the_success_estimate_is_the_mean_true_rate_of_poses_with_that_count() {
-        use rand::SeedableRng;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
         let n = 4u32;
         let (mut sum, mut count) = ([0.0f64; 5], [0u32; 5]);
         let (mut chosen_true, mut chosen_raw, mut chosen_est) = (0.0, 0.0, 0.0);
@@ -973,7 +1051,7 @@ mod tests {
             let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, &s.params).unwrap();
             let v = settled_at_01(&ctx);
             let draws: Vec<ReleaseSample> = (0..16).map(|k| release_sample(&ctx, &v, &s.params.noise, 5, k, s.params.filter.dyn_tolerance, &CancelToken::new())).collect();
-            let ranked = level5_dynamics(&ctx, vec![v], &s.params.noise, &s.params.filter, &stand_anywhere, 5, &CancelToken::new()).unwrap();
+            let ranked = level5_dynamics(&ctx, vec![v], &s.params.noise, &s.params.filter, &stand_anywhere, 5, usize::MAX, &CancelToken::new()).unwrap();
             (draws, ranked.poses[0].score)
         };
         let (one, score_one) = settled(&s);

@@ -97,6 +97,10 @@ pub struct FilterCounts {
     pub after_fine: u32,
     /// ... and its simulations (nominal releases and noise samples).
     pub fine_simulations: u32,
+    /// Poses level 5 stopped sampling part way because they could no
+    /// longer be among the plan's first `max_results` (not in
+    /// `after_dynamics`; `filter::level5_dynamics`).
+    pub dyn_raced_out: u32,
     /// Why level 1 dropped the poses it dropped.
     pub kinematics: filter::KinematicsDrops,
     /// Lattice poses level 1's reach search found the robot can drive to
@@ -264,7 +268,11 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     cancel.check()?;
 
     let t = Instant::now();
-    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.stand, input.seed, cancel))?;
+    // The first max_results poses of level 5's order are returned; the fine
+    // pass takes up to twice refine_poses of them in turn.
+    let keep = if fp.refine_poses > 0 { input.max_results.max(2 * fp.refine_poses as usize) } else { input.max_results };
+    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.stand, input.seed, keep, cancel))?;
+    fc.dyn_raced_out = scored.raced_out;
     fc.dyn_simulations = scored.simulations;
     fc.dyn_in_the_way = scored.in_the_way;
     fc.dyn_moved_stone = scored.moved_stone;
