@@ -13,7 +13,9 @@
 //!   `DT` (s), `SETTLE` (calm steps), `MAXSTEPS`, `CCD` (0/1);
 //! - then `PLAN_RUNS` (default 5) whole plans (about 1320 candidates and
 //!   level 5) on 2 threads, printing the p50 and p90 latency and the
-//!   counts (`SETTLE` applies here too). `SKIP_LATENCY` skips them.
+//!   counts (`SETTLE` applies here too; `MAX_RESULTS`, default 10, is the
+//!   plan's: level 5 races to that many, and 10000 samples every pose to
+//!   the end). `SKIP_LATENCY` skips them.
 
 use std::time::{Duration, Instant};
 
@@ -121,7 +123,7 @@ fn latency() {
     if let Some(k) = env("SETTLE") {
         s.params.search.settle_steps = k;
     }
-    let input = s.input(&stand_anywhere, 10);
+    let input = s.input(&stand_anywhere, env("MAX_RESULTS").unwrap_or(10));
     let pool = planner_pool(2).expect("pool");
     let mut times = Vec::with_capacity(runs);
     let mut last = None;

@@ -35,7 +35,8 @@ from cairn.v1 import plan_pb2, planner_pb2_grpc  # noqa: E402
 COUNTS = ("candidates", "valid", "rejected_above_mars", "rejected_outside_corridor", "rejected_fell_through",
           "rejected_left_patch", "rejected_off_map", "physics_steps")
 FILTER = ("kinematics_reachable_poses", "input", "kinematics_no_approach", "kinematics_unreachable", "kinematics_drive_over_stone",
-          "kinematics_out_of_reach", "kinematics_cut", "after_kinematics", "after_mars", "after_dynamics", "cut_off_reach")
+          "kinematics_out_of_reach", "kinematics_cut", "after_kinematics", "after_mars", "dyn_simulations", "dyn_raced_out", "after_dynamics",
+          "cut_off_reach")
 
 
 def main() -> None:
