@@ -272,8 +272,8 @@ macro_rules! param_schema {
                 /// Level 5's fine pass: its best poses, in its order, are
                 /// simulated again with physics steps of
                 /// `refine_time_step`, the nominal release and the same
-                /// noise samples, until this many have a success
-                /// probability above 0 (or twice as many were tried); the
+                /// noise samples, until this many have a valid sample (or
+                /// twice as many were tried); the
                 /// plan ranks those alone, with the fine rest pose as the
                 /// predicted one. 0 (the default): off, as the paper (one
                 /// step size); docs/ALGORITHMS.md says why it is off.

@@ -976,7 +976,7 @@ mod tests {
         let (valid, _) = collect_valid(&run_search(&ctx, &pts, p.search.pose_inits, p.search.mesh_samples, s.seed, &cancel).unwrap(), &pts);
         assert!(valid.len() >= 20, "{}", valid.len());
         let run = |keep: usize, threads: usize| {
-            let pool = crate::planner::planner_pool(threads).unwrap();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| level5_dynamics(&ctx, valid.clone(), &p.noise, &p.filter, &stand_anywhere, 3, keep, &cancel)).unwrap()
         };
         let full = run(usize::MAX, 2);
