@@ -529,12 +529,12 @@ pub fn level5_dynamics(
     let all = || runs.iter().flatten();
     let (simulations, in_the_way, moved_stone) =
         (all().count() as u32, all().filter(|s| s.in_the_way).count() as u32, all().filter(|s| s.moved_stone).count() as u32);
-    let mut poses: Vec<Option<ValidPose>> = poses.into_iter().map(Some).collect();
-    let mut out: Vec<RankedPose> = live
-        .iter()
-        .map(|&i| {
-            let pose = poses[i].take().expect("each live pose once");
-            let mine = &runs[i];
+    // The poses still in the race are those sampled to the end.
+    let mut out: Vec<RankedPose> = poses
+        .into_iter()
+        .zip(&runs)
+        .filter(|(_, mine)| mine.len() == n)
+        .map(|(pose, mine)| {
             let hit: Vec<&ReleaseSample> = mine.iter().filter(|s| s.error.is_some()).collect();
             let (mean_error, mean_rot, score) = if hit.is_empty() {
                 (Vector3::zeros(), 0.0, f64::INFINITY)
