@@ -73,6 +73,9 @@ fn cpu_per_candidate() {
     if let Some(p) = env("PRED") {
         st.prediction_distance = p;
     }
+    if let Some(i) = env("STAB") {
+        st.stabilization_iterations = i;
+    }
     if let Some(i) = env("ITERS") {
         st.search.solver_iterations = i;
     }

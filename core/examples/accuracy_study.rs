@@ -32,11 +32,13 @@ struct Setting {
     adapt: f64,
     /// `search.rolling_resistance`, m (`None`: the default, or `ROLLING`).
     rolling: Option<f64>,
+    /// `SimSettings::stabilization_iterations`.
+    stabilization: usize,
 }
 
 impl Setting {
     const fn fast(name: &'static str) -> Self {
-        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1), adapt: PREDICTION_SPEED_FACTOR, rolling: None }
+        Self { name, dt: 0.09, iters: 300, vertices: 80, prediction: None, calm: 0.18, solver: (16, 1), adapt: PREDICTION_SPEED_FACTOR, rolling: None, stabilization: 1 }
     }
 }
 
@@ -65,6 +67,10 @@ fn main() {
         Setting { adapt: 0.5, ..f("fast, prediction 0.5 x the step's travel, 4 mm at least") },
         Setting { rolling: Some(0.0), ..f("fast, no rolling resistance (the default before issue 17)") },
         Setting { rolling: Some(0.0), dt: 0.03, calm: 0.27, ..f("dt 0.03 s, no rolling resistance") },
+        Setting { stabilization: 0, ..f("fast, no stabilization solve") },
+        Setting { stabilization: 0, solver: (8, 1), ..f("fast, 8 x 1 solver, no stabilization solve") },
+        Setting { stabilization: 0, solver: (12, 1), ..f("fast, 12 x 1 solver, no stabilization solve") },
+        Setting { stabilization: 0, dt: 0.03, calm: 0.27, ..f("dt 0.03 s, no stabilization solve") },
     ];
     // `ROWS=1,5` keeps the reference and those rows.
     let rows: Option<Vec<usize>> = std::env::var("ROWS").ok().map(|v| v.split(',').filter_map(|r| r.trim().parse().ok()).collect());
@@ -99,6 +105,7 @@ fn main() {
             sim.prediction_distance = p;
         }
         sim.pgs_iterations = st.solver.1;
+        sim.stabilization_iterations = st.stabilization;
         sim.prediction_speed_factor = st.adapt;
         ctx.settings = sim;
         // The same starting pose for every setting: offset by the larger

@@ -100,6 +100,10 @@ pub struct SimSettings {
     /// docs/BENCHMARKS.md found no split of the work cheaper at the same
     /// accuracy.
     pub pgs_iterations: usize,
+    /// Velocity solves without the penetration bias after each substep's
+    /// position update (rapier's `num_internal_stabilization_iterations`;
+    /// 1, rapier's default).
+    pub stabilization_iterations: usize,
     /// The contact prediction distance grows with the stone's speed: each
     /// step predicts contacts this many times as far as the stone's
     /// fastest point moved in the step before (its linear speed plus its
@@ -123,6 +127,7 @@ impl From<&SearchParams> for SimSettings {
             prediction_distance: PREDICTION_DISTANCE,
             ccd: USE_CCD,
             pgs_iterations: 1,
+            stabilization_iterations: STABILIZATION_ITERATIONS,
             prediction_speed_factor: PREDICTION_SPEED_FACTOR,
             rolling_resistance: p.rolling_resistance,
             max_catches: p.tunnel_catches,
@@ -159,6 +164,19 @@ pub const PREDICTION_DISTANCE: f64 = 0.004;
 /// default: the candidates it saves are few for the cost
 /// (docs/BENCHMARKS.md, "What fell through").
 pub const PREDICTION_SPEED_FACTOR: f64 = 0.0;
+
+/// Velocity solves without the penetration bias per substep
+/// ([`SimSettings::stabilization_iterations`]): rapier's default, one. It
+/// runs a second velocity solve after each substep's position update,
+/// which removes the velocity the penetration bias added. Without it a
+/// substep's solve costs about a third less and the accuracy study is a
+/// little better (12 solver iterations: 10.90 mm against the reference
+/// where the default gives 11.36 mm, 793 against 792 valid flags agreeing
+/// of 900, 0.89 times the CPU per candidate), but stones fall through the
+/// terrain that do not with it: the unit tests of a box tipped onto flat
+/// ground, of a start inside a wall and of a stone that tunnels in one step
+/// fail (docs/BENCHMARKS.md, "The stabilization solve"). So it stays.
+pub const STABILIZATION_ITERATIONS: usize = 1;
 
 /// Continuous collision detection for the stone: off, since rapier's CCD
 /// looks at the velocity at the start of a step and a stone released at
@@ -588,6 +606,7 @@ impl<'a> Engine<'a> {
             normalized_prediction_distance: settings.prediction_distance,
             normalized_allowed_linear_error: ALLOWED_PENETRATION,
             num_internal_pgs_iterations: settings.pgs_iterations.max(1),
+            num_internal_stabilization_iterations: settings.stabilization_iterations,
             ..IntegrationParameters::default()
         };
         Self {
