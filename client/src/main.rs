@@ -488,6 +488,9 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.fine_tried,
         fc.fine_simulations
     );
+    if fc.settle_drop > 0 {
+        println!("  release  {} valid poses dropped before level 1: their stone falls more than max_settle_drop from the release to its rest", fc.settle_drop);
+    }
     if fc.cut_off_reach > 0 {
         println!("  reach    {} ranked poses dropped: their stone would put more than max_reach_loss of the gap out of the arm's reach", fc.cut_off_reach);
     }

@@ -291,6 +291,14 @@ macro_rules! param_schema {
                 /// still drive to is dropped ([`crate::planner::access`]).
                 /// 1: off, as the paper.
                 max_reach_loss: f64 = 0.1, Range(0.0, 1.0), "share";
+                /// The most a valid pose's stone may drop between the
+                /// release (where the gripper opens) and its rest, its
+                /// centre of mass's fall: a pose whose stone falls further
+                /// tumbles or slides into place, which the search's coarse
+                /// physics step predicts worst (docs/ALGORITHMS.md,
+                /// "Gentle releases"), and is dropped before level 1.
+                /// 1 m: off, as the paper.
+                max_settle_drop: f64 = 1.0, Range(0.0, 1.0), "m";
             }
             /// MARS and target selection parameters. Packing density 0.6:
             /// random packings of irregular convex grains fill about
@@ -414,7 +422,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 44);
+        assert_eq!(s.len(), 45);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

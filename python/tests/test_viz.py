@@ -100,10 +100,12 @@ def test_candidates_tell_how_far_each_got_and_agree_with_the_counts(client, plan
     stages = Counter(c.stage for c in plan.candidates)
     for stage, field in REJECTIONS.items():
         assert stages[stage] == getattr(s, field), field
-    valid = sum(stages[k] for k in FILTERED) + stages[pb.CANDIDATE_STAGE_RANKED] + stages[pb.CANDIDATE_STAGE_CUT_OFF_REACH]
+    kept = (pb.CANDIDATE_STAGE_RANKED, pb.CANDIDATE_STAGE_CUT_OFF_REACH, pb.CANDIDATE_STAGE_SETTLE_DROP)
+    valid = sum(stages[k] for k in FILTERED) + sum(stages[k] for k in kept)
     assert valid == s.valid
     f = plan.filter
     assert stages[pb.CANDIDATE_STAGE_CUT_OFF_REACH] == f.cut_off_reach
+    assert stages[pb.CANDIDATE_STAGE_SETTLE_DROP] == f.settle_drop == s.valid - f.input
     # A pose dropped at level k passed k - 1 levels: the filter counts.
     assert stages[pb.CANDIDATE_STAGE_FILTER_1] == f.input - f.after_kinematics
     # ... each for one of level 1's reasons.
@@ -122,7 +124,7 @@ def test_candidates_tell_how_far_each_got_and_agree_with_the_counts(client, plan
         assert (c.sample_point.x, c.sample_point.y) == (p.sample_point.x, p.sample_point.y)
         assert c.init_index == p.init_index and c.mesh_sample == p.mesh_sample
     for c in plan.candidates:
-        assert c.HasField("rest_position") == (c.stage in FILTERED or c.stage in (pb.CANDIDATE_STAGE_RANKED, pb.CANDIDATE_STAGE_CUT_OFF_REACH))
+        assert c.HasField("rest_position") == (c.stage in FILTERED or c.stage in kept)
     assert sum(c.physics_steps for c in plan.candidates) == s.physics_steps
     # Stored with the plan; off by default.
     assert client.get_plan(plan.id).candidates == plan.candidates

@@ -155,6 +155,12 @@ struct DemoArgs {
     /// 0.01 s steps (4 to turn it on), to compare the two.
     #[arg(long, value_name = "N")]
     refine_poses: Option<u32>,
+    /// The site's `filter.max_settle_drop`, m (default: the sim sites',
+    /// `experiment::MAX_SETTLE_DROP`; 1: off, as the paper): valid poses
+    /// whose stone falls further from the release to its rest are dropped,
+    /// to compare settings.
+    #[arg(long, value_name = "M")]
+    max_settle_drop: Option<f64>,
     /// The site's `search.rolling_resistance`, m (default: the server's,
     /// 0.001): the planner's rolling resistance, to compare settings.
     #[arg(long, value_name = "M")]
@@ -291,6 +297,10 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(n) = a.refine_poses {
         anyhow::ensure!(n <= 64, "--refine-poses must be in [0, 64], got {n}");
         spec.parameters.filter.get_or_insert_default().refine_poses = Some(n);
+    }
+    if let Some(d) = a.max_settle_drop {
+        anyhow::ensure!((0.0..=1.0).contains(&d), "--max-settle-drop must be in [0, 1] m, got {d}");
+        spec.parameters.filter.get_or_insert_default().max_settle_drop = Some(d);
     }
     if let Some(r) = a.rolling_resistance {
         anyhow::ensure!((0.0..=0.05).contains(&r), "--rolling-resistance must be in [0, 0.05] m, got {r}");

@@ -75,6 +75,10 @@ impl Scenario {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[allow(missing_docs)]
 pub struct FilterCounts {
+    /// Valid poses whose stone falls more than `filter.max_settle_drop`
+    /// from the release to its rest, dropped before level 1 (not in
+    /// `input`).
+    pub settle_drop: u32,
     pub input: u32,
     pub after_kinematics: u32,
     pub after_distance: u32,
@@ -112,6 +116,12 @@ pub struct FilterCounts {
     /// `filter.max_reach_loss` of the gap its arm reaches
     /// ([`super::access`]; 0 from `plan_on` alone).
     pub cut_off_reach: u32,
+}
+
+/// How far the stone of `v` falls from the release to its rest: the drop
+/// of its centre of mass, m (negative when it rests higher).
+pub fn settle_drop(v: &ValidPose) -> f64 {
+    v.release_position.z - v.position.z
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -237,8 +247,16 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     }
     timings.search_ms = ms(t);
 
-    let mut fc = FilterCounts { input: poses.len() as u32, ..Default::default() };
     let fp = &p.filter;
+    let valid = poses.len();
+    poses.retain(|v| {
+        let keep = settle_drop(v) <= fp.max_settle_drop;
+        if let (false, Some(c)) = (keep, candidates.get_mut(v.index as usize)) {
+            c.stage = CandidateStage::SettleDrop;
+        }
+        keep
+    });
+    let mut fc = FilterCounts { settle_drop: (valid - poses.len()) as u32, input: poses.len() as u32, ..Default::default() };
 
     let t = Instant::now();
     let (poses, drops) = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
@@ -402,6 +420,35 @@ mod tests {
         assert!(off.timings.fine_ms == 0.0 && on.timings.fine_ms > 0.0);
     }
 
+    /// `filter.max_settle_drop` drops, before level 1, exactly the valid
+    /// poses whose stone falls further from the release to its rest: the
+    /// oracle counts them over the search's valid poses on their own.
+    #[test]
+    fn poses_whose_stone_falls_too_far_are_dropped_before_level_one() {
+        use crate::search::vps::{collect_valid, run_search, sample_points};
+        let mut s = small();
+        s.params.filter.refine_poses = 0;
+        let p = &s.params;
+        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, p).unwrap();
+        let pts = sample_points(&s.h, &s.u, &s.corridor, p.search.point_stride, p.mars.gap_tolerance);
+        let (valid, _) = collect_valid(&run_search(&ctx, &pts, p.search.pose_inits, p.search.mesh_samples, s.seed, &CancelToken::new()).unwrap(), &pts);
+        let mut drops: Vec<f64> = valid.iter().map(settle_drop).collect();
+        drops.sort_by(f64::total_cmp);
+        let max = drops[drops.len() / 2];
+        let oracle = drops.iter().filter(|d| **d > max).count() as u32;
+        assert!(oracle > 0 && drops[0] < max, "{drops:?}");
+        let pool = planner_pool(2).unwrap();
+        let off = plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
+        assert_eq!((off.filter.settle_drop, off.filter.input), (0, valid.len() as u32));
+        s.params.filter.max_settle_drop = max;
+        let on = plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
+        assert_eq!((on.filter.settle_drop, on.filter.input), (oracle, valid.len() as u32 - oracle));
+        assert!(!on.poses.is_empty());
+        assert!(on.poses.iter().all(|r| settle_drop(&r.pose) <= max));
+        let dropped = on.candidates.iter().filter(|c| c.stage == CandidateStage::SettleDrop).count() as u32;
+        assert_eq!(dropped, oracle);
+    }
+
     #[test]
     fn every_candidate_is_recorded_with_the_stage_the_counts_give_it() {
         let s = small();
@@ -430,7 +477,7 @@ mod tests {
             assert_eq!((r.init_index, r.mesh_sample), (p.pose.init_index, p.pose.mesh_sample));
         }
         assert_eq!(c.iter().map(|r| r.steps as u64).sum::<u64>(), out.search.physics_steps);
-        assert!(c.iter().all(|r| r.rest_position.is_some() == matches!(r.stage, CandidateStage::Filtered(_) | CandidateStage::Ranked(_) | CandidateStage::CutOffReach)));
+        assert!(c.iter().all(|r| r.rest_position.is_some() == matches!(r.stage, CandidateStage::SettleDrop | CandidateStage::Filtered(_) | CandidateStage::Ranked(_) | CandidateStage::CutOffReach)));
     }
 
     #[test]

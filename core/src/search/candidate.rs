@@ -201,6 +201,9 @@ pub enum CandidateStage {
     AboveMars,
     /// Otherwise valid, but it moved a placed stone.
     MovedStone,
+    /// Valid, dropped before level 1: its stone falls more than
+    /// `filter.max_settle_drop` from the release to its rest.
+    SettleDrop,
     /// Valid, dropped by filter level 1..=5 (5: no level-5 sample stayed
     /// valid, or cut by `max_results`).
     Filtered(u8),

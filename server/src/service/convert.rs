@@ -191,7 +191,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
+    let FilterCounts { settle_drop, input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
     pb::FilterCounts {
         input,
         after_kinematics,
@@ -213,6 +213,7 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
         kinematics_reachable_poses: reachable_poses,
         cut_off_reach,
         dyn_raced_out,
+        settle_drop,
     }
 }
 
@@ -252,6 +253,7 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
         CandidateStage::AboveMars => (S::AboveMars, 0),
         CandidateStage::MovedStone => (S::MovedStone, 0),
         CandidateStage::CutOffReach => (S::CutOffReach, 0),
+        CandidateStage::SettleDrop => (S::SettleDrop, 0),
         CandidateStage::Filtered(1) => (S::Filter1, 0),
         CandidateStage::Filtered(2) => (S::Filter2, 0),
         CandidateStage::Filtered(3) => (S::Filter3, 0),
