@@ -22,9 +22,9 @@
 //! each ratio and the median absolute volume error.
 
 use cairn_core::geom::TriMesh;
-use cairn_core::stone::{extrude, geom2d, real, reconstruct, scanner};
+use cairn_core::stone::{compare, extrude, geom2d, real, reconstruct};
 use nalgebra::{Point2, Point3, Vector3};
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
 fn footprint(points: &[Point3<f64>]) -> f64 {
     let xy: Vec<Point2<f64>> = points.iter().map(|p| Point2::new(p.x, p.y)).collect();
@@ -56,14 +56,8 @@ fn volume_above(m: &TriMesh, c: f64) -> f64 {
     v
 }
 
-fn quantile(values: &[f64], q: f64) -> f64 {
-    let mut v: Vec<f64> = values.iter().copied().filter(|x| x.is_finite()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
-}
+mod common;
+use common::quantile;
 
 const COLUMNS: [&str; 9] =
     ["V/Vt", "A_obs/At", "A_ext/At", "A/At", "H/Ht", "fill/fill_t", "upper/upper_t", "lower/lower_t", "hull(ext)/Vt"];
@@ -85,11 +79,9 @@ fn main() {
     for (i, f) in files.iter().enumerate() {
         let name = f.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let Ok(truth) = real::load_rested(f, real::DATASET_UNIT_M) else { continue };
-        // The draws of `compare::evaluate`: the azimuth, then the noise seed.
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(i as u64);
-        let azimuth = rng.random::<f64>() * std::f64::consts::TAU;
+        // The scan of `compare::evaluate` for the same seed.
+        let scan = compare::paper_scan(&truth, 0.001, &mut rand_chacha::ChaCha8Rng::seed_from_u64(i as u64));
         let (lo, hi) = truth.aabb();
-        let scan = scanner::scan(&truth, &scanner::Camera::paper(nalgebra::center(&lo, &hi), azimuth), 0.001, rng.random());
         if scan.points.len() < cairn_core::stone::limits::MIN_POINTS {
             continue;
         }

@@ -3,7 +3,7 @@
 //! command (`server/examples/stone_quality.rs`) and the tests.
 
 use super::error::StoneError;
-use super::model::StoneModel;
+use super::model::{Scan, StoneModel};
 use super::pipeline::from_scan;
 use super::{extrude, reconstruct, scanner};
 use crate::geom::TriMesh;
@@ -122,10 +122,7 @@ pub struct Evaluation {
 /// with the truth.
 pub fn evaluate(truth: &TriMesh, noise_sigma: f64, max_faces: usize, seed: u64) -> Result<Evaluation, StoneError> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let azimuth = rng.random::<f64>() * std::f64::consts::TAU;
-    let (lo, hi) = truth.aabb();
-    let camera = scanner::Camera::paper(nalgebra::center(&lo, &hi), azimuth);
-    let scan = scanner::scan(truth, &camera, noise_sigma, rng.random());
+    let scan = paper_scan(truth, noise_sigma, &mut rng);
     let start = std::time::Instant::now();
     let model = from_scan(&scan, crate::model::DEFAULT_DENSITY, 1, max_faces, rng.random())?;
     let seconds = start.elapsed().as_secs_f64();
@@ -140,6 +137,16 @@ pub fn evaluate(truth: &TriMesh, noise_sigma: f64, max_faces: usize, seed: u64) 
         seconds,
         model,
     })
+}
+
+/// The scan of [`evaluate`]: `truth` (at rest on z = 0) seen by the
+/// paper's camera from an azimuth drawn from `rng`, with range noise of
+/// `noise_sigma` seeded by the next draw.
+pub fn paper_scan(truth: &TriMesh, noise_sigma: f64, rng: &mut impl Rng) -> Scan {
+    let azimuth = rng.random::<f64>() * std::f64::consts::TAU;
+    let (lo, hi) = truth.aabb();
+    let camera = scanner::Camera::paper(nalgebra::center(&lo, &hi), azimuth);
+    scanner::scan(truth, &camera, noise_sigma, rng.random())
 }
 
 /// The naive baseline shape of a scan on the ground z = 0: the convex hull
