@@ -56,7 +56,12 @@ pub fn fast_parameters() -> pb::Parameters {
             placed_move_tolerance: Some(PLACED_MOVE_TOLERANCE),
             ..Default::default()
         }),
-        filter: Some(pb::FilterParameters { dyn_samples: Some(4), accept_success: Some(ACCEPT_SUCCESS), ..Default::default() }),
+        filter: Some(pb::FilterParameters {
+            dyn_samples: Some(4),
+            accept_success: Some(ACCEPT_SUCCESS),
+            max_settle_drop: Some(MAX_SETTLE_DROP),
+            ..Default::default()
+        }),
         mars: Some(pb::MarsParameters {
             rise_tolerance: Some(RISE_TOLERANCE),
             corridor_margin: Some(0.01),
@@ -91,6 +96,14 @@ pub const PLACED_MOVE_TOLERANCE: f64 = 0.0;
 /// times at 4 of 4, 8 of 10 at 3 of 4, 7 of 12 at 2 of 4 and 5 of 14 at 1
 /// of 4.
 pub const ACCEPT_SUCCESS: f64 = 0.65;
+
+/// How far the sim sites let a stone's centre of mass fall from its
+/// release to its predicted rest (`filter.max_settle_drop`), m: 15 mm. In
+/// three demo runs without the bound, chosen poses whose stone fell 15 mm
+/// or more failed 20 of 57 times (35 %) against 9 of 64 (14 %) below it;
+/// with the bound the same seeds failed 20 of 103 depositions against 39
+/// of 137 (docs/ALGORITHMS.md, "Gentle releases").
+pub const MAX_SETTLE_DROP: f64 = 0.015;
 
 /// Mesh samples the sim robot registers each scanned stone with: four
 /// ways its unseen side may look, which the search draws from for each
@@ -1136,7 +1149,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, level 5's fine pass on {} poses at {} s steps, `filter.accept_success` {}, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         {} pose inits, {} level-5 samples, level 5's fine pass on {} poses at {} s steps, `filter.accept_success` {}, `filter.max_settle_drop` {:.0} mm, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
@@ -1150,6 +1163,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         filter.refine_poses.unwrap_or(cairn_core::params::Params::default().filter.refine_poses),
         filter.refine_time_step.unwrap_or(cairn_core::params::Params::default().filter.refine_time_step),
         filter.accept_success.map_or("-".to_string(), |a| a.to_string()),
+        filter.max_settle_drop.unwrap_or(cairn_core::params::Params::default().filter.max_settle_drop) * 1e3,
         search.placed_move_tolerance.map_or("0".to_string(), |t| t.to_string()),
         SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,

@@ -155,10 +155,10 @@ struct DemoArgs {
     /// 0.01 s steps (4 to turn it on), to compare the two.
     #[arg(long, value_name = "N")]
     refine_poses: Option<u32>,
-    /// The site's `filter.max_settle_drop`, m (default: the server's, 1,
-    /// off, as the paper; the sim sites leave it so): valid poses
-    /// whose stone falls further from the release to its rest are dropped,
-    /// to compare settings.
+    /// The site's `filter.max_settle_drop`, m (default: the sim sites'
+    /// 0.015, `experiment::MAX_SETTLE_DROP`; 1 is off, as in the paper):
+    /// valid poses whose stone falls further from the release to its rest
+    /// are dropped, to compare settings.
     #[arg(long, value_name = "M")]
     max_settle_drop: Option<f64>,
     /// The site's `search.rolling_resistance`, m (default: the server's,
