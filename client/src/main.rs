@@ -488,6 +488,9 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.fine_tried,
         fc.fine_simulations
     );
+    if fc.settle_drop_waived {
+        println!("  release  no pose within max_settle_drop came through the levels: they ran again on every valid pose");
+    }
     if fc.settle_drop > 0 {
         println!("  release  {} valid poses dropped before level 1: their stone falls more than max_settle_drop from the release to its rest", fc.settle_drop);
     }

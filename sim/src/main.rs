@@ -161,6 +161,15 @@ struct DemoArgs {
     /// are dropped, to compare settings.
     #[arg(long, value_name = "M")]
     max_settle_drop: Option<f64>,
+    /// The site's `filter.dyn_samples` (default: the sim sites' 4): the
+    /// release-noise samples level 5 draws per pose, to compare settings.
+    #[arg(long, value_name = "N")]
+    dyn_samples: Option<u32>,
+    /// The site's `filter.accept_success` (default: the sim sites' 0.65,
+    /// `experiment::ACCEPT_SUCCESS`): the level-5 success probability a
+    /// stone's best pose is taken at without searching the next stones.
+    #[arg(long, value_name = "P")]
+    accept_success: Option<f64>,
     /// The site's `search.rolling_resistance`, m (default: the server's,
     /// 0.001): the planner's rolling resistance, to compare settings.
     #[arg(long, value_name = "M")]
@@ -301,6 +310,14 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(d) = a.max_settle_drop {
         anyhow::ensure!((0.0..=1.0).contains(&d), "--max-settle-drop must be in [0, 1] m, got {d}");
         spec.parameters.filter.get_or_insert_default().max_settle_drop = Some(d);
+    }
+    if let Some(n) = a.dyn_samples {
+        anyhow::ensure!((1..=1024).contains(&n), "--dyn-samples must be in [1, 1024], got {n}");
+        spec.parameters.filter.get_or_insert_default().dyn_samples = Some(n);
+    }
+    if let Some(p) = a.accept_success {
+        anyhow::ensure!((0.0..=1.0).contains(&p), "--accept-success must be in [0, 1], got {p}");
+        spec.parameters.filter.get_or_insert_default().accept_success = Some(p);
     }
     if let Some(r) = a.rolling_resistance {
         anyhow::ensure!((0.0..=0.05).contains(&r), "--rolling-resistance must be in [0, 0.05] m, got {r}");

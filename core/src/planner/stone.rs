@@ -79,6 +79,11 @@ pub struct FilterCounts {
     /// from the release to its rest, dropped before level 1 (not in
     /// `input`).
     pub settle_drop: u32,
+    /// No pose within `filter.max_settle_drop` came through the levels,
+    /// so they ran again on every valid pose (`settle_drop` 0, `input` the
+    /// search's valid poses): the bound is a preference, and never empties
+    /// a plan on its own.
+    pub settle_drop_waived: bool,
     pub input: u32,
     pub after_kinematics: u32,
     pub after_distance: u32,
@@ -234,14 +239,6 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
     let results = pool.install(|| run_search(&ctx, points, inits, samples, input.seed, cancel))?;
     let (mut poses, search) = collect_valid(&results, points);
     let mut candidates = candidate_records(&results, points);
-    // Move each valid candidate on past every level that keeps it.
-    let passed = |candidates: &mut Vec<CandidateRecord>, poses: &[ValidPose], level: u8| {
-        for v in poses {
-            if let Some(c) = candidates.get_mut(v.index as usize) {
-                c.stage = CandidateStage::Filtered(level + 1);
-            }
-        }
-    };
     for v in &mut poses {
         measure_to_target(v, input);
     }
@@ -249,65 +246,27 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
 
     let fp = &p.filter;
     let valid = poses.len();
+    let gentle = |v: &ValidPose| settle_drop(v) <= fp.max_settle_drop;
+    // Every valid pose in the search's order, for the levels to run on
+    // again if no pose within the bound comes through them.
+    let all = if poses.iter().all(gentle) { Vec::new() } else { poses.clone() };
     poses.retain(|v| {
-        let keep = settle_drop(v) <= fp.max_settle_drop;
+        let keep = gentle(v);
         if let (false, Some(c)) = (keep, candidates.get_mut(v.index as usize)) {
             c.stage = CandidateStage::SettleDrop;
         }
         keep
     });
     let mut fc = FilterCounts { settle_drop: (valid - poses.len()) as u32, input: poses.len() as u32, ..Default::default() };
-
-    let t = Instant::now();
-    let (poses, drops) = filter::level1_kinematics(poses, &ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
-    fc.after_kinematics = poses.len() as u32;
-    fc.kinematics = drops;
-    passed(&mut candidates, &poses, 1);
-    timings.kinematics_ms = ms(t);
-    cancel.check()?;
-
-    let t = Instant::now();
-    let poses = filter::level2_distance(poses, fp.keep_distance);
-    fc.after_distance = poses.len() as u32;
-    passed(&mut candidates, &poses, 2);
-    timings.distance_ms = ms(t);
-
-    let t = Instant::now();
-    let poses = filter::level3_functionality(poses, input.stone.mass, fp.size_threshold, fp.keep_functionality);
-    fc.after_functionality = poses.len() as u32;
-    passed(&mut candidates, &poses, 3);
-    timings.functionality_ms = ms(t);
-
-    let t = Instant::now();
-    let poses = filter::level4_mars(poses, fp.keep_mars);
-    fc.after_mars = poses.len() as u32;
-    passed(&mut candidates, &poses, 4);
-    timings.mars_filter_ms = ms(t);
-    cancel.check()?;
-
-    let t = Instant::now();
-    // The first max_results poses of level 5's order are returned; the fine
-    // pass takes up to twice refine_poses of them in turn.
-    let keep = if fp.refine_poses > 0 { input.max_results.max(2 * fp.refine_poses as usize) } else { input.max_results };
-    let scored = pool.install(|| filter::level5_dynamics(&ctx, poses, &p.noise, fp, input.stand, input.seed, keep, cancel))?;
-    fc.dyn_raced_out = scored.raced_out;
-    fc.dyn_simulations = scored.simulations;
-    fc.dyn_in_the_way = scored.in_the_way;
-    fc.dyn_moved_stone = scored.moved_stone;
-    let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(RankedPose::has_valid_sample).collect();
-    fc.after_dynamics = ranked.len() as u32;
-    fc.after_fine = fc.after_dynamics;
-    if fp.refine_poses > 0 && fp.dyn_samples > 0 {
-        let t_fine = Instant::now();
-        let fine = pool.install(|| filter::level5_fine_step(&ctx, ranked, &p.noise, fp, input.stand, input.seed, cancel))?;
-        ranked = fine.poses;
-        for r in &mut ranked {
-            measure_to_target(&mut r.pose, input);
+    let mut ranked = filter_levels(input, &ctx, poses, &mut candidates, &mut fc, &mut timings, pool, cancel)?;
+    if ranked.is_empty() && !all.is_empty() {
+        for v in &all {
+            if let Some(c) = candidates.get_mut(v.index as usize) {
+                c.stage = CandidateStage::Filtered(1);
+            }
         }
-        fc.fine_tried = fine.tried;
-        fc.after_fine = ranked.len() as u32;
-        fc.fine_simulations = fine.simulations;
-        timings.fine_ms = ms(t_fine);
+        fc = FilterCounts { input: valid as u32, settle_drop_waived: true, ..Default::default() };
+        ranked = filter_levels(input, &ctx, all, &mut candidates, &mut fc, &mut timings, pool, cancel)?;
     }
     ranked.truncate(input.max_results);
     for (i, r) in ranked.iter_mut().enumerate() {
@@ -316,7 +275,6 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
             c.stage = CandidateStage::Ranked(r.rank);
         }
     }
-    timings.dynamics_ms = ms(t);
     timings.total_ms = ms(total);
 
     Ok(PlanOutput {
@@ -329,6 +287,86 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
         threads: pool.current_num_threads(),
         candidates,
     })
+}
+
+/// Filter levels 1 to 5 (and level 5's fine pass) on `poses`, the valid
+/// poses `fc.input` counts: fills the rest of `fc`, adds each phase's
+/// time to `timings`, moves each candidate's stage on past every level
+/// that keeps it, and returns level 5's poses in order (not yet cut to
+/// `max_results` or ranked).
+#[allow(clippy::too_many_arguments)]
+fn filter_levels(
+    input: &PlanInput,
+    ctx: &SearchContext,
+    poses: Vec<ValidPose>,
+    candidates: &mut [CandidateRecord],
+    fc: &mut FilterCounts,
+    timings: &mut PhaseTimings,
+    pool: &rayon::ThreadPool,
+    cancel: &CancelToken,
+) -> Result<Vec<RankedPose>, PlanError> {
+    let (p, fp) = (input.params, &input.params.filter);
+    // Move each valid candidate on past every level that keeps it.
+    let passed = |candidates: &mut [CandidateRecord], poses: &[ValidPose], level: u8| {
+        for v in poses {
+            if let Some(c) = candidates.get_mut(v.index as usize) {
+                c.stage = CandidateStage::Filtered(level + 1);
+            }
+        }
+    };
+    let t = Instant::now();
+    let (poses, drops) = filter::level1_kinematics(poses, ctx, input.robot, input.stone.mass, input.centerline, input.stand, input.here, fp.keep_kinematics);
+    fc.after_kinematics = poses.len() as u32;
+    fc.kinematics = drops;
+    passed(candidates, &poses, 1);
+    timings.kinematics_ms += ms(t);
+    cancel.check()?;
+
+    let t = Instant::now();
+    let poses = filter::level2_distance(poses, fp.keep_distance);
+    fc.after_distance = poses.len() as u32;
+    passed(candidates, &poses, 2);
+    timings.distance_ms += ms(t);
+
+    let t = Instant::now();
+    let poses = filter::level3_functionality(poses, input.stone.mass, fp.size_threshold, fp.keep_functionality);
+    fc.after_functionality = poses.len() as u32;
+    passed(candidates, &poses, 3);
+    timings.functionality_ms += ms(t);
+
+    let t = Instant::now();
+    let poses = filter::level4_mars(poses, fp.keep_mars);
+    fc.after_mars = poses.len() as u32;
+    passed(candidates, &poses, 4);
+    timings.mars_filter_ms += ms(t);
+    cancel.check()?;
+
+    let t = Instant::now();
+    // The first max_results poses of level 5's order are returned; the fine
+    // pass takes up to twice refine_poses of them in turn.
+    let keep = if fp.refine_poses > 0 { input.max_results.max(2 * fp.refine_poses as usize) } else { input.max_results };
+    let scored = pool.install(|| filter::level5_dynamics(ctx, poses, &p.noise, fp, input.stand, input.seed, keep, cancel))?;
+    fc.dyn_raced_out = scored.raced_out;
+    fc.dyn_simulations = scored.simulations;
+    fc.dyn_in_the_way = scored.in_the_way;
+    fc.dyn_moved_stone = scored.moved_stone;
+    let mut ranked: Vec<RankedPose> = scored.poses.into_iter().filter(RankedPose::has_valid_sample).collect();
+    fc.after_dynamics = ranked.len() as u32;
+    fc.after_fine = fc.after_dynamics;
+    if fp.refine_poses > 0 && fp.dyn_samples > 0 {
+        let t_fine = Instant::now();
+        let fine = pool.install(|| filter::level5_fine_step(ctx, ranked, &p.noise, fp, input.stand, input.seed, cancel))?;
+        ranked = fine.poses;
+        for r in &mut ranked {
+            measure_to_target(&mut r.pose, input);
+        }
+        fc.fine_tried = fine.tried;
+        fc.after_fine = ranked.len() as u32;
+        fc.fine_simulations = fine.simulations;
+        timings.fine_ms += ms(t_fine);
+    }
+    timings.dynamics_ms += ms(t);
+    Ok(ranked)
 }
 
 #[cfg(test)]
@@ -447,6 +485,17 @@ mod tests {
         assert!(on.poses.iter().all(|r| settle_drop(&r.pose) <= max));
         let dropped = on.candidates.iter().filter(|c| c.stage == CandidateStage::SettleDrop).count() as u32;
         assert_eq!(dropped, oracle);
+        assert!(!on.filter.settle_drop_waived && !off.filter.settle_drop_waived);
+        // A bound below every pose's fall leaves the levels nothing: they
+        // run again on every valid pose, and the plan is the one without
+        // the bound, stage for stage.
+        s.params.filter.max_settle_drop = drops[0] - 1e-6;
+        let waived = plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
+        assert!(waived.filter.settle_drop_waived);
+        assert_eq!(FilterCounts { settle_drop_waived: false, ..waived.filter }, off.filter);
+        assert_eq!(format!("{:?}", waived.poses), format!("{:?}", off.poses));
+        let stages = |o: &PlanOutput| o.candidates.iter().map(|c| c.stage).collect::<Vec<_>>();
+        assert_eq!(stages(&waived), stages(&off));
     }
 
     #[test]

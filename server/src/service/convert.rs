@@ -191,7 +191,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { settle_drop, input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
+    let FilterCounts { settle_drop, settle_drop_waived, input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
     pb::FilterCounts {
         input,
         after_kinematics,
@@ -214,6 +214,7 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
         cut_off_reach,
         dyn_raced_out,
         settle_drop,
+        settle_drop_waived,
     }
 }
 
