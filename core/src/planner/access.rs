@@ -33,34 +33,75 @@ use crate::nav::{PoseChecker, ReachMap};
 use crate::physics::frame::isometry;
 use crate::search::candidate::{CandidateStage, RankedPose, StoneShapes, ValidPose};
 
-/// Drops the ranked poses of `out` whose stone at rest would cut the arm
-/// off from more than `max_loss` of `gap` ([`GapInReach::loss`], each pose
-/// checked on the current rayon pool), closes up the ranks of the rest,
-/// marks the candidate records (`CutOffReach`, or the new rank) and counts
-/// the dropped ones in `out.filter.cut_off_reach`.
-pub fn drop_cutting_poses(out: &mut PlanOutput, gap: &GapInReach, reach: &ReachMap<'_>, h: &HeightMap, robot: &RobotModel, stone: &StoneShapes, max_loss: f64) {
-    let keep: Vec<bool> = out
-        .poses
-        .par_iter()
-        .map(|r| {
-            let disc = rest_disc(stone, &r.pose);
-            gap.loss(&reach.avoiding(disc), h, robot, disc) <= max_loss
-        })
-        .collect();
-    let before = out.poses.len();
-    for (r, keep) in std::mem::take(&mut out.poses).into_iter().zip(keep) {
+/// What [`drop_cutting_poses`] checks a pose against: the gap the arm
+/// reaches now, the reach search it came from, the map, the robot, and
+/// the largest share of that gap a pose may cut off.
+pub struct ReachCheck<'a> {
+    /// The gap the arm reaches now.
+    pub gap: &'a GapInReach,
+    /// The reach search from the robot's pose.
+    pub reach: &'a ReachMap<'a>,
+    /// The structure's height map.
+    pub h: &'a HeightMap,
+    /// The robot.
+    pub robot: &'a RobotModel,
+    /// `filter.max_reach_loss`.
+    pub max_loss: f64,
+}
+
+impl ReachCheck<'_> {
+    /// Whether the stone at rest at `r` cuts off no more than `max_loss`.
+    fn passes(&self, stone: &StoneShapes, r: &RankedPose) -> bool {
+        let disc = rest_disc(stone, &r.pose);
+        self.gap.loss(&self.reach.avoiding(disc), self.h, self.robot, disc) <= self.max_loss
+    }
+}
+
+/// Keeps, in order, the first `want` ranked poses of `out` whose stone at
+/// rest cuts the arm off from no more than `check.max_loss` of the gap
+/// ([`GapInReach::loss`]) and drops the poses before them that cut off
+/// more (counted in `out.filter.cut_off_reach`, their records marked
+/// `CutOffReach`). The poses after the `want`-th kept one are not
+/// returned (their records stay level 5's, `Filtered(5)`, as when
+/// `max_results` cuts them). Ranks are closed up. The poses are checked
+/// in chunks of the current rayon pool's size, in parallel, until `want`
+/// pass; what is kept and counted does not depend on the pool.
+pub fn drop_cutting_poses(out: &mut PlanOutput, check: &ReachCheck<'_>, stone: &StoneShapes, want: usize) {
+    let poses = std::mem::take(&mut out.poses);
+    let chunk = rayon::current_num_threads().max(1);
+    let mut passes: Vec<bool> = Vec::with_capacity(poses.len());
+    while passes.len() < poses.len() && passes.iter().filter(|p| **p).count() < want {
+        let start = passes.len();
+        let end = (start + chunk).min(poses.len());
+        passes.extend(poses[start..end].par_iter().map(|r| check.passes(stone, r)).collect::<Vec<_>>());
+    }
+    let mut cut = 0;
+    for (r, pass) in poses.into_iter().zip(passes.into_iter().map(Some).chain(std::iter::repeat(None))) {
         let record = out.candidates.get_mut(r.pose.index as usize);
-        if keep {
-            let rank = out.poses.len() as u32 + 1;
-            if let Some(c) = record {
-                c.stage = CandidateStage::Ranked(rank);
+        match pass {
+            _ if out.poses.len() >= want => {
+                if let Some(c) = record {
+                    c.stage = CandidateStage::Filtered(5);
+                }
             }
-            out.poses.push(RankedPose { rank, ..r });
-        } else if let Some(c) = record {
-            c.stage = CandidateStage::CutOffReach;
+            Some(true) => {
+                let rank = out.poses.len() as u32 + 1;
+                if let Some(c) = record {
+                    c.stage = CandidateStage::Ranked(rank);
+                }
+                out.poses.push(RankedPose { rank, ..r });
+            }
+            // (None cannot come before `want` poses are kept: the checks
+            // ran until then or to the end.)
+            Some(false) | None => {
+                cut += 1;
+                if let Some(c) = record {
+                    c.stage = CandidateStage::CutOffReach;
+                }
+            }
         }
     }
-    out.filter.cut_off_reach = (before - out.poses.len()) as u32;
+    out.filter.cut_off_reach = cut;
 }
 
 /// The ground a stone covers at its rest `v` (its body frame): the

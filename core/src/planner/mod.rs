@@ -341,6 +341,8 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     // The gap the arm reaches now, for `filter.max_reach_loss`: made on
     // the first stone with poses.
     let mut in_reach: Option<access::GapInReach> = None;
+    let max_loss = st.params.filter.max_reach_loss;
+    let reach_check = max_loss < 1.0;
     let mut attempts = Vec::with_capacity(req.stones.len());
     let mut chosen: Option<(String, stone::PlanOutput)> = None;
     let mut last = None;
@@ -363,7 +365,10 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             here: Some(reach.start()),
             params: &st.params,
             seed: req.seed,
-            max_results: req.max_results,
+            // With the reach check on, level 5 ranks a few spares, so that
+            // a plan whose first poses cut the robot off still returns
+            // the next ones that do not.
+            max_results: if reach_check { req.max_results.saturating_add(REACH_SPARES) } else { req.max_results },
             placed: placed.clone(),
         };
         let mut out = stone::plan_on(&input, &points, run_pool, cancel).map_err(|e| match e {
@@ -371,11 +376,11 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
             other => other.into(),
         })?;
         out.filter.reachable_poses = reach.reached as u32;
-        let max_loss = st.params.filter.max_reach_loss;
-        if !out.poses.is_empty() && max_loss < 1.0 {
+        if !out.poses.is_empty() && reach_check {
             let t_access = Instant::now();
             let gap_in_reach = in_reach.get_or_insert_with(|| access::GapInReach::new(&reach, &st.map, &sel.u, &search_corridor, &st.robot, st.params.mars.gap_tolerance));
-            run_pool.install(|| access::drop_cutting_poses(&mut out, gap_in_reach, &reach, &st.map, &st.robot, &stone.shapes, max_loss));
+            let check = access::ReachCheck { gap: gap_in_reach, reach: &reach, h: &st.map, robot: &st.robot, max_loss };
+            run_pool.install(|| access::drop_cutting_poses(&mut out, &check, &stone.shapes, req.max_results));
             out.timings.access_ms = ms(t_access);
         }
         let found = !out.poses.is_empty();
@@ -411,6 +416,13 @@ pub fn plan_deposition(st: &SiteState, req: &DepositionRequest, pool: &rayon::Th
     timings.total_ms = ms(t0);
     Ok(Deposition { stone_id, plan, attempts, gap, timings, threads: run_pool.current_num_threads(), robot_pose: reach.start(), placed })
 }
+
+/// The poses beyond the request's `max_results` that level 5 ranks when
+/// `filter.max_reach_loss` is on, for the reach check to fall back on
+/// when it drops some of the first ones. Level 5's race keeps its first
+/// poses exact whatever it is asked for, so a plan whose first poses pass
+/// the check is the same with or without the spares.
+pub const REACH_SPARES: usize = 3;
 
 #[cfg(test)]
 mod tests;

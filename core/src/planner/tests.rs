@@ -471,9 +471,49 @@ fn poses_that_cut_the_robot_off_from_the_gap_are_dropped() {
             }
             kept_any |= !kept.is_empty();
             dropped_any |= kept.len() < all.len();
+            // Asked for one pose, the plan returns the first that passes
+            // among level 5's first 1 + REACH_SPARES (the first poses of
+            // its order are the same whatever it is asked for), on 1 and
+            // 2 threads alike, counting the ones before it.
+            let mut one = req.clone();
+            one.max_results = 1;
+            let first = all.iter().zip(&shares).take(1 + super::REACH_SPARES).position(|(_, s)| *s <= max + 1e-9);
+            for threads in [1, 2] {
+                let on = plan_deposition(&st, &one, &planner_pool(threads).unwrap(), &CancelToken::new()).unwrap();
+                let got: Vec<String> = on.plan.as_ref().map(|p| p.poses.iter().map(|p| format!("{:?} {}", p.pose.position, p.rank)).collect()).unwrap_or_default();
+                let want: Vec<String> = first.map(|i| format!("{:?} 1", all[i].pose.position)).into_iter().collect();
+                assert_eq!(got, want, "pit {pit}, max {max}, {threads} thread(s): shares {shares:?}");
+                let counted = on.attempts.iter().find_map(|a| match &a.outcome {
+                    AttemptOutcome::Searched { filter, .. } => Some(filter.cut_off_reach),
+                    AttemptOutcome::OverPayload { .. } => None,
+                });
+                assert_eq!(counted, Some(first.unwrap_or(all.len().min(1 + super::REACH_SPARES)) as u32));
+            }
         }
     }
     assert!(kept_any && dropped_any, "the sites must have poses of both kinds");
+
+    // Mixed poses: with the deep pit each pose cuts off 7.7 to 7.9 % of the
+    // gap, and a bound between the least and the first pose's share drops
+    // the first. Asked for one pose, the plan returns the first of level
+    // 5's spares that the same check keeps when every pose is ranked.
+    let mut st = far_ledge(0.03);
+    st.params.filter.max_reach_loss = 1.0;
+    let all = plan_deposition(&st, &req, &pool, &CancelToken::new()).unwrap().plan.unwrap().poses;
+    let shares: Vec<f64> = all.iter().map(|p| oracle_loss(&st, access::rest_disc(&candidate("x").shapes, &p.pose))).collect();
+    let least = shares.iter().copied().fold(f64::INFINITY, f64::min);
+    assert!(least < shares[0] && shares.iter().take(1 + super::REACH_SPARES).any(|s| *s == least), "{shares:?}");
+    st.params.filter.max_reach_loss = (least + shares[0]) / 2.0;
+    let every = plan_deposition(&st, &req, &pool, &CancelToken::new()).unwrap();
+    let passing: Vec<String> = every.plan.as_ref().map(|p| p.poses.iter().map(|p| format!("{:?}", p.pose.position)).collect()).unwrap_or_default();
+    let first = all.iter().take(1 + super::REACH_SPARES).position(|p| passing.contains(&format!("{:?}", p.pose.position)));
+    assert!(first.is_some_and(|i| i > 0), "the first pose must be cut and a spare kept: {passing:?} {shares:?}");
+    let mut one = req.clone();
+    one.max_results = 1;
+    let spared = plan_deposition(&st, &one, &pool, &CancelToken::new()).unwrap();
+    let p = spared.plan.as_ref().unwrap();
+    assert_eq!(p.poses.iter().map(|p| (format!("{:?}", p.pose.position), p.rank)).collect::<Vec<_>>(), vec![(format!("{:?}", all[first.unwrap()].pose.position), 1)]);
+    assert_eq!(p.filter.cut_off_reach, first.unwrap() as u32);
 }
 
 /// `search.compound_parts`: a concave stone (a small U, registered as
