@@ -69,35 +69,32 @@ impl ReachCheck<'_> {
 pub fn drop_cutting_poses(out: &mut PlanOutput, check: &ReachCheck<'_>, stone: &StoneShapes, want: usize) {
     let poses = std::mem::take(&mut out.poses);
     let chunk = rayon::current_num_threads().max(1);
-    let mut passes: Vec<bool> = Vec::with_capacity(poses.len());
-    while passes.len() < poses.len() && passes.iter().filter(|p| **p).count() < want {
+    let (mut passes, mut passing) = (Vec::with_capacity(poses.len()), 0);
+    while passes.len() < poses.len() && passing < want {
         let start = passes.len();
         let end = (start + chunk).min(poses.len());
-        passes.extend(poses[start..end].par_iter().map(|r| check.passes(stone, r)).collect::<Vec<_>>());
+        let more: Vec<bool> = poses[start..end].par_iter().map(|r| check.passes(stone, r)).collect();
+        passing += more.iter().filter(|p| **p).count();
+        passes.extend(more);
     }
+    // Until `want` poses are kept, every pose met has been checked.
     let mut cut = 0;
-    for (r, pass) in poses.into_iter().zip(passes.into_iter().map(Some).chain(std::iter::repeat(None))) {
+    for (j, r) in poses.into_iter().enumerate() {
         let record = out.candidates.get_mut(r.pose.index as usize);
-        match pass {
-            _ if out.poses.len() >= want => {
-                if let Some(c) = record {
-                    c.stage = CandidateStage::Filtered(5);
-                }
+        if out.poses.len() >= want {
+            if let Some(c) = record {
+                c.stage = CandidateStage::Filtered(5);
             }
-            Some(true) => {
-                let rank = out.poses.len() as u32 + 1;
-                if let Some(c) = record {
-                    c.stage = CandidateStage::Ranked(rank);
-                }
-                out.poses.push(RankedPose { rank, ..r });
+        } else if passes.get(j) == Some(&true) {
+            let rank = out.poses.len() as u32 + 1;
+            if let Some(c) = record {
+                c.stage = CandidateStage::Ranked(rank);
             }
-            // (None cannot come before `want` poses are kept: the checks
-            // ran until then or to the end.)
-            Some(false) | None => {
-                cut += 1;
-                if let Some(c) = record {
-                    c.stage = CandidateStage::CutOffReach;
-                }
+            out.poses.push(RankedPose { rank, ..r });
+        } else {
+            cut += 1;
+            if let Some(c) = record {
+                c.stage = CandidateStage::CutOffReach;
             }
         }
     }
