@@ -489,13 +489,10 @@ fn show_plan(p: &pb::DepositionPlan) {
         fc.fine_simulations
     );
     if fc.settle_drop_waived {
-        println!("  release  no pose within max_settle_drop and max_perch came through the levels: they ran again on every valid pose");
+        println!("  release  no pose within max_settle_drop came through the levels: they ran again on every valid pose");
     }
     if fc.settle_drop > 0 {
         println!("  release  {} valid poses dropped before level 1: their stone falls more than max_settle_drop from the release to its rest", fc.settle_drop);
-    }
-    if fc.perched > 0 {
-        println!("  perch    {} valid poses dropped before level 1: their stone rests more than max_perch above the lowest cell within perch_radius", fc.perched);
     }
     if fc.cut_off_reach > 0 {
         println!("  reach    {} ranked poses dropped: their stone would put more than max_reach_loss of the gap out of the arm's reach", fc.cut_off_reach);

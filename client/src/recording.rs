@@ -379,7 +379,6 @@ pub fn stage_class(stage: pb::CandidateStage) -> Option<(&'static str, [u8; 3])>
         S::Ranked => ("ranked", [30, 230, 30]),
         S::CutOffReach => ("ranked, then dropped: would cut off the arm's reach", [150, 150, 40]),
         S::SettleDrop => ("dropped before level 1: falls too far from the release", [110, 90, 200]),
-        S::Perched => ("dropped before level 1: rests too high above its surroundings", [200, 90, 160]),
     })
 }
 
@@ -896,9 +895,9 @@ mod tests {
         assert_eq!(rank_colour(1, 1, 255), [40, 220, 40, 255]);
         assert_eq!(rank_colour(3, 5, 10), [140, 130, 40, 10]);
         let all = stages();
-        assert_eq!(all.len(), 18);
+        assert_eq!(all.len(), 17);
         assert_eq!(all.first(), Some(&pb::CandidateStage::Unspecified));
-        assert_eq!(all.last(), Some(&pb::CandidateStage::Perched));
+        assert_eq!(all.last(), Some(&pb::CandidateStage::SettleDrop));
         assert!(stage_class(pb::CandidateStage::Unspecified).is_none());
         assert!(all[1..].iter().all(|&s| stage_class(s).is_some()));
         assert_eq!(stage_class(pb::CandidateStage::Ranked), Some(("ranked", [30, 230, 30])));

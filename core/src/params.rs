@@ -299,20 +299,6 @@ macro_rules! param_schema {
                 /// "Gentle releases"), and is dropped before level 1.
                 /// 1 m: off, as the paper.
                 max_settle_drop: f64 = 1.0, Range(0.0, 1.0), "m";
-                /// The most a valid pose's stone may rest above its
-                /// surroundings: its predicted centre of mass over the
-                /// lowest cell of the map within `perch_radius` of it. A
-                /// stone perched high on a crest has far to roll when it
-                /// slips, which the planner's frozen map and estimated
-                /// shape predict worst (docs/ALGORITHMS.md, "Perched
-                /// poses"). Like `max_settle_drop` a preference: the two
-                /// bounds drop poses before level 1, and are waived
-                /// together when no pose within both comes through the
-                /// levels. 1 m: off, as the paper.
-                max_perch: f64 = 1.0, Range(0.0, 1.0), "m";
-                /// The radius around a pose's predicted centre of mass
-                /// that `max_perch` looks for the lowest cell in.
-                perch_radius: f64 = 0.05, Range(0.0, 0.5), "m";
             }
             /// MARS and target selection parameters. Packing density 0.6:
             /// random packings of irregular convex grains fill about
@@ -436,7 +422,7 @@ mod tests {
     #[test]
     fn every_default_is_within_its_bounds_and_documented() {
         let s = schema();
-        assert_eq!(s.len(), 47);
+        assert_eq!(s.len(), 45);
         for p in &s {
             if let Some(d) = p.default {
                 assert_eq!(p.bounds.check(d), Ok(()), "{}", p.path());

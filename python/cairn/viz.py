@@ -80,7 +80,6 @@ STAGE_CLASSES: dict[int, tuple[str, tuple[int, int, int]]] = {
     pb.CANDIDATE_STAGE_RANKED: ("ranked", (30, 230, 30)),
     pb.CANDIDATE_STAGE_CUT_OFF_REACH: ("ranked, then dropped: would cut off the arm's reach", (150, 150, 40)),
     pb.CANDIDATE_STAGE_SETTLE_DROP: ("dropped before level 1: falls too far from the release", (110, 90, 200)),
-    pb.CANDIDATE_STAGE_PERCHED: ("dropped before level 1: rests too high above its surroundings", (200, 90, 160)),
 }
 
 

@@ -100,14 +100,12 @@ def test_candidates_tell_how_far_each_got_and_agree_with_the_counts(client, plan
     stages = Counter(c.stage for c in plan.candidates)
     for stage, field in REJECTIONS.items():
         assert stages[stage] == getattr(s, field), field
-    kept = (pb.CANDIDATE_STAGE_RANKED, pb.CANDIDATE_STAGE_CUT_OFF_REACH, pb.CANDIDATE_STAGE_SETTLE_DROP, pb.CANDIDATE_STAGE_PERCHED)
+    kept = (pb.CANDIDATE_STAGE_RANKED, pb.CANDIDATE_STAGE_CUT_OFF_REACH, pb.CANDIDATE_STAGE_SETTLE_DROP)
     valid = sum(stages[k] for k in FILTERED) + sum(stages[k] for k in kept)
     assert valid == s.valid
     f = plan.filter
     assert stages[pb.CANDIDATE_STAGE_CUT_OFF_REACH] == f.cut_off_reach
-    assert stages[pb.CANDIDATE_STAGE_SETTLE_DROP] == f.settle_drop
-    assert stages[pb.CANDIDATE_STAGE_PERCHED] == f.perched
-    assert f.settle_drop + f.perched == s.valid - f.input
+    assert stages[pb.CANDIDATE_STAGE_SETTLE_DROP] == f.settle_drop == s.valid - f.input
     # A pose dropped at level k passed k - 1 levels: the filter counts.
     assert stages[pb.CANDIDATE_STAGE_FILTER_1] == f.input - f.after_kinematics
     # ... each for one of level 1's reasons.

@@ -60,7 +60,6 @@ pub fn fast_parameters() -> pb::Parameters {
             dyn_samples: Some(4),
             accept_success: Some(ACCEPT_SUCCESS),
             max_settle_drop: Some(MAX_SETTLE_DROP),
-            max_perch: Some(MAX_PERCH),
             ..Default::default()
         }),
         mars: Some(pb::MarsParameters {
@@ -105,14 +104,6 @@ pub const ACCEPT_SUCCESS: f64 = 0.65;
 /// with the bound the same seeds failed 20 of 103 depositions against 39
 /// of 137 (docs/ALGORITHMS.md, "Gentle releases").
 pub const MAX_SETTLE_DROP: f64 = 0.015;
-
-/// How high above its surroundings the sim sites let a stone rest
-/// (`filter.max_perch`, over the lowest cell within the default 5 cm
-/// `filter.perch_radius`), m: 6 cm. In the five kinds at c01b70d (seed 1),
-/// chosen poses of kinds 1, 2, 4 and 5 perched 6 cm or more failed 19 of 43
-/// times (44 %) against 12 of 101 (12 %) below it, where level 5's success
-/// probability was 0.58 against 0.65 on average.
-pub const MAX_PERCH: f64 = 0.06;
 
 /// Mesh samples the sim robot registers each scanned stone with: four
 /// ways its unseen side may look, which the search draws from for each
@@ -1158,7 +1149,7 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
          `data/stones` scaled to the paper's sizes and scanned by the virtual camera, {} stones in view with the largest \
          tried first, placed with gripper noise ({:.0} mm, {:.0} deg) into a rapier world at 10 ms steps, rescanned with \
          {:.0} mm noise; the rover on {:.0} cm wheels. The planner uses the sites' stored settings (`point_stride` {:.0} cm, \
-         {} pose inits, {} level-5 samples, level 5's fine pass on {} poses at {} s steps, `filter.accept_success` {}, `filter.max_settle_drop` {:.0} mm, `filter.max_perch` {:.0} mm within {:.0} mm, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
+         {} pose inits, {} level-5 samples, level 5's fine pass on {} poses at {} s steps, `filter.accept_success` {}, `filter.max_settle_drop` {:.0} mm, `search.placed_move_tolerance` {} m, {} mesh samples per scanned stone, `mars.rise_tolerance` {:.0} mm, \
          `mars.nav_height_margin` {:.0} mm, ramps at {:.0} deg). A run stops when the robot \
          reaches the goal, after {} placement attempts, after {:.0} min, or when {} plans in a row (4 stones each) find no pose.\n",
         sim.visible,
@@ -1173,8 +1164,6 @@ pub fn experiments_doc(outcomes: &[Outcome], meta: &DocMeta) -> String {
         filter.refine_time_step.unwrap_or(cairn_core::params::Params::default().filter.refine_time_step),
         filter.accept_success.map_or("-".to_string(), |a| a.to_string()),
         filter.max_settle_drop.unwrap_or(cairn_core::params::Params::default().filter.max_settle_drop) * 1e3,
-        filter.max_perch.unwrap_or(cairn_core::params::Params::default().filter.max_perch) * 1e3,
-        filter.perch_radius.unwrap_or(cairn_core::params::Params::default().filter.perch_radius) * 1e3,
         search.placed_move_tolerance.map_or("0".to_string(), |t| t.to_string()),
         SCAN_MESH_SAMPLES,
         mars.rise_tolerance.unwrap_or(f64::NAN) * 1e3,

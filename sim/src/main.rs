@@ -161,12 +161,6 @@ struct DemoArgs {
     /// are dropped, to compare settings.
     #[arg(long, value_name = "M")]
     max_settle_drop: Option<f64>,
-    /// The site's `filter.max_perch`, m (default: the sim sites' 0.06,
-    /// `experiment::MAX_PERCH`; 1 is off, as in the paper): valid poses
-    /// whose stone rests higher above the lowest cell within
-    /// `filter.perch_radius` are dropped, to compare settings.
-    #[arg(long, value_name = "M")]
-    max_perch: Option<f64>,
     /// The site's `filter.dyn_samples` (default: the sim sites' 4): the
     /// release-noise samples level 5 draws per pose, to compare settings.
     #[arg(long, value_name = "N")]
@@ -316,10 +310,6 @@ async fn demo(addr: cairn_client::Connection, a: DemoArgs) -> anyhow::Result<()>
     if let Some(d) = a.max_settle_drop {
         anyhow::ensure!((0.0..=1.0).contains(&d), "--max-settle-drop must be in [0, 1] m, got {d}");
         spec.parameters.filter.get_or_insert_default().max_settle_drop = Some(d);
-    }
-    if let Some(d) = a.max_perch {
-        anyhow::ensure!((0.0..=1.0).contains(&d), "--max-perch must be in [0, 1] m, got {d}");
-        spec.parameters.filter.get_or_insert_default().max_perch = Some(d);
     }
     if let Some(n) = a.dyn_samples {
         anyhow::ensure!((1..=1024).contains(&n), "--dyn-samples must be in [1, 1024], got {n}");

@@ -128,33 +128,6 @@ impl HeightMap {
         self.at(ix, iy).min(self.at(jx, iy)).min(self.at(ix, jy)).min(self.at(jx, jy))
     }
 
-    /// The lowest height of the cells whose centres lie within `r` of
-    /// `(x, y)` (inclusive); `None` when no centre does (off the map, or
-    /// `r` shorter than the way to the nearest centre, or not finite).
-    pub fn lowest_within(&self, x: f64, y: f64, r: f64) -> Option<f64> {
-        if !(x.is_finite() && y.is_finite() && r.is_finite() && r >= 0.0) || self.is_empty() {
-            return None;
-        }
-        // The index range of the centres within [c - r, c + r] on one axis.
-        let span = |c: f64, o: f64, n: usize| {
-            let lo = ((c - r - o) / self.cell).ceil().max(0.0);
-            let hi = ((c + r - o) / self.cell).floor().min((n - 1) as f64);
-            (lo <= hi).then_some((lo as usize, hi as usize))
-        };
-        let ((x0, x1), (y0, y1)) = (span(x, self.origin_x, self.nx)?, span(y, self.origin_y, self.ny)?);
-        let mut lowest: Option<f64> = None;
-        for iy in y0..=y1 {
-            for ix in x0..=x1 {
-                let (cx, cy) = self.cell_center(ix, iy);
-                if (cx - x).hypot(cy - y) <= r {
-                    let z = self.at(ix, iy);
-                    lowest = Some(lowest.map_or(z, |l| l.min(z)));
-                }
-            }
-        }
-        lowest
-    }
-
     /// Unit surface normal at a cell from central differences.
     pub fn normal(&self, ix: usize, iy: usize) -> [f64; 3] {
         let x0 = ix.saturating_sub(1);
@@ -203,42 +176,5 @@ mod tests {
         let n = m.normal(2, 3);
         let l = (0.3f64 * 0.3 + 0.2 * 0.2 + 1.0).sqrt();
         assert!((n[0] + 0.3 / l).abs() < 1e-9 && (n[1] - 0.2 / l).abs() < 1e-9);
-    }
-
-    /// `lowest_within` against every cell of the map (the oracle), at
-    /// points on and off the map, on and between centres, with radii from
-    /// none to the whole map.
-    #[test]
-    fn lowest_within_is_the_lowest_centre_in_the_disc() {
-        let mut m = HeightMap::from_fn(9, 7, 0.02, |x, y| (17.0 * x).sin() * 0.03 + (11.0 * y).cos() * 0.02 - 0.5 * x * y);
-        m.origin_x = -0.05;
-        m.origin_y = 0.3;
-        let oracle = |x: f64, y: f64, r: f64| {
-            (0..m.len())
-                .filter_map(|i| {
-                    let (ix, iy) = m.coords(i);
-                    let (cx, cy) = m.cell_center(ix, iy);
-                    ((cx - x).hypot(cy - y) <= r).then(|| m.at(ix, iy))
-                })
-                .reduce(f64::min)
-        };
-        let mut seen = 0;
-        for &(x, y) in &[(-0.05, 0.3), (0.031, 0.377), (0.11, 0.42), (-0.09, 0.29), (0.2, 0.5), (0.5, 0.9)] {
-            for &r in &[0.0, 0.005, 0.02, 0.0301, 0.06, 0.5] {
-                let got = m.lowest_within(x, y, r);
-                assert_eq!(got, oracle(x, y, r), "({x}, {y}) r {r}");
-                seen += usize::from(got.is_some());
-            }
-        }
-        assert_eq!(seen, 20, "radii that reach a centre");
-        // A pit one cell wide is found from a neighbour's centre at the
-        // cell's distance, not nearer.
-        let mut p = HeightMap::flat(5, 5, 0.01, 0.1);
-        let pit = p.index(3, 2);
-        p.heights[pit] = -0.04;
-        assert_eq!(p.lowest_within(0.02, 0.02, 0.0099), Some(0.1));
-        assert_eq!(p.lowest_within(0.02, 0.02, 0.01), Some(-0.04));
-        assert_eq!(p.lowest_within(0.02, 0.02, f64::NAN), None);
-        assert_eq!(p.lowest_within(0.02, 0.02, -1.0), None);
     }
 }

@@ -79,16 +79,11 @@ pub struct FilterCounts {
     /// from the release to its rest, dropped before level 1 (not in
     /// `input`).
     pub settle_drop: u32,
-    /// No pose within `filter.max_settle_drop` and `filter.max_perch`
-    /// came through the levels, so they ran again on every valid pose
-    /// (`settle_drop` and `perched` 0, `input` the search's valid poses):
-    /// the bounds are a preference, and never empty a plan on their own.
+    /// No pose within `filter.max_settle_drop` came through the levels,
+    /// so they ran again on every valid pose (`settle_drop` 0, `input` the
+    /// search's valid poses): the bound is a preference, and never empties
+    /// a plan on its own.
     pub settle_drop_waived: bool,
-    /// Valid poses within `filter.max_settle_drop` whose stone rests more
-    /// than `filter.max_perch` above the lowest cell of h within
-    /// `filter.perch_radius` ([`perch`]), dropped before level 1 (not in
-    /// `input`).
-    pub perched: u32,
     pub input: u32,
     pub after_kinematics: u32,
     pub after_distance: u32,
@@ -132,15 +127,6 @@ pub struct FilterCounts {
 /// of its centre of mass, m (negative when it rests higher).
 pub fn settle_drop(v: &ValidPose) -> f64 {
     v.release_position.z - v.position.z
-}
-
-/// How far the stone of `v` rests above its surroundings on `h`: its
-/// centre of mass over the lowest cell of h whose centre lies within
-/// `radius` of it, m (`None` when no cell centre does, off the map). A
-/// stone perched on a crest of the structure has that far to roll when
-/// it slips.
-pub fn perch(v: &ValidPose, h: &HeightMap, radius: f64) -> Option<f64> {
-    h.lowest_within(v.position.x, v.position.y, radius).map(|low| v.position.z - low)
 }
 
 /// Wall-clock time of each phase, ms (proto `PhaseTimings`). One stone's
@@ -260,39 +246,18 @@ pub fn plan_on(input: &PlanInput, points: &[SamplePoint], pool: &rayon::ThreadPo
 
     let fp = &p.filter;
     let valid = poses.len();
-    // The preference before level 1: the stone falls at most
-    // max_settle_drop from the release, and rests at most max_perch above
-    // its surroundings (off the map, no cell to compare with: kept).
-    let outside = |v: &ValidPose| -> Option<CandidateStage> {
-        if settle_drop(v) > fp.max_settle_drop {
-            Some(CandidateStage::SettleDrop)
-        } else if perch(v, input.h, fp.perch_radius).is_some_and(|p| p > fp.max_perch) {
-            Some(CandidateStage::Perched)
-        } else {
-            None
-        }
-    };
-    let verdicts: Vec<Option<CandidateStage>> = poses.iter().map(outside).collect();
+    let gentle = |v: &ValidPose| settle_drop(v) <= fp.max_settle_drop;
     // Every valid pose in the search's order, for the levels to run on
-    // again if no pose within the bounds comes through them.
-    let all = if verdicts.iter().all(Option::is_none) { Vec::new() } else { poses.clone() };
-    let mut fc = FilterCounts::default();
-    let mut kept = Vec::with_capacity(poses.len());
-    for (v, stage) in poses.into_iter().zip(verdicts) {
-        let Some(stage) = stage else {
-            kept.push(v);
-            continue;
-        };
-        match stage {
-            CandidateStage::SettleDrop => fc.settle_drop += 1,
-            _ => fc.perched += 1,
+    // again if no pose within the bound comes through them.
+    let all = if poses.iter().all(gentle) { Vec::new() } else { poses.clone() };
+    poses.retain(|v| {
+        let keep = gentle(v);
+        if let (false, Some(c)) = (keep, candidates.get_mut(v.index as usize)) {
+            c.stage = CandidateStage::SettleDrop;
         }
-        if let Some(c) = candidates.get_mut(v.index as usize) {
-            c.stage = stage;
-        }
-    }
-    let poses = kept;
-    fc.input = poses.len() as u32;
+        keep
+    });
+    let mut fc = FilterCounts { settle_drop: (valid - poses.len()) as u32, input: poses.len() as u32, ..Default::default() };
     let mut ranked = filter_levels(input, &ctx, poses, &mut candidates, &mut fc, &mut timings, pool, cancel)?;
     if ranked.is_empty() && !all.is_empty() {
         for v in &all {
@@ -491,74 +456,6 @@ mod tests {
         assert_eq!(off.poses.len() as u32, g.after_dynamics.min(10));
         assert!(off.poses.iter().all(|r| off.candidates[r.pose.index as usize].rest_position == Some(r.pose.position)));
         assert!(off.timings.fine_ms == 0.0 && on.timings.fine_ms > 0.0);
-    }
-
-    /// `filter.max_perch` drops, before level 1, exactly the valid poses
-    /// within `max_settle_drop` whose stone rests higher above the lowest
-    /// cell centre within `perch_radius`: the oracle looks through every
-    /// cell of the map for each of the search's valid poses on its own. A
-    /// bound below every pose's perch is waived like the settle drop's.
-    #[test]
-    fn poses_perched_above_their_surroundings_are_dropped_before_level_one() {
-        use crate::search::vps::{collect_valid, run_search, sample_points};
-        let mut s = small();
-        s.params.filter.refine_poses = 0;
-        let p = &s.params;
-        let radius = p.filter.perch_radius;
-        let ctx = SearchContext::new(&s.h, &s.u, &s.corridor, &s.stone, p).unwrap();
-        let pts = sample_points(&s.h, &s.u, &s.corridor, p.search.point_stride, p.mars.gap_tolerance);
-        let (valid, _) = collect_valid(&run_search(&ctx, &pts, p.search.pose_inits, p.search.mesh_samples, s.seed, &CancelToken::new()).unwrap(), &pts);
-        let h = &s.h;
-        let oracle_perch = |v: &ValidPose| {
-            let low = (0..h.len())
-                .filter(|&i| {
-                    let (cx, cy) = h.cell_center(h.coords(i).0, h.coords(i).1);
-                    (cx - v.position.x).hypot(cy - v.position.y) <= radius
-                })
-                .map(|i| h.heights[i])
-                .fold(f64::INFINITY, f64::min);
-            v.position.z - low
-        };
-        let perches: Vec<f64> = valid.iter().map(oracle_perch).collect();
-        assert!(perches.iter().all(|p| p.is_finite()), "every valid pose rests on the map");
-        let mut sorted = perches.clone();
-        sorted.sort_by(f64::total_cmp);
-        let max = sorted[sorted.len() / 2];
-        let above = perches.iter().filter(|p| **p > max).count() as u32;
-        assert!(above > 0 && sorted[0] < max, "{sorted:?}");
-        let pool = planner_pool(2).unwrap();
-        let run = |s: &scenario::Scenario| plan(&s.input(&stand_anywhere, 10), &pool, &CancelToken::new()).unwrap();
-        let off = run(&s);
-        assert_eq!((off.filter.perched, off.filter.input), (0, valid.len() as u32));
-        s.params.filter.max_perch = max;
-        let on = run(&s);
-        assert_eq!((on.filter.settle_drop, on.filter.perched, on.filter.input), (0, above, valid.len() as u32 - above));
-        assert!(!on.poses.is_empty() && !on.filter.settle_drop_waived);
-        assert!(on.poses.iter().all(|r| oracle_perch(&r.pose) <= max));
-        assert_eq!(on.candidates.iter().filter(|c| c.stage == CandidateStage::Perched).count() as u32, above);
-        // With the settle drop bounded too, a pose beyond both counts as
-        // a settle drop, and only the rest as perched.
-        let drops: Vec<f64> = valid.iter().map(settle_drop).collect();
-        let mut by_drop = drops.clone();
-        by_drop.sort_by(f64::total_cmp);
-        let max_drop = by_drop[by_drop.len() / 2];
-        s.params.filter.max_settle_drop = max_drop;
-        let both = run(&s);
-        let too_far = drops.iter().filter(|d| **d > max_drop).count() as u32;
-        let perched_only = drops.iter().zip(&perches).filter(|(d, p)| **d <= max_drop && **p > max).count() as u32;
-        assert!(too_far > 0 && perched_only > 0, "{too_far} {perched_only}");
-        assert_eq!((both.filter.settle_drop, both.filter.perched), (too_far, perched_only));
-        assert_eq!(both.filter.input, valid.len() as u32 - too_far - perched_only);
-        assert!(both.poses.iter().all(|r| settle_drop(&r.pose) <= max_drop && oracle_perch(&r.pose) <= max));
-        // A bound below every pose's perch leaves the levels nothing: both
-        // bounds are waived, and the plan is the one without them.
-        s.params.filter.max_perch = sorted[0] - 1e-6;
-        let waived = run(&s);
-        assert!(waived.filter.settle_drop_waived);
-        assert_eq!(FilterCounts { settle_drop_waived: false, ..waived.filter }, off.filter);
-        assert_eq!(format!("{:?}", waived.poses), format!("{:?}", off.poses));
-        let stages = |o: &PlanOutput| o.candidates.iter().map(|c| c.stage).collect::<Vec<_>>();
-        assert_eq!(stages(&waived), stages(&off));
     }
 
     /// `filter.max_settle_drop` drops, before level 1, exactly the valid

@@ -204,9 +204,6 @@ pub enum CandidateStage {
     /// Valid, dropped before level 1: its stone falls more than
     /// `filter.max_settle_drop` from the release to its rest.
     SettleDrop,
-    /// Valid, dropped before level 1: its stone rests more than
-    /// `filter.max_perch` above the lowest cell within `perch_radius`.
-    Perched,
     /// Valid, dropped by filter level 1..=5 (5: no level-5 sample stayed
     /// valid, or cut by `max_results`).
     Filtered(u8),

@@ -191,7 +191,7 @@ fn search_counts_to_pb(c: &SearchCounts) -> pb::SearchCounts {
 }
 
 fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
-    let FilterCounts { settle_drop, settle_drop_waived, perched, input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
+    let FilterCounts { settle_drop, settle_drop_waived, input, after_kinematics, after_distance, after_functionality, after_mars, after_dynamics, dyn_simulations, dyn_in_the_way, dyn_moved_stone, fine_tried, after_fine, fine_simulations, dyn_raced_out, kinematics, reachable_poses, cut_off_reach } = *c;
     pb::FilterCounts {
         input,
         after_kinematics,
@@ -215,7 +215,6 @@ fn filter_counts_to_pb(c: &FilterCounts) -> pb::FilterCounts {
         dyn_raced_out,
         settle_drop,
         settle_drop_waived,
-        perched,
     }
 }
 
@@ -256,7 +255,6 @@ fn candidate_to_pb(c: &CandidateRecord) -> pb::Candidate {
         CandidateStage::MovedStone => (S::MovedStone, 0),
         CandidateStage::CutOffReach => (S::CutOffReach, 0),
         CandidateStage::SettleDrop => (S::SettleDrop, 0),
-        CandidateStage::Perched => (S::Perched, 0),
         CandidateStage::Filtered(1) => (S::Filter1, 0),
         CandidateStage::Filtered(2) => (S::Filter2, 0),
         CandidateStage::Filtered(3) => (S::Filter3, 0),
