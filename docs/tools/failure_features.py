@@ -97,11 +97,12 @@ def depositions(db, site_id, radius, unchanged):
         d = {"failed": r.outcome == placement_pb2.PLACEMENT_OUTCOME_FAILED_DEPOSITION, "p": pose.success_probability,
              "perch": c.z - min(m.h[i] for i in cells), "x": c.x, "y": c.y, "version": version, "repeat": False}
         for e in out:
-            if e["failed"] and math.hypot(e["x"] - c.x, e["y"] - c.y) <= radius:
-                then = maps[e["version"]]
-                near = m.within(e["x"], e["y"], radius)
-                if (then.nx, then.ny) == (m.nx, m.ny) and max(abs(m.h[i] - then.h[i]) for i in near) < unchanged:
-                    d["repeat"] = True
+            if not e["failed"] or math.hypot(e["x"] - c.x, e["y"] - c.y) > radius:
+                continue
+            then = maps[e["version"]]
+            if (then.nx, then.ny) == (m.nx, m.ny) and max(abs(m.h[i] - then.h[i]) for i in m.within(e["x"], e["y"], radius)) < unchanged:
+                d["repeat"] = True
+                break
         out.append(d)
     return out
 
